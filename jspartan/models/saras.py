@@ -1,0 +1,221 @@
+"""EdSkResNet (SARAS paper, section III) and its ablations, chosen by ``variant``.
+
+Per step t (10 Hz), the Spatial-Kinematic network sees
+
+* a 4-channel frame: RGB (ImageNet-normalised) + the motion history image of
+  the last ``mhi_window`` = 20 steps (2 s), through ResNet-34 -> 512 features;
+* the kinematic window of the last ``kin_window`` = 20 samples (2 s) of both
+  arms (x, y, z, gripper opening each: ``kin_dim`` = 8), flattened and mapped
+  by a dense layer to ``kin_features`` = 512, concatenated with the image's 512.
+
+The per-step features of the last ``seq_len`` = 100 steps (10 s) go through an
+encoder-decoder TCN (one level: causal conv k=60 stride 2 -> upsample x2 ->
+causal conv k=60) and a per-step softmax over the 8 actions.
+
+Ablations (Table I): ``kClass`` two dense layers on the kinematic window;
+``ResNet`` RGB-only ResNet-34 + linear classifier; ``sResNet`` RGB+MHI;
+``skResNet`` RGB+MHI and kinematics; ``EdSkResNet`` skResNet + ED-TCN. All but
+EdSkResNet classify each step on its own.
+
+Causality: the ED-TCN's convolutions are padded on the left; the stride-2
+encoder is aligned to the window's end (its last output covers the newest two
+steps), and the x2 upsampling is shifted by one step so that decoder step t
+reads the encoder output that ends at or before t. ``seq_len`` must be even.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import ml_collections
+
+from jspartan.errors import UserError
+from jspartan.models import inputs, mhi
+from jspartan.models.layers import CausalConv1D
+from jspartan.models.resnet import make_backbone
+from jspartan.models.spartan import DTYPES
+
+Dtype = Any
+VARIANTS = ("kClass", "ResNet", "sResNet", "skResNet", "EdSkResNet")
+
+
+def default_config() -> ml_collections.ConfigDict:
+    """The paper's EdSkResNet: ResNet-34, 2 s MHI and kinematics, 10 s ED-TCN (k=60)."""
+    c = ml_collections.ConfigDict()
+    c.variant = "EdSkResNet"  # one of VARIANTS
+    c.backbone = "resnet34"
+    c.image_size = (224, 224)
+    c.num_actions = 8  # A01..A08
+    c.seq_len = 100  # 10 s at 10 Hz
+    c.mhi_window = 20  # 2 s
+    c.mhi_threshold = 0.05  # grey-level change that counts as motion
+    c.kin_window = 20  # 2 s
+    c.kin_dim = 8  # 2 arms x (x, y, z, gripper opening)
+    c.kin_features = 512
+    c.kclass_hidden = 256
+    c.tcn_channels = 128
+    c.tcn_kernel = 60
+    c.dropout = 0.1
+    c.dtype = "float32"
+    c.param_dtype = "float32"
+    return c
+
+
+def tiny_config(variant: str = "EdSkResNet") -> ml_collections.ConfigDict:
+    """Test-sized variant: 32x32 frames, 8-step buffer, kernel 4, 3-step windows."""
+    c = default_config()
+    c.variant = variant
+    c.backbone = "tiny"
+    c.image_size = (32, 32)
+    c.seq_len = 8
+    c.mhi_window = 3
+    c.kin_window = 3
+    c.kin_features = 16
+    c.kclass_hidden = 16
+    c.tcn_channels = 8
+    c.tcn_kernel = 4
+    c.dropout = 0.0
+    return c
+
+
+class EdSkResNet(nn.Module):
+    """SARAS action segmentation network; see the module docstring."""
+
+    variant: str = "EdSkResNet"
+    backbone: str = "resnet34"
+    image_size: tuple[int, int] = (224, 224)
+    num_actions: int = 8
+    seq_len: int = 100
+    mhi_window: int = 20
+    mhi_threshold: float = 0.05
+    kin_window: int = 20
+    kin_dim: int = 8
+    kin_features: int = 512
+    kclass_hidden: int = 256
+    tcn_channels: int = 128
+    tcn_kernel: int = 60
+    dropout: float = 0.1
+    fused_backbone: bool = False
+    dtype: Dtype = jnp.float32
+    param_dtype: Dtype = jnp.float32
+
+    @classmethod
+    def from_config(cls, cfg: ml_collections.ConfigDict, **overrides) -> EdSkResNet:
+        kw = cfg.to_dict()
+        for k in ("dtype", "param_dtype"):
+            kw[k] = DTYPES[kw[k]] if isinstance(kw[k], str) else kw[k]
+        kw["image_size"] = tuple(kw["image_size"])
+        kw.update(overrides)
+        return cls(**kw)
+
+    @property
+    def history(self) -> int:
+        """Steps of past input each step needs (MHI: ``mhi_window``; kinematics: window - 1)."""
+        return max(self.mhi_window, self.kin_window - 1)
+
+    @property
+    def uses_image(self) -> bool:
+        return self.variant != "kClass"
+
+    @property
+    def uses_mhi(self) -> bool:
+        return self.variant not in ("kClass", "ResNet")
+
+    @property
+    def uses_kinematics(self) -> bool:
+        return self.variant in ("kClass", "skResNet", "EdSkResNet")
+
+    def setup(self):
+        if self.variant not in VARIANTS:
+            raise UserError(f"unknown SARAS model variant {self.variant!r}: choose one of {VARIANTS}")
+        if self.variant == "EdSkResNet" and self.seq_len % 2:
+            raise UserError(f"EdSkResNet seq_len must be even (stride-2 TCN), got {self.seq_len}")
+        kw = dict(dtype=self.dtype, param_dtype=self.param_dtype)
+        if self.uses_image:
+            self.resnet = make_backbone(self.backbone, fused=self.fused_backbone, **kw)
+        if self.variant == "kClass":
+            self.kin_dense = nn.Dense(self.kclass_hidden, **kw)
+        elif self.uses_kinematics:
+            self.kin_dense = nn.Dense(self.kin_features, **kw)
+        if self.variant == "EdSkResNet":
+            self.enc = CausalConv1D(self.tcn_channels, self.tcn_kernel, strides=2, **kw)
+            self.dec = CausalConv1D(self.tcn_channels, self.tcn_kernel, **kw)
+            self.enc_drop = nn.Dropout(self.dropout)
+            self.dec_drop = nn.Dropout(self.dropout)
+        self.classifier = nn.Dense(self.num_actions, **kw)
+
+    def frame_features(
+        self, frame: jax.Array, mhi_img: jax.Array, kin_win: jax.Array, train: bool = False
+    ) -> jax.Array:
+        """Spatial-kinematic features of one step.
+
+        Args:
+          frame: (B, H, W, 3) uint8 or float [0, 1].
+          mhi_img: (B, H, W) motion history image in [0, 1].
+          kin_win: (B, kin_window, kin_dim) kinematics, oldest first.
+        Returns:
+          (B, F) float32 features (F = 1024 for EdSkResNet/skResNet).
+        """
+        feats = []
+        if self.uses_image:
+            x = inputs.normalize_rgb(inputs.to_unit(frame))
+            if self.uses_mhi:
+                x = jnp.concatenate([x, mhi_img[..., None]], axis=-1)
+            feats.append(jnp.mean(self.resnet(x, train), axis=(1, 2)).astype(jnp.float32))
+        if self.uses_kinematics:
+            flat = kin_win.reshape(kin_win.shape[0], -1).astype(self.dtype)
+            feats.append(nn.relu(self.kin_dense(flat)).astype(jnp.float32))
+        return jnp.concatenate(feats, axis=-1)
+
+    def temporal(self, feats: jax.Array, train: bool = False) -> jax.Array:
+        """feats: (B, seq_len, F) -> per-step logits (B, seq_len, num_actions) float32."""
+        x = feats.astype(self.dtype)
+        if self.variant == "EdSkResNet":
+            x = self.enc_drop(nn.relu(self.enc(x)), deterministic=not train)  # (B, T/2, c)
+            up = jnp.repeat(x, 2, axis=1)  # up[t] = enc[t // 2]
+            # Shift by one so step t reads enc[(t - 1) // 2], which ends at step t or before.
+            x = jnp.concatenate([jnp.zeros_like(up[:, :1]), up[:, :-1]], axis=1)
+            x = self.dec_drop(nn.relu(self.dec(x)), deterministic=not train)
+        return self.classifier(x).astype(jnp.float32)
+
+    def __call__(
+        self, frames: jax.Array, kinematics: jax.Array, train: bool = False
+    ) -> dict[str, jax.Array]:
+        """Full-window forward over the last ``seq_len`` steps.
+
+        Args:
+          frames: (B, N, H, W, 3) uint8 or float [0, 1], 1 <= N <= seq_len + history;
+            steps before the window's first ``history`` are context for MHI and
+            kinematic windows. Shorter inputs are left-padded by repeating step 0.
+          kinematics: (B, N, kin_dim) float, aligned with ``frames``.
+        Returns:
+          ``logits`` and ``probs`` (per-step softmax), both (B, seq_len, num_actions).
+        """
+        n_max = self.seq_len + self.history
+        inputs.check_frames(frames, "frames", self.image_size, ndim=5, max_len=n_max)
+        b, n = frames.shape[:2]
+        inputs.check_kinematics(kinematics, "kinematics", self.kin_dim, (b, n))
+        frames = inputs.edge_pad(frames, n_max, axis=1)
+        kinematics = inputs.edge_pad(kinematics.astype(jnp.float32), n_max, axis=1)
+        t, h = self.seq_len, self.history
+        gray = mhi.grayscale(inputs.to_unit(frames))
+        mhis = mhi.motion_history(gray, self.mhi_window, self.mhi_threshold)[:, h:]
+        idx = jnp.arange(t)[:, None] + (h - self.kin_window + 1) + jnp.arange(self.kin_window)
+        kin_win = kinematics[:, idx]  # (B, T, Lk, K)
+        flat = lambda a: a.reshape((b * t,) + a.shape[2:])
+        feats = self.frame_features(
+            flat(frames[:, h:]), flat(mhis), flat(kin_win), train
+        ).reshape(b, t, -1)
+        logits = self.temporal(feats, train)
+        return {"logits": logits, "probs": jax.nn.softmax(logits, axis=-1)}
+
+
+def build_saras_model(name: str, cfg: ml_collections.ConfigDict | None = None) -> EdSkResNet:
+    """The ablation ``name`` (kClass, ResNet, sResNet, skResNet, EdSkResNet) with ``cfg`` sizes."""
+    if name not in VARIANTS:
+        raise UserError(f"unknown SARAS model {name!r}: choose one of {VARIANTS}")
+    cfg = default_config() if cfg is None else cfg
+    return EdSkResNet.from_config(cfg, variant=name)

@@ -1,0 +1,189 @@
+"""Streaming (per-frame) predictors for SpartanNet and EdSkResNet.
+
+Each predictor is a pair of pure functions over an immutable state::
+
+    streamer = SpartanStreamer(model)             # static: the Flax module
+    state = streamer.init(variables, batch_size)  # buffers empty, count 0
+    state, out = jax.jit(streamer.step)(state, frame)            # (B, H, W, 3)
+    state, out = jax.jit(saras.step)(state, frame, kinematics)   # + (B, kin_dim)
+
+A new frame costs one backbone pass: the state keeps a buffer of per-frame
+embeddings (SpartanNet: the last T projected embeddings; EdSkResNet: the last
+``seq_len`` spatial-kinematic features, plus the previous grey frame, the
+MHI age counter and the kinematic window), and the cheap temporal part is
+recomputed over the buffer.
+
+**Padding rule** (identical to the full-window forward, see
+:mod:`jspartan.models.inputs`): on an episode's first frame every slot of
+every buffer is filled with that frame's entry, as if the scene had been still
+before it. Hence ``step`` output at step t equals the full-window forward on
+``frames[: t + 1]`` (left-padded by repeating frame 0) at its last step, for
+every t including the warm-up steps before the buffer is full. The full
+forward of a SpartanNet window ending at t is ``model(causal_window(frames, t, T))``.
+
+By default BatchNorm is folded into the backbone convolutions at ``init``
+(inference only; same outputs to rounding, fewer memory passes). ``count`` is
+per batch entry; set an entry's count to 0 to restart that episode.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import flax.struct as struct
+import jax
+import jax.numpy as jnp
+
+from jspartan.errors import UserError
+from jspartan.models import inputs, mhi
+from jspartan.models.fold import fold_batchnorm
+from jspartan.models.resnet import make_backbone
+from jspartan.models.saras import EdSkResNet
+from jspartan.models.spartan import SpartanNet
+
+__all__ = ["SarasStreamState", "SarasStreamer", "SpartanStreamState", "SpartanStreamer"]
+
+
+def _push(buf: jax.Array, new: jax.Array, first: jax.Array) -> jax.Array:
+    """Appends ``new`` (B, ...) to ``buf`` (B, L, ...), or fills it where ``first``."""
+    rolled = jnp.concatenate([buf[:, 1:], new[:, None].astype(buf.dtype)], axis=1)
+    filled = jnp.broadcast_to(new[:, None].astype(buf.dtype), buf.shape)
+    sel = first.reshape((-1,) + (1,) * (buf.ndim - 1))
+    return jnp.where(sel, filled, rolled)
+
+
+def _prepare(model, variables, fold_bn: bool):
+    if fold_bn and not model.fused_backbone:
+        if "batch_stats" not in variables:
+            raise UserError("variables hold no batch_stats: pass model.init/train output")
+        return model.clone(fused_backbone=True), fold_batchnorm(variables)
+    return model, variables
+
+
+def _check_frame(frame: jax.Array, image_size, batch: int) -> None:
+    inputs.check_frames(frame, "frame", image_size, ndim=4)
+    if frame.shape[0] != batch:
+        raise UserError(f"frame has batch {frame.shape[0]} but the state was built for {batch}")
+
+
+@struct.dataclass
+class SpartanStreamState:
+    """Fields: ``variables`` (model variables, BN folded); ``emb`` (B, T, d)
+    embedding buffer, oldest first; ``count`` (B,) int32 frames seen."""
+
+    variables: Any
+    emb: jax.Array
+    count: jax.Array
+
+
+class SpartanStreamer:
+    """Per-frame SpartanNet predictor (see the module docstring)."""
+
+    def __init__(self, model: SpartanNet, fold_bn: bool = True):
+        self.model = model
+        self.fold_bn = fold_bn
+        self._run = model.clone(fused_backbone=True) if fold_bn else model
+
+    def init(self, variables: Any, batch_size: int) -> SpartanStreamState:
+        """Empty state for ``batch_size`` streams, holding ``variables``."""
+        _, variables = _prepare(self.model, variables, self.fold_bn)
+        m = self.model
+        return SpartanStreamState(
+            variables=variables,
+            emb=jnp.zeros((batch_size, m.long_len, m.d_model), jnp.float32),
+            count=jnp.zeros((batch_size,), jnp.int32),
+        )
+
+    def step(
+        self, state: SpartanStreamState, frame: jax.Array, kinematics: jax.Array | None = None
+    ) -> tuple[SpartanStreamState, dict[str, jax.Array]]:
+        """Consumes one frame (B, H, W, 3); returns the new state and last-step outputs
+        (``phase``, ``anticipation``, ``verb_left``, ... as in ``SpartanNet.temporal``).
+        ``kinematics`` is ignored (SpartanNet is vision only)."""
+        del kinematics
+        _check_frame(frame, self.model.image_size, state.emb.shape[0])
+        m, v = self._run, state.variables
+        e = m.apply(v, frame, method=SpartanNet.embed)
+        emb = _push(state.emb, e, state.count == 0)
+        out = m.apply(v, emb, method=SpartanNet.temporal)
+        return state.replace(emb=emb, count=state.count + 1), out
+
+
+@struct.dataclass
+class SarasStreamState:
+    """Fields: ``variables``; ``prev_gray`` (B, H, W) last grey frame; ``age`` (B, H, W)
+    int32 steps since each pixel moved; ``kin`` (B, kin_window, kin_dim) kinematic
+    window; ``feats`` (B, seq_len, F) feature buffer; ``count`` (B,) int32."""
+
+    variables: Any
+    prev_gray: jax.Array
+    age: jax.Array
+    kin: jax.Array
+    feats: jax.Array
+    count: jax.Array
+
+
+class SarasStreamer:
+    """Per-frame EdSkResNet (or ablation) predictor (see the module docstring)."""
+
+    def __init__(self, model: EdSkResNet, fold_bn: bool = True):
+        self.model = model
+        self.fold_bn = fold_bn and model.uses_image
+        self._run = model.clone(fused_backbone=True) if self.fold_bn else model
+
+    def _feature_dim(self) -> int:
+        m = self.model
+        if m.variant == "kClass":
+            return m.kclass_hidden
+        img = make_backbone(m.backbone).out_features
+        return img + (m.kin_features if m.uses_kinematics else 0)
+
+    def init(self, variables: Any, batch_size: int) -> SarasStreamState:
+        """Empty state for ``batch_size`` streams, holding ``variables``."""
+        _, variables = _prepare(self.model, variables, self.fold_bn)
+        m = self.model
+        h, w = m.image_size
+        return SarasStreamState(
+            variables=variables,
+            prev_gray=jnp.zeros((batch_size, h, w), jnp.float32),
+            age=jnp.full((batch_size, h, w), m.mhi_window, jnp.int32),
+            kin=jnp.zeros((batch_size, m.kin_window, m.kin_dim), jnp.float32),
+            feats=jnp.zeros((batch_size, m.seq_len, self._feature_dim()), jnp.float32),
+            count=jnp.zeros((batch_size,), jnp.int32),
+        )
+
+    def step(
+        self, state: SarasStreamState, frame: jax.Array, kinematics: jax.Array
+    ) -> tuple[SarasStreamState, dict[str, jax.Array]]:
+        """Consumes one frame (B, H, W, 3) and kinematics sample (B, kin_dim).
+
+        Returns:
+          new state and ``logits``/``probs`` (B, num_actions) of the newest step,
+          ``action`` (B,) argmax and ``confidence`` (B,) its probability (the
+          supervisor's alpha).
+        """
+        m = self.model
+        b = state.count.shape[0]
+        _check_frame(frame, m.image_size, b)
+        inputs.check_kinematics(kinematics, "kinematics", m.kin_dim, (b,))
+        first = state.count == 0
+        gray = mhi.grayscale(inputs.to_unit(frame))
+        prev = jnp.where(first[:, None, None], gray, state.prev_gray)
+        age0 = jnp.where(first[:, None, None], m.mhi_window, state.age)
+        age = mhi.update_age(age0, prev, gray, m.mhi_window, m.mhi_threshold)
+        kin = _push(state.kin, kinematics.astype(jnp.float32), first)
+        v = state.variables
+        f = self._run.apply(
+            v, frame, mhi.mhi_from_age(age, m.mhi_window), kin, method=EdSkResNet.frame_features
+        )
+        feats = _push(state.feats, f, first)
+        logits = self._run.apply(v, feats, method=EdSkResNet.temporal)[:, -1]
+        probs = jax.nn.softmax(logits, axis=-1)
+        out = {
+            "logits": logits,
+            "probs": probs,
+            "action": jnp.argmax(probs, axis=-1),
+            "confidence": jnp.max(probs, axis=-1),
+        }
+        new = state.replace(prev_gray=gray, age=age, kin=kin, feats=feats, count=state.count + 1)
+        return new, out

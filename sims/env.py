@@ -1,0 +1,228 @@
+"""Peg-and-ring environment in the MuJoCo Playground style.
+
+``env = PegRingEnv(cfg)``; ``state = env.reset(key, rings_pos, rings_yaw)``;
+``state = env.step(state, action)``. Both are pure and jittable; batch with
+``jax.vmap`` at the edge. The env object holds only static constants.
+
+Action, shape (2, 5), one row per arm (0 = left, 1 = right):
+``(vx, vy, vz, vroll, grip)``: tip Cartesian velocity in m/s, roll rate about
+the shaft in rad/s, and the commanded gripper opening in [0, 1] (1 = open).
+Velocities are clipped to ``cfg.v_max`` / ``cfg.roll_max`` and the tip to the
+workspace box; the gripper opening moves toward its command at
+``cfg.grip_rate`` per second.
+
+Grasping is a kinematic attachment: when a gripper closes (its opening falls
+below ``GRASP_CLOSE``) with the tip within ``cfg.grasp_tol`` of a ring's
+centre line, the ring is attached with its current offset and follows the tip
+(translation plus the tip's roll about the vertical), its velocity set to the
+tip's so that contacts see the motion; when the gripper opens past
+``GRASP_OPEN`` the ring is released with that velocity and falls under MJX
+physics. A ring held by both arms (a handover) follows the arm that grasped
+it first.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from flax import struct
+from mujoco import mjx
+
+from sims import layout as L
+from sims import rotations as R
+from sims import scene
+
+GRASP_CLOSE = 0.3
+GRASP_OPEN = 0.55
+N_RINGS = len(L.RING_COLOURS)
+
+
+@struct.dataclass
+class EnvState:
+    """One scene.
+
+    Fields:
+      data: mjx.Data of the physics.
+      tip: (2, 4) tip x, y, z (m) and roll (rad) per arm.
+      tip_vel: (2, 4) velocity applied during the last tick.
+      grip: (2,) gripper opening in [0, 1].
+      held: (2,) int32 ring held by each arm, -1 when none.
+      held_off: (2, 3) ring centre minus tip at grasp time (world frame).
+      held_quat: (2, 4) ring orientation at grasp time.
+      held_roll: (2,) tip roll at grasp time.
+      held_since: (2,) int32 tick at which the grasp began.
+      tick: () int32 control ticks since reset.
+    """
+
+    data: mjx.Data
+    tip: jax.Array
+    tip_vel: jax.Array
+    grip: jax.Array
+    held: jax.Array
+    held_off: jax.Array
+    held_quat: jax.Array
+    held_roll: jax.Array
+    held_since: jax.Array
+    tick: jax.Array
+
+    @property
+    def ring_pos(self):
+        """(4, 3) ring centres."""
+        return self.data.xpos[_IDS_CACHE["ring_body"]]
+
+    @property
+    def ring_quat(self):
+        """(4, 4) ring orientations."""
+        return self.data.xquat[_IDS_CACHE["ring_body"]]
+
+
+_IDS_CACHE: dict = {}
+
+
+def ring_axis_distance(tip, ring_pos, ring_quat):
+    """Distance from points to each ring's centre line: tip (..., 3) -> (..., 4)."""
+    n = R.rotate(ring_quat, jnp.array([0.0, 0.0, 1.0]))  # (4, 3) ring normals
+    d = tip[..., None, :] - ring_pos  # (..., 4, 3)
+    h = jnp.sum(d * n, -1)
+    radial = jnp.linalg.norm(d - h[..., None] * n, axis=-1)
+    return jnp.sqrt((radial - L.RING_RADIUS) ** 2 + h**2)
+
+
+class PegRingEnv:
+    """Static description of the scene plus pure reset/step functions."""
+
+    def __init__(
+        self,
+        task: str = "spartan",
+        substeps: int = 50,
+        v_max: float = 0.08,
+        roll_max: float = 3.0,
+        grip_rate: float = 5.0,
+        grasp_tol: float = 0.0035,
+    ):
+        self.task = task
+        self.mj_model: mujoco.MjModel = scene.load_model(task)
+        self.model = mjx.put_model(self.mj_model)
+        self.substeps = substeps
+        self.dt = float(self.mj_model.opt.timestep)
+        self.ctrl_dt = self.dt * substeps
+        self.v_max, self.roll_max = v_max, roll_max
+        self.grip_rate, self.grasp_tol = grip_rate, grasp_tol
+        ids = scene.Ids(self.mj_model)
+        self.ids = ids
+        _IDS_CACHE["ring_body"] = ids.ring_body
+        self._qpos0 = jnp.asarray(self.mj_model.qpos0)
+        self._trocar = jnp.asarray(L.TROCARS)
+
+    # ----------------------------------------------------------------- reset
+    def reset(self, ring_pos: jax.Array, ring_yaw: jax.Array, tip=None) -> EnvState:
+        """A scene with rings at ``ring_pos`` (4, 3), flat, rotated by ``ring_yaw`` (4,)."""
+        qpos = self._qpos0
+        for i in range(N_RINGS):
+            a = int(self.ids.ring_qpos[i])
+            qpos = qpos.at[a : a + 3].set(ring_pos[i])
+            qpos = qpos.at[a + 3 : a + 7].set(R.yaw(ring_yaw[i]))
+        data = mjx.make_data(self.model).replace(qpos=qpos)
+        tip = jnp.concatenate([jnp.asarray(L.TIP_HOME), jnp.zeros((2, 1))], 1) if tip is None else tip
+        data = self._place_tools(data, tip, jnp.ones(2))
+        data = mjx.forward(self.model, data)
+        return EnvState(
+            data=data,
+            tip=tip,
+            tip_vel=jnp.zeros((2, 4)),
+            grip=jnp.ones(2),
+            held=-jnp.ones(2, jnp.int32),
+            held_off=jnp.zeros((2, 3)),
+            held_quat=jnp.tile(jnp.array([1.0, 0, 0, 0]), (2, 1)),
+            held_roll=jnp.zeros(2),
+            held_since=jnp.zeros(2, jnp.int32),
+            tick=jnp.zeros((), jnp.int32),
+        )
+
+    # ------------------------------------------------------------ tool poses
+    def tool_quat(self, tip):
+        """(2, 4) tip orientation: local z along the shaft toward the trocar, rolled."""
+        return R.align_z(self._trocar - tip[:, :3], tip[:, 3])
+
+    def _place_tools(self, data, tip, grip):
+        q = self.tool_quat(tip)
+        mpos, mquat = data.mocap_pos, data.mocap_quat
+        mpos = mpos.at[self.ids.tip_mocap].set(tip[:, :3])
+        mquat = mquat.at[self.ids.tip_mocap].set(q)
+        ex = R.rotate(q, jnp.array([1.0, 0.0, 0.0]))  # jaw hinge axis (2, 3)
+        ang = 0.15 + 0.45 * grip  # half opening angle, rad
+        for j, sgn in enumerate((1.0, -1.0)):
+            jq = R.quat_mul(R.axis_angle(ex, sgn * ang), q)
+            mpos = mpos.at[self.ids.jaw_mocap[:, j]].set(tip[:, :3])
+            mquat = mquat.at[self.ids.jaw_mocap[:, j]].set(jq)
+        return data.replace(mocap_pos=mpos, mocap_quat=mquat)
+
+    # ------------------------------------------------------------------ step
+    def _carry(self, state: EnvState, data, tip, vel):
+        """Writes held rings' poses and velocities from the tips."""
+        qpos, qvel = data.qpos, data.qvel
+        for i in range(N_RINGS):
+            by = state.held == i  # (2,)
+            # Follow the arm that grasped first.
+            since = jnp.where(by, state.held_since, jnp.iinfo(jnp.int32).max)
+            arm = jnp.argmin(since)
+            held = jnp.any(by)
+            dyaw = tip[arm, 3] - state.held_roll[arm]
+            rq = R.quat_mul(R.yaw(dyaw), state.held_quat[arm])
+            pos = tip[arm, :3] + R.rotate(R.yaw(dyaw), state.held_off[arm])
+            a, v = int(self.ids.ring_qpos[i]), int(self.ids.ring_qvel[i])
+            qpos = qpos.at[a : a + 7].set(jnp.where(held, jnp.concatenate([pos, rq]), qpos[a : a + 7]))
+            lin = vel[arm, :3]
+            ang = jnp.array([0.0, 0.0, 1.0]) * vel[arm, 3]
+            qvel = qvel.at[v : v + 6].set(jnp.where(held, jnp.concatenate([lin, ang]), qvel[v : v + 6]))
+        return data.replace(qpos=qpos, qvel=qvel)
+
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        """Advances one control tick (``substeps`` physics steps)."""
+        action = jnp.nan_to_num(action)
+        v = jnp.clip(action[:, :3], -self.v_max, self.v_max)
+        w = jnp.clip(action[:, 3:4], -self.roll_max, self.roll_max)
+        vel = jnp.concatenate([v, w], 1)
+        grip_cmd = jnp.clip(action[:, 4], 0.0, 1.0)
+        lo, hi = jnp.asarray(L.WORKSPACE_LO), jnp.asarray(L.WORKSPACE_HI)
+
+        def substep(carry, _):
+            data, tip, grip = carry
+            new_xyz = jnp.clip(tip[:, :3] + self.dt * vel[:, :3], lo, hi)
+            eff = jnp.concatenate([(new_xyz - tip[:, :3]) / self.dt, vel[:, 3:]], 1)
+            tip = jnp.concatenate([new_xyz, tip[:, 3:] + self.dt * vel[:, 3:]], 1)
+            dg = jnp.clip(grip_cmd - grip, -self.grip_rate * self.dt, self.grip_rate * self.dt)
+            grip = grip + dg
+            data = self._place_tools(data, tip, grip)
+            data = self._carry(state, data, tip, eff)
+            data = mjx.step(self.model, data)
+            return (data, tip, grip), None
+
+        (data, tip, grip), _ = jax.lax.scan(
+            substep, (state.data, state.tip, state.grip), None, length=self.substeps
+        )
+        closing = (state.grip >= GRASP_CLOSE) & (grip < GRASP_CLOSE)
+        state = state.replace(data=data, tip=tip, tip_vel=vel, grip=grip)
+        return self._update_grasps(state, closing)
+
+    def _update_grasps(self, state: EnvState, closing) -> EnvState:
+        ring_pos, ring_quat = state.ring_pos, state.ring_quat
+        dist = ring_axis_distance(state.tip[:, :3], ring_pos, ring_quat)  # (2, 4)
+        nearest = jnp.argmin(dist, -1)
+        near_ok = jnp.take_along_axis(dist, nearest[:, None], 1)[:, 0] < self.grasp_tol
+        # A grasp starts only on the tick the jaws close past GRASP_CLOSE: a gripper
+        # closed in the air and then moved onto a ring does not grab it.
+        start = (state.held < 0) & closing & near_ok
+        release = (state.held >= 0) & (state.grip > GRASP_OPEN)
+        held = jnp.where(start, nearest, jnp.where(release, -1, state.held))
+        off = ring_pos[nearest] - state.tip[:, :3]
+        return state.replace(
+            held=held.astype(jnp.int32),
+            held_off=jnp.where(start[:, None], off, state.held_off),
+            held_quat=jnp.where(start[:, None], ring_quat[nearest], state.held_quat),
+            held_roll=jnp.where(start, state.tip[:, 3], state.held_roll),
+            held_since=jnp.where(start, state.tick + 1, state.held_since),
+            tick=state.tick + 1,
+        )

@@ -1,0 +1,207 @@
+"""The peg-and-ring MJCF scene, built from :mod:`sims.layout`.
+
+The committed ``sims/assets/spartan.xml`` is the output of :func:`build_xml`
+(``python -m sims.scene`` rewrites it; a test checks they agree), so the XML a
+user opens in MuJoCo's viewer is exactly the model the code steps.
+
+Modelling choices (measured in ``../shared/SIM-NOTES.md``):
+- pegs and ring segments are capsules (cylinders take MJX's slow SDF path);
+- rings collide with pegs and the table through contype/conaffinity bits;
+  rings collide with each other only through two crossed "proxy" capsules per
+  ring (explicit ``<pair>`` list: 4 pairs per ring pair), enough to stack
+  rings on a peg at a fraction of the cost of all segment-segment pairs;
+- ``max_geom_pairs`` = 32 (>= 8 segments x 4 rings; fewer drops needed
+  ring-peg contacts);
+- instruments are mocap bodies (shaft + two jaws) without collision: a grasp is
+  a kinematic attachment handled in :mod:`sims.env`, so the tools never push
+  rings through pegs and cost no degrees of freedom.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import os
+
+import mujoco
+import numpy as np
+
+from sims import layout as L
+
+ASSET_DIR = os.path.join(os.path.dirname(__file__), "assets")
+TIMESTEP = 0.002
+
+# Collision bits: table/pegs = 1, ring segments = 2, ring proxies use explicit pairs.
+_STATIC = 'contype="1" conaffinity="2"'
+_SEGMENT = 'contype="2" conaffinity="1"'
+_NOCOLL = 'contype="0" conaffinity="0"'
+
+
+def _rgba(c) -> str:
+    return " ".join(f"{v:g}" for v in L.COLOUR_RGBA[c] if True)
+
+
+def _xyaxes(pos, target) -> str:
+    f = np.asarray(target, np.float64) - pos
+    f /= np.linalg.norm(f)
+    x = np.cross(f, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(x, f)
+    return " ".join(f"{v:.6f}" for v in (*x, *y))
+
+
+def _ring_body(i: int, colour: str) -> str:
+    n, r, t = L.RING_SEGMENTS, L.RING_RADIUS, L.RING_TUBE
+    # Segment endpoints on a polygon whose edge midpoints sit at radius r.
+    rv = r / np.cos(np.pi / n)
+    pts = [(rv * np.cos(2 * np.pi * (k + 0.5) / n), rv * np.sin(2 * np.pi * (k + 0.5) / n)) for k in range(n)]
+    segs = []
+    for k in range(n):
+        (x0, y0), (x1, y1) = pts[k], pts[(k + 1) % n]
+        segs.append(
+            f'      <geom name="ring{i}_s{k}" type="capsule" size="{t}" '
+            f'fromto="{x0:.6f} {y0:.6f} 0 {x1:.6f} {y1:.6f} 0" {_SEGMENT} '
+            f'mass="{L.RING_MASS / n:.6g}" material="ring_{colour}"/>'
+        )
+    proxies = [
+        f'      <geom name="ring{i}_p{a}" type="capsule" size="{t}" fromto="{-r * np.cos(a * np.pi / 2):.6f} '
+        f'{-r * np.sin(a * np.pi / 2):.6f} 0 {r * np.cos(a * np.pi / 2):.6f} {r * np.sin(a * np.pi / 2):.6f} 0" '
+        f'{_NOCOLL} mass="1e-6" rgba="0 0 0 0" group="3"/>'
+        for a in (0, 1)
+    ]
+    x, y = L.OUTSIDE_SLOTS[i]
+    return "\n".join(
+        [
+            f'    <body name="ring{i}" pos="{x:.4f} {y:.4f} {t:.4f}">',
+            f'      <freejoint name="ring{i}"/>',
+            *segs,
+            *proxies,
+            "    </body>",
+        ]
+    )
+
+
+def _tool_bodies(side: str, k: int) -> str:
+    x, y, z = L.TIP_HOME[k]
+    return "\n".join(
+        [
+            f'    <body name="tip_{side}" mocap="true" pos="{x:.4f} {y:.4f} {z:.4f}">',
+            f'      <geom name="shaft_{side}" type="capsule" size="{L.SHAFT_RADIUS}" '
+            f'fromto="0 0 0.004 0 0 {L.SHAFT_LENGTH}" {_NOCOLL} material="metal"/>',
+            f'      <geom name="wrist_{side}" type="sphere" size="{L.SHAFT_RADIUS * 0.9:.4f}" '
+            f'pos="0 0 0.002" {_NOCOLL} material="metal"/>',
+            "    </body>",
+            *[
+                f'    <body name="jaw_{side}{j}" mocap="true" pos="{x:.4f} {y:.4f} {z:.4f}">\n'
+                f'      <geom name="jaw_{side}{j}" type="capsule" size="{L.JAW_RADIUS}" '
+                f'fromto="0 0 0 0 0 {-L.JAW_LENGTH}" {_NOCOLL} material="jaw"/>\n'
+                "    </body>"
+                for j in (0, 1)
+            ],
+        ]
+    )
+
+
+def build_xml(task: str = "spartan", max_geom_pairs: int = 32) -> str:
+    """Returns the MJCF text of the scene of ``task`` (``spartan`` or ``saras``)."""
+    if task not in ("spartan", "saras"):
+        raise ValueError(f"unknown task '{task}': use 'spartan' or 'saras'")
+    bx, by = L.BOARD_HALF
+    pegs = "\n".join(
+        f'    <geom name="peg{j}" type="capsule" size="{L.PEG_RADIUS}" '
+        f'fromto="{px:.4f} {py:.4f} 0 {px:.4f} {py:.4f} {L.PEG_HEIGHT - L.PEG_RADIUS:.4f}" '
+        f'{_STATIC} material="peg_{c}"/>'
+        for j, ((px, py), c) in enumerate(zip(L.PEG_XY, L.PEG_COLOURS))
+    )
+    rings = "\n".join(_ring_body(i, c) for i, c in enumerate(L.RING_COLOURS))
+    pairs = "\n".join(
+        f'    <pair geom1="ring{a}_p{pa}" geom2="ring{b}_p{pb}" condim="3"/>'
+        for a, b in itertools.combinations(range(len(L.RING_COLOURS)), 2)
+        for pa in (0, 1)
+        for pb in (0, 1)
+    )
+    mats = "\n".join(
+        [f'    <material name="ring_{c}" rgba="{_rgba(c)}"/>' for c in L.RING_COLOURS]
+        + [f'    <material name="peg_{c}" rgba="{_rgba(c)}"/>' for c in L.COLOUR_RGBA]
+    )
+    extra = ""
+    if task == "saras":
+        from sims import saras_layout  # noqa: F401  (added by the SARAS task)
+
+        extra = saras_layout.extra_geoms_xml()
+    cam = _xyaxes(L.CAMERA_POS, L.CAMERA_TARGET)
+    cx, cy, cz = L.CAMERA_POS
+    return f"""<mujoco model="peg_and_ring_{task}">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="{TIMESTEP}" solver="Newton" iterations="4" ls_iterations="8"
+          cone="pyramidal" jacobian="dense" integrator="implicitfast">
+    <flag warmstart="enable"/>
+  </option>
+  <custom>
+    <numeric name="max_geom_pairs" data="{max_geom_pairs}"/>
+  </custom>
+  <visual>
+    <global offwidth="720" offheight="576"/>
+    <quality shadowsize="0" offsamples="0"/>
+  </visual>
+  <default>
+    <geom friction="0.6 0.005 0.0001" solref="0.004 1" solimp="0.95 0.99 0.001"/>
+  </default>
+  <asset>
+    <material name="table" rgba="0.55 0.50 0.45 1"/>
+    <material name="board" rgba="0.92 0.92 0.88 1"/>
+    <material name="metal" rgba="0.62 0.64 0.68 1"/>
+    <material name="jaw" rgba="0.35 0.36 0.40 1"/>
+{mats}
+  </asset>
+  <worldbody>
+    <light name="top" pos="0 -0.05 0.6" dir="0 0.08 -1" directional="true" diffuse="0.8 0.8 0.8"/>
+    <camera name="endoscope" pos="{cx:.4f} {cy:.4f} {cz:.4f}" xyaxes="{cam}" fovy="{L.CAMERA_FOVY}"/>
+    <geom name="table" type="plane" size="0.4 0.4 0.01" {_STATIC} material="table"/>
+    <geom name="board" type="box" size="{bx} {by} 0.0001" pos="0 0 0.0001" {_NOCOLL} material="board"/>
+{pegs}
+{extra}
+{rings}
+{_tool_bodies("L", 0)}
+{_tool_bodies("R", 1)}
+  </worldbody>
+  <contact>
+{pairs}
+  </contact>
+</mujoco>
+"""
+
+
+def asset_path(task: str = "spartan") -> str:
+    return os.path.join(ASSET_DIR, f"{task}.xml")
+
+
+@functools.lru_cache(maxsize=None)
+def load_model(task: str = "spartan") -> mujoco.MjModel:
+    """The compiled MuJoCo model of ``task`` (from the committed asset)."""
+    return mujoco.MjModel.from_xml_path(asset_path(task))
+
+
+class Ids:
+    """Static indices into the model (qpos/qvel addresses, mocap ids, geom ids)."""
+
+    def __init__(self, m: mujoco.MjModel):
+        n = len(L.RING_COLOURS)
+        self.ring_body = np.array([m.body(f"ring{i}").id for i in range(n)])
+        self.ring_qpos = np.array([m.jnt_qposadr[m.joint(f"ring{i}").id] for i in range(n)])
+        self.ring_qvel = np.array([m.jnt_dofadr[m.joint(f"ring{i}").id] for i in range(n)])
+        self.tip_mocap = np.array([m.body_mocapid[m.body(f"tip_{s}").id] for s in "LR"])
+        self.jaw_mocap = np.array(
+            [[m.body_mocapid[m.body(f"jaw_{s}{j}").id] for j in (0, 1)] for s in "LR"]
+        )
+
+
+def main():
+    for task in ("spartan",):
+        with open(asset_path(task), "w") as f:
+            f.write(build_xml(task))
+        print("wrote", asset_path(task))
+
+
+if __name__ == "__main__":
+    main()

@@ -36,7 +36,9 @@ from jspartan.errors import UserError
 def load_state_dict(path: str) -> dict[str, np.ndarray]:
     """Reads a state dict saved as ``.npz`` or ``.safetensors`` into numpy arrays."""
     if not os.path.exists(path):
-        raise UserError(f"weights file '{path}' does not exist: pass the exported .npz/.safetensors")
+        raise UserError(
+            f"weights file '{path}' does not exist: pass the exported .npz/.safetensors"
+        )
     if path.endswith(".npz"):
         with np.load(path) as f:
             return {k: np.asarray(f[k]) for k in f.files}
@@ -163,8 +165,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         import torch
     except ImportError:
-        print("convert: torch is needed to read a .pth file; install it here or export "
-              "elsewhere with numpy.savez", file=sys.stderr)
+        print(
+            "convert: torch is needed to read a .pth file; install it here or export "
+            "elsewhere with numpy.savez",
+            file=sys.stderr,
+        )
         return 2
     sd = torch.load(src, map_location="cpu")
     sd = sd.get("state_dict", sd)

@@ -40,7 +40,9 @@ def check_frames(
     if len(shape) != ndim:
         raise UserError(f"{name} must have shape {layout}, got {shape}")
     if shape[-1] != 3:
-        raise UserError(f"{name} must have 3 (RGB) channels last {layout}, got {shape[-1]} in {shape}")
+        raise UserError(
+            f"{name} must have 3 (RGB) channels last {layout}, got {shape[-1]} in {shape}"
+        )
     h, w = image_size
     if shape[-3:-1] != (h, w):
         raise UserError(

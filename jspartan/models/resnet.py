@@ -80,7 +80,11 @@ class BasicBlock(nn.Module):
     @nn.compact
     def __call__(self, x: jax.Array, train: bool = False) -> jax.Array:
         cn = functools.partial(
-            _conv_norm, fused=self.fused, train=train, dtype=self.dtype, param_dtype=self.param_dtype
+            _conv_norm,
+            fused=self.fused,
+            train=train,
+            dtype=self.dtype,
+            param_dtype=self.param_dtype,
         )
         y = nn.relu(cn(x, self.filters, 3, self.strides, "conv1", "bn1"))
         y = cn(y, self.filters, 3, 1, "conv2", "bn2")
@@ -102,7 +106,11 @@ class Bottleneck(nn.Module):
     @nn.compact
     def __call__(self, x: jax.Array, train: bool = False) -> jax.Array:
         cn = functools.partial(
-            _conv_norm, fused=self.fused, train=train, dtype=self.dtype, param_dtype=self.param_dtype
+            _conv_norm,
+            fused=self.fused,
+            train=train,
+            dtype=self.dtype,
+            param_dtype=self.param_dtype,
         )
         out = self.filters * self.expansion
         y = nn.relu(cn(x, self.filters, 1, 1, "conv1", "bn1"))

@@ -130,7 +130,9 @@ class EdSkResNet(nn.Module):
 
     def setup(self):
         if self.variant not in VARIANTS:
-            raise UserError(f"unknown SARAS model variant {self.variant!r}: choose one of {VARIANTS}")
+            raise UserError(
+                f"unknown SARAS model variant {self.variant!r}: choose one of {VARIANTS}"
+            )
         if self.variant == "EdSkResNet" and self.seq_len % 2:
             raise UserError(f"EdSkResNet seq_len must be even (stride-2 TCN), got {self.seq_len}")
         kw = dict(dtype=self.dtype, param_dtype=self.param_dtype)
@@ -206,9 +208,9 @@ class EdSkResNet(nn.Module):
         idx = jnp.arange(t)[:, None] + (h - self.kin_window + 1) + jnp.arange(self.kin_window)
         kin_win = kinematics[:, idx]  # (B, T, Lk, K)
         flat = lambda a: a.reshape((b * t,) + a.shape[2:])
-        feats = self.frame_features(
-            flat(frames[:, h:]), flat(mhis), flat(kin_win), train
-        ).reshape(b, t, -1)
+        feats = self.frame_features(flat(frames[:, h:]), flat(mhis), flat(kin_win), train).reshape(
+            b, t, -1
+        )
         logits = self.temporal(feats, train)
         return {"logits": logits, "probs": jax.nn.softmax(logits, axis=-1)}
 

@@ -23,7 +23,7 @@ clips the ``-0.0`` it used to return for a class without positives to
 absent classes as AP 0 and lowers video-wise mAP. Here absence is decided
 from the labels, so absent classes are always NaN, as ivtmetrics intends.
 
-The default backend is a vectorised numpy AP (one sort per class and video);
+The default backend is a numpy AP built on ``np.sort`` and binary search;
 ``backend="sklearn"`` calls ``average_precision_score`` itself. Both agree to
 rounding (the tests compare them, and compare both with ivtmetrics).
 """
@@ -52,41 +52,40 @@ def average_precision(labels, scores) -> np.ndarray:
     y = C.as_binary(labels, "labels", 2)
     s = C.as_scores(scores, "scores", 2)
     C.same_shape("labels", y, "scores", s)
-    return _ap(y, s)
+    return _ap(*_rows(y, s))
 
 
-def _ap(y: np.ndarray, s: np.ndarray) -> np.ndarray:
-    n, k = s.shape
-    st = np.ascontiguousarray(s.T)
-    order = np.argsort(-st, axis=1)
-    ss = np.take_along_axis(st, order, axis=1)
-    yy = np.take_along_axis(np.ascontiguousarray(y.T), order, axis=1)
-    tps = np.cumsum(yy, axis=1, dtype=np.int64)
-    # A threshold is the last position of a run of tied scores.
-    end = np.ones((k, n), dtype=bool)
-    end[:, :-1] = ss[:, :-1] != ss[:, 1:]
-    idx = np.flatnonzero(end)
-    row, col = np.divmod(idx, n)
-    tp_e = tps.ravel()[idx]
-    step = np.diff(tp_e, prepend=0)
-    first = np.ones(len(idx), dtype=bool)
-    first[1:] = row[1:] != row[:-1]
-    step[first] = tp_e[first]
-    contrib = step * (tp_e / (col + 1.0))
-    total = tps[:, -1].astype(np.float64)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        ap = np.bincount(row, contrib, minlength=k) / total
-    ap[total == 0] = np.nan
+def _rows(y: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(N, K) frames-major inputs -> contiguous (K, N) class-major rows."""
+    return np.ascontiguousarray(y.T).astype(bool), np.ascontiguousarray(s.T)
+
+
+def _ap(yt: np.ndarray, st: np.ndarray) -> np.ndarray:
+    """AP of each row of (K, n) bool labels and float scores (NaN: no positive)."""
+    # AP = mean over positives i of #{pos: s >= s_i} / #{all: s >= s_i}: the
+    # precision at the threshold of i's tie group, weighted by the recall
+    # step, as scikit-learn sums it. Counting ">=" by binary search on sorted
+    # scores needs only np.sort (SIMD, ~4x faster than argsort).
+    k, n = st.shape
+    all_sorted = np.sort(st, axis=1)
+    npos = yt.sum(axis=1)
+    ap = np.full(k, np.nan)
+    for c in np.flatnonzero(npos):
+        p = np.sort(st[c][yt[c]])
+        count = n - np.searchsorted(all_sorted[c], p, side="left")
+        tps = npos[c] - np.searchsorted(p, p, side="left")
+        ap[c] = np.mean(tps / count)
     return ap
 
 
-def _ap_sklearn(y: np.ndarray, s: np.ndarray) -> np.ndarray:
+def _ap_sklearn(yt: np.ndarray, st: np.ndarray) -> np.ndarray:
     from sklearn.metrics import average_precision_score
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        ap = np.atleast_1d(np.asarray(average_precision_score(y, s, average=None), float))
-    ap[y.sum(axis=0) == 0] = np.nan
+        ap = average_precision_score(yt.T.astype(np.int8), st.T, average=None)
+    ap = np.atleast_1d(np.asarray(ap, float))
+    ap[yt.sum(axis=1) == 0] = np.nan
     return ap
 
 
@@ -127,16 +126,13 @@ def component_classes(mapping, component: str) -> np.ndarray:
     return m[first][:, cols]
 
 
-def _reduce_component(y, s, mapping, component):
-    """Max-pools triplet columns into component columns."""
+def _reduce_component(yt, st, mapping, component):
+    """Max-pools (K, N) triplet rows into (n_classes, N) component rows."""
     ids = _component_ids(mapping, component)
-    perm = np.argsort(ids, kind="stable")
-    sid = ids[perm]
-    starts = np.flatnonzero(np.concatenate([[True], sid[1:] != sid[:-1]]))
-    return (
-        np.maximum.reduceat(y[:, perm], starts, axis=1),
-        np.maximum.reduceat(s[:, perm], starts, axis=1),
-    )
+    classes = np.unique(ids)
+    yc = np.stack([yt[ids == c].any(axis=0) for c in classes])
+    sc = np.stack([st[ids == c].max(axis=0) for c in classes])
+    return yc, sc
 
 
 def triplet_map(
@@ -167,25 +163,35 @@ def triplet_map(
       order of :func:`component_classes` (NaN for a class never positive) and
       their nanmean.
     """
+    y, s, slices, m = _check_inputs(labels, scores, video_ids, mapping, mode, backend)
+    return _triplet_map(*_rows(y, s), slices, component, mode, m, backend)
+
+
+def _check_inputs(labels, scores, video_ids, mapping, mode, backend):
     y = C.as_binary(labels, "labels", 2)
     s = C.as_scores(scores, "scores", 2)
     C.same_shape("labels", y, "scores", s)
-    if component not in COMPONENTS:
-        C.fail("component", f"must be one of {COMPONENTS}, got {component!r}")
     if mode not in ("video", "global"):
         C.fail("mode", f"must be 'video' or 'global', got {mode!r}")
     if backend not in ("numpy", "sklearn"):
         C.fail("backend", f"must be 'numpy' or 'sklearn', got {backend!r}")
+    slices = C.video_slices(video_ids, y.shape[0])
+    m = None if mapping is None else _check_mapping(mapping, y.shape[1])
+    return y, s, slices, m
+
+
+def _triplet_map(yt, st, slices, component, mode, mapping, backend):
+    if component not in COMPONENTS:
+        C.fail("component", f"must be one of {COMPONENTS}, got {component!r}")
     if component != "ivt":
         if mapping is None:
             C.fail("mapping", f"is required for component {component!r}")
-        y, s = _reduce_component(y, s, _check_mapping(mapping, y.shape[1]), component)
+        yt, st = _reduce_component(yt, st, mapping, component)
     ap_fn = _ap if backend == "numpy" else _ap_sklearn
     if mode == "global":
-        C.video_slices(video_ids, y.shape[0])  # validates video_ids if given
-        per_class = ap_fn(y, s)
+        per_class = ap_fn(yt, st)
     else:
-        logs = [ap_fn(y[sl], s[sl]) for sl in C.video_slices(video_ids, y.shape[0])]
+        logs = [ap_fn(yt[:, sl], st[:, sl]) for sl in slices]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             per_class = np.nanmean(np.stack(logs), axis=0)
@@ -204,9 +210,13 @@ def triplet_summary(labels, scores, video_ids, mapping, mode: str = "video") -> 
     Returns:
       dict with mAP_i, mAP_v, mAP_t, mAP_iv, mAP_it, mAP_ivt, mAP_vt (floats).
     """
+    if mapping is None:
+        C.fail("mapping", "is required for the component mAPs")
+    y, s, slices, m = _check_inputs(labels, scores, video_ids, mapping, mode, "numpy")
+    yt, st = _rows(y, s)
     out = {}
     for comp in COMPONENTS:
-        out[f"mAP_{comp}"] = triplet_map(labels, scores, video_ids, comp, mode, mapping)[1]
+        out[f"mAP_{comp}"] = _triplet_map(yt, st, slices, comp, mode, m, "numpy")[1]
     out["mAP_vt"] = 0.5 * (out["mAP_v"] + out["mAP_t"])
     return out
 
@@ -250,7 +260,12 @@ def arm_scores_to_triplets(verb_scores, target_scores, mapping) -> np.ndarray:
     ):
         if m[:, col].min() < 0 or m[:, col].max() >= lim:
             C.fail("mapping", f"{name} ids must lie in [0, {lim})")
-    return vs[:, m[:, 0], m[:, 1]] * ts[:, m[:, 0], m[:, 2]]
+    n, n_arms, nv = vs.shape
+    nt = ts.shape[2]
+    # One flat column gather per factor is much faster than 2-d fancy indexing.
+    v = np.take(vs.reshape(n, n_arms * nv), m[:, 0] * nv + m[:, 1], axis=1)
+    t = np.take(ts.reshape(n, n_arms * nt), m[:, 0] * nt + m[:, 2], axis=1)
+    return v * t
 
 
 def arm_labels_to_triplets(verbs, targets, mapping, null: int = -1) -> np.ndarray:

@@ -1,0 +1,219 @@
+"""``jspartan bench model``: streaming latency, backbone throughput, training step speed.
+
+Three figures, all on the default JAX device:
+
+* ``streaming``: per-frame latency of :class:`jspartan.streaming.SpartanStreamer`
+  (jitted ``step``, batch 1, BatchNorm folded, ``--dtype`` compute), median and
+  90th percentile of ``--iters`` calls, each blocked until its outputs are ready.
+* ``backbone``: inference throughput of the ResNet (pooled features) at
+  ``--batch`` uint8 frames already on the device, BN folded ("fused") and, for
+  comparison, with inference BatchNorm ("unfused").
+* ``train``: SpartanNet training steps (forward + backward + AdamW, BN in train
+  mode, ``--dtype`` compute with float32 params) on ``--train-clips`` clips of T frames.
+
+``--quick`` uses the tiny test network at 32x32 with small batches (CPU, < 1 min).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jspartan.errors import UserError
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--quick", action="store_true", help="tiny sizes on CPU (< 1 min)")
+    p.add_argument("--backbone", default="resnet18", help="resnet18 | resnet34 | resnet50")
+    p.add_argument("--image-size", type=int, default=224)
+    p.add_argument("--batch", type=int, default=1024, help="backbone throughput batch")
+    p.add_argument("--train-clips", type=int, default=8, help="clips per training step")
+    p.add_argument("--dtype", default="bfloat16", choices=["bfloat16", "float32"])
+    p.add_argument("--iters", type=int, default=100, help="timed calls per figure")
+    p.add_argument("--skip", default="", help="comma list of figures to skip: streaming,backbone,train")
+
+
+def _time(fn, iters: int, block_each: bool) -> np.ndarray:
+    """Seconds per call of ``fn()`` (after two warm-up calls)."""
+    for _ in range(2):
+        jax.block_until_ready(fn())
+    if block_each:
+        ts = []
+        for _ in range(iters):
+            t0 = time.perf_counter()
+            jax.block_until_ready(fn())
+            ts.append(time.perf_counter() - t0)
+        return np.asarray(ts)
+    t0 = time.perf_counter()
+    out = None
+    for _ in range(iters):
+        out = fn()
+    jax.block_until_ready(out)
+    return np.asarray([(time.perf_counter() - t0) / iters])
+
+
+def _model_config(args):
+    from jspartan.models.spartan import default_config, tiny_config
+
+    cfg = tiny_config() if args.quick else default_config()
+    if not args.quick:
+        cfg.backbone = args.backbone
+        cfg.image_size = (args.image_size, args.image_size)
+    cfg.dtype = args.dtype
+    cfg.dropout = 0.0
+    return cfg
+
+
+def bench_streaming(args, key) -> dict:
+    from jspartan.models.spartan import SpartanNet
+    from jspartan.streaming import SpartanStreamer
+
+    cfg = _model_config(args)
+    model = SpartanNet.from_config(cfg)
+    h, w = cfg.image_size
+    variables = model.init(key, jnp.zeros((1, 1, h, w, 3), jnp.uint8))
+    streamer = SpartanStreamer(model)
+    state = streamer.init(variables, 1)
+    step = jax.jit(streamer.step)
+    frames = jax.random.randint(key, (8, 1, h, w, 3), 0, 256).astype(jnp.uint8)
+    box = {"state": state, "i": 0}
+
+    def call():
+        box["state"], out = step(box["state"], frames[box["i"] % 8])
+        box["i"] += 1
+        return out
+
+    ts = _time(call, args.iters, block_each=True) * 1e3
+    return {
+        "backbone": cfg.backbone,
+        "image_size": h,
+        "batch": 1,
+        "median_ms": float(np.median(ts)),
+        "p90_ms": float(np.percentile(ts, 90)),
+        "min_ms": float(np.min(ts)),
+        "target_ms": 1.5,
+    }
+
+
+def bench_backbone(args, key) -> dict:
+    from jspartan.models import inputs
+    from jspartan.models.fold import fold_batchnorm
+    from jspartan.models.resnet import make_backbone
+    from jspartan.models.spartan import DTYPES
+
+    cfg = _model_config(args)
+    dtype = DTYPES[args.dtype]
+    h, w = cfg.image_size
+    batch = 16 if args.quick else args.batch
+    x = jax.random.randint(key, (batch, h, w, 3), 0, 256).astype(jnp.uint8)
+    out = {"backbone": cfg.backbone, "image_size": h, "batch": batch, "dtype": args.dtype}
+    plain = make_backbone(cfg.backbone, dtype=dtype)
+    variables = plain.init(key, jnp.zeros((1, h, w, 3)))
+    for name, fused in (("fused", True), ("unfused", False)):
+        net = make_backbone(cfg.backbone, dtype=dtype, fused=fused)
+        v = fold_batchnorm(variables) if fused else variables
+
+        @jax.jit
+        def fwd(v, x, net=net):
+            y = net.apply(v, inputs.normalize_rgb(inputs.to_unit(x)))
+            return jnp.mean(y, axis=(1, 2))
+
+        t = _time(lambda v=v, fwd=fwd: fwd(v, x), max(3, args.iters // 5), block_each=False)[0]
+        out[f"{name}_frames_per_s"] = batch / t
+    out["target_frames_per_s"] = 70000
+    return out
+
+
+def bench_train(args, key) -> dict:
+    import optax
+
+    from jspartan.models.spartan import SpartanNet
+
+    cfg = _model_config(args)
+    model = SpartanNet.from_config(cfg)
+    h, w = cfg.image_size
+    b, t = (2 if args.quick else args.train_clips), cfg.long_len
+    k1, k2 = jax.random.split(key)
+    frames = jax.random.randint(k1, (b, t, h, w, 3), 0, 256).astype(jnp.uint8)
+    labels = {
+        "phase": jax.random.randint(k2, (b,), 0, cfg.num_phases),
+        "anticipation": jnp.full((b, cfg.num_phases), cfg.horizon / 2),
+        "verb": jnp.zeros((b,), jnp.int32),
+        "target": jnp.zeros((b,), jnp.int32),
+    }
+    variables = model.init(key, frames[:1])
+    tx = optax.adamw(1e-4, weight_decay=2e-4)
+    opt = tx.init(variables["params"])
+
+    def loss_fn(params, stats):
+        out, new = model.apply(
+            {"params": params, "batch_stats": stats}, frames, train=True, mutable=["batch_stats"]
+        )
+        ce = optax.softmax_cross_entropy_with_integer_labels
+        loss = ce(out["phase"], labels["phase"]).mean()
+        loss += jnp.mean((out["anticipation"] - labels["anticipation"]) ** 2)
+        for arm in ("left", "right"):
+            loss += ce(out[f"verb_{arm}"], labels["verb"]).mean()
+            loss += ce(out[f"target_{arm}"], labels["target"]).mean()
+        return loss, new["batch_stats"]
+
+    @jax.jit
+    def train_step(params, stats, opt):
+        (loss, stats), g = jax.value_and_grad(loss_fn, has_aux=True)(params, stats)
+        upd, opt = tx.update(g, opt, params)
+        return optax.apply_updates(params, upd), stats, opt, loss
+
+    box = {"s": (variables["params"], variables["batch_stats"], opt)}
+
+    def call():
+        p, s, o, loss = train_step(*box["s"])
+        box["s"] = (p, s, o)
+        return loss
+
+    sec = _time(call, max(3, args.iters // 10), block_each=False)[0]
+    return {
+        "backbone": cfg.backbone,
+        "image_size": h,
+        "clips": b,
+        "frames_per_clip": t,
+        "dtype": args.dtype,
+        "param_dtype": "float32",
+        "step_ms": sec * 1e3,
+        "frames_per_s": b * t / sec,
+    }
+
+
+def run(args) -> int:
+    skip = {s for s in args.skip.split(",") if s}
+    unknown = skip - {"streaming", "backbone", "train"}
+    if unknown:
+        raise UserError(f"--skip knows streaming, backbone, train; got {sorted(unknown)}")
+    if args.iters < 1 or args.batch < 1 or args.train_clips < 1:
+        raise UserError("--iters, --batch and --train-clips must be positive")
+    key = jax.random.PRNGKey(0)
+    dev = jax.devices()[0]
+    result = {
+        "target": "model",
+        "device": f"{dev.platform}:{getattr(dev, 'device_kind', '')}",
+        "jax": jax.__version__,
+        "quick": bool(args.quick),
+    }
+    for name, fn in (
+        ("streaming", bench_streaming),
+        ("backbone", bench_backbone),
+        ("train", bench_train),
+    ):
+        if name not in skip:
+            result[name] = fn(args, key)
+    if args.json:
+        print(json.dumps(result, indent=1))
+    else:
+        for k, v in result.items():
+            print(f"{k}: {v}")
+    return 0

@@ -1,0 +1,87 @@
+"""Where each ring is, and which phase configuration the board is in.
+
+Locations (ids): 0-7 the pegs (``layout.PEG_XY`` order), 8 the board centre,
+9 outside the board, 10 elsewhere on the board, 11 in the air (held or
+falling). Each phase k in 1..5 is a multiset of locations with capacities
+(``CAPACITY[k]``); a ring is *settled* for phase k when it rests at a location
+of phase k and, on a peg, is among the lowest ``capacity`` rings there.
+Configuration k holds when all four rings are settled, at rest and not held.
+
+These functions are the single source of truth for the phase labels
+(:mod:`sims.labels`) and for the operators' choices (:mod:`sims.operators`).
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from sims import layout as L
+
+N_LOC = 12
+LOC_CENTRE, LOC_OUTSIDE, LOC_BOARD, LOC_AIR = 8, 9, 10, 11
+REST_SPEED = 0.01  # m/s
+ON_PEG_XY = 0.0045  # ring centre within this of the peg axis (peg radius + clearance)
+ON_TABLE_Z = 0.006
+
+_cap = np.zeros((6, N_LOC), np.int32)
+_cap[1, L.PEG_OF_COLOUR["green"]] = 4
+_cap[2, L.PEG_OF_COLOUR["red"]] = 2
+_cap[2, L.PEG_OF_COLOUR["blue"]] = 2
+_cap[3, LOC_CENTRE] = 4
+for _c in ("yellow", "blue", "green", "red"):
+    _cap[4, L.PEG_OF_COLOUR[_c]] = 1
+_cap[5, LOC_OUTSIDE] = 4
+CAPACITY = _cap  # (6, N_LOC); phase 0 has none (any configuration matching no phase)
+
+
+def ring_location(pos):
+    """pos (4, 3) ring centres -> (4,) location ids."""
+    xy, z = pos[:, :2], pos[:, 2]
+    dpeg = jnp.linalg.norm(xy[:, None, :] - jnp.asarray(L.PEG_XY)[None], axis=-1)  # (4, 8)
+    peg = jnp.argmin(dpeg, -1)
+    on_peg = (jnp.min(dpeg, -1) < ON_PEG_XY) & (z < L.PEG_HEIGHT)
+    bx, by = L.BOARD_HALF
+    cx, cy = L.CENTRE_HALF
+    on_table = z < ON_TABLE_Z
+    outside = (jnp.abs(xy[:, 0]) > bx + 0.005) | (jnp.abs(xy[:, 1]) > by + 0.005)
+    centre = (jnp.abs(xy[:, 0]) < cx) & (jnp.abs(xy[:, 1]) < cy)
+    flat = jnp.where(outside, LOC_OUTSIDE, jnp.where(centre, LOC_CENTRE, LOC_BOARD))
+    return jnp.where(on_peg, peg, jnp.where(on_table, flat, LOC_AIR)).astype(jnp.int32)
+
+
+def stack_rank(pos, loc):
+    """(4,) number of rings below each ring at the same location."""
+    same = loc[:, None] == loc[None, :]
+    below = pos[None, :, 2] < pos[:, None, 2]
+    return jnp.sum(same & below, axis=1)
+
+
+def settled(pos, loc, phase):
+    """(4,) bool: ring at a location of ``phase`` within its capacity (pegs: lowest first)."""
+    cap = jnp.asarray(CAPACITY)[phase][loc]
+    return stack_rank(pos, loc) < cap
+
+
+def on_top(pos, loc):
+    """(4,) bool: no ring above this one at the same peg (rings elsewhere are always on top)."""
+    is_peg = loc < 8
+    higher = (loc[:, None] == loc[None, :]) & (pos[None, :, 2] > pos[:, None, 2] + 1e-4)
+    return ~(is_peg & jnp.any(higher, axis=1))
+
+
+def configuration_holds(pos, speed, held_any, phase):
+    """True when the board is in configuration ``phase`` (1..5) with every ring at rest."""
+    loc = ring_location(pos)
+    ok = jnp.all(settled(pos, loc, phase)) & jnp.all(speed < REST_SPEED) & ~jnp.any(held_any)
+    return ok & (phase >= 1)
+
+
+def any_configuration(pos):
+    """(6,) bool: which configurations a resting, free board satisfies (index 0 always False)."""
+    loc = ring_location(pos)
+    return jnp.array([False] + [bool_all(settled(pos, loc, k)) for k in range(1, 6)])
+
+
+def bool_all(x):
+    return jnp.all(x)

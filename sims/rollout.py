@@ -1,0 +1,107 @@
+"""Episodes of the SPARTAN task: initial board, operator and physics in one ``lax.scan``.
+
+``traj = rollout(env, user, key, n_ticks)`` runs one scene for a fixed number
+of control ticks (jittable; vmap over scenes). The trajectory stores what
+the dataset keeps: poses and kinematics (not images: frames are rendered
+from these on the fly), the phase and each arm's triplet per tick.
+
+Phase rule (the label of tick t): phase 0 from the start until configuration
+1 first holds; then phase k from the first tick at which configuration k
+holds (all rings settled, at rest and free; :mod:`sims.board_state`) until
+the first tick at which configuration k+1 holds. Phases are therefore
+visited in order 0..5 and each boundary is the tick its configuration is
+completed. The episode ends ``hold_s`` after phase 5 begins (``end_tick``).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from sims import board_state as B
+from sims import layout as L
+from sims.env import PegRingEnv
+from sims.operators import init_operator, operator_step
+from sims.users import UserParams
+
+
+@struct.dataclass
+class Frame:
+    """One control tick (leading time axis in a trajectory)."""
+
+    ring_pos: jax.Array  # (4, 3)
+    ring_quat: jax.Array  # (4, 4)
+    tip: jax.Array  # (2, 4) x, y, z, roll
+    tip_vel: jax.Array  # (2, 4)
+    grip: jax.Array  # (2,)
+    held: jax.Array  # (2,) int32
+    phase: jax.Array  # () int32
+    verb: jax.Array  # (2,) int32
+    target: jax.Array  # (2,) int32
+    mode: jax.Array  # (2,) int32 operator mode (diagnostics)
+
+
+_INIT_SLOTS = np.concatenate(
+    [L.PEG_XY, L.FREE_SLOTS, L.CENTRE_SLOTS, L.OUTSIDE_SLOTS]
+).astype(np.float32)  # (20, 2): 8 pegs then 12 single-ring slots
+
+
+def _init_candidate(key):
+    ks, ky = jax.random.split(key)
+    slot = jax.random.randint(ks, (4,), 0, len(_INIT_SLOTS))
+    xy = jnp.asarray(_INIT_SLOTS)[slot]
+    # Stack rings that share a peg; single-ring slots may not be shared.
+    same = (slot[:, None] == slot[None, :]) & (jnp.arange(4)[None, :] < jnp.arange(4)[:, None])
+    rank = jnp.sum(same, axis=1)
+    z = L.RING_TUBE + 2.05 * L.RING_TUBE * rank + 1e-4
+    pos = jnp.concatenate([xy, z[:, None]], 1)
+    clash = jnp.any(same & (slot[:, None] >= 8))
+    # Phase 0 must match no other phase's configuration.
+    any_cfg = B.any_configuration(pos)
+    valid = ~clash & ~jnp.any(any_cfg)
+    return pos, jax.random.uniform(ky, (4,), maxval=2 * jnp.pi), valid
+
+
+def initial_rings(key):
+    """A random phase-0 board: ring centres (4, 3) and yaws (4,)."""
+    pos, yaw, valid = jax.vmap(_init_candidate)(jax.random.split(key, 16))
+    i = jnp.argmax(valid)
+    return pos[i], yaw[i]
+
+
+def rollout(env: PegRingEnv, user: UserParams, key, n_ticks: int, hold_s: float = 5.0):
+    """Runs one episode; returns (Frame stacked over n_ticks, end_tick)."""
+    k_init, k_op, k_run = jax.random.split(key, 3)
+    ring_pos, ring_yaw = initial_rings(k_init)
+    state = env.reset(ring_pos, ring_yaw)
+    op = init_operator(k_op)
+
+    def tick(carry, k):
+        state, op, phase = carry
+        op, action, (verb, target) = operator_step(user, op, state, phase, k, env.ctrl_dt)
+        frame = Frame(
+            ring_pos=state.ring_pos,
+            ring_quat=state.ring_quat,
+            tip=state.tip,
+            tip_vel=state.tip_vel,
+            grip=state.grip,
+            held=state.held,
+            phase=phase,
+            verb=verb,
+            target=target,
+            mode=op.mode,
+        )
+        state = env.step(state, action)
+        speed = jnp.linalg.norm(state.data.qvel.reshape(-1, 6)[:, :3], axis=-1)[:4]
+        nxt = jnp.minimum(phase + 1, 5)
+        done = B.configuration_holds(state.ring_pos, speed, state.held >= 0, nxt) & (phase < 5)
+        return (state, op, phase + done.astype(jnp.int32)), frame
+
+    keys = jax.random.split(k_run, n_ticks)
+    _, traj = jax.lax.scan(tick, (state, op, jnp.zeros((), jnp.int32)), keys)
+    first5 = jnp.argmax(traj.phase == 5)
+    reached = jnp.any(traj.phase == 5)
+    end = jnp.where(reached, first5 + int(round(hold_s / env.ctrl_dt)), n_ticks)
+    return traj, jnp.minimum(end, n_ticks).astype(jnp.int32)

@@ -1,0 +1,52 @@
+"""Per-user operator parameters: each simulated surgeon moves in their own way.
+
+A dataset draws ``n_users`` users from a seed; each episode is performed by
+one of them. The ranges are chosen so that the default users complete the
+six SPARTAN phases in about six minutes with actions of 2-6 s (checked by
+``jspartan stats`` and ``tests/test_sims_operator.py``).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+
+@struct.dataclass
+class UserParams:
+    """One operator. Scalars unless noted; times in seconds, speeds in m/s."""
+
+    speed: jax.Array  # free-space tip speed of the dominant hand
+    offhand: jax.Array  # speed factor of the other hand (< 1)
+    dominant: jax.Array  # int32: 0 left-handed, 1 right-handed
+    reaction: jax.Array  # mean delay before each new sub-movement
+    hesitation_rate: jax.Array  # pauses per second of movement
+    hesitation_s: jax.Array  # mean pause length
+    tremor: jax.Array  # std of the tremor velocity (AR(1), m/s)
+    curvature: jax.Array  # lateral bow of paths, fraction of the distance
+    grasp_fail: jax.Array  # probability that a grasp attempt misses
+    precision: jax.Array  # aim error std at grasp/release (m)
+
+
+def sample_user(key: jax.Array, speed_scale: float = 1.0) -> UserParams:
+    """Draws one user from the population."""
+    k = jax.random.split(key, 10)
+    u = lambda i, lo, hi: jax.random.uniform(k[i], (), minval=lo, maxval=hi)
+    return UserParams(
+        speed=u(0, 0.010, 0.020) * speed_scale,
+        offhand=u(1, 0.75, 0.95),
+        dominant=(jax.random.uniform(k[2]) < 0.8).astype(jnp.int32),  # most are right-handed
+        reaction=u(3, 0.4, 1.6) / speed_scale,
+        hesitation_rate=u(4, 0.03, 0.15),
+        hesitation_s=u(5, 0.4, 2.0) / speed_scale,
+        tremor=u(6, 0.0008, 0.0025),
+        curvature=u(7, 0.0, 0.35),
+        grasp_fail=u(8, 0.03, 0.25),
+        precision=u(9, 0.0002, 0.0008),
+    )
+
+
+def sample_users(key: jax.Array, n: int, speed_scale: float = 1.0) -> UserParams:
+    """``n`` users, stacked on a leading axis."""
+    return jax.vmap(lambda k: sample_user(k, speed_scale))(jax.random.split(key, n))

@@ -38,10 +38,16 @@ def _nan_ap(y_true, y_score, average=None):
 
 def _recognition(mapping, videos):
     k = len(mapping)
-    bank = np.column_stack([
-        np.arange(k), mapping[:, 0], mapping[:, 1], mapping[:, 2],
-        _component_ids(mapping, "iv"), _component_ids(mapping, "it"),
-    ])
+    bank = np.column_stack(
+        [
+            np.arange(k),
+            mapping[:, 0],
+            mapping[:, 1],
+            mapping[:, 2],
+            _component_ids(mapping, "iv"),
+            _component_ids(mapping, "it"),
+        ]
+    )
     rec = ivtmetrics.Recognition(num_class=k)
     rec.bank = bank  # ivtmetrics hard-codes CholecT50's map; give it ours
     for y, s in videos:
@@ -93,7 +99,9 @@ def test_unwrapped_ivtmetrics_scores_absent_classes_as_zero():
     """The trap: with scikit-learn >= 1.6, ivtmetrics counts absent classes as AP 0."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        probe = average_precision_score(np.array([[0, 1], [0, 0]]), np.array([[0.1, 0.2], [0.3, 0.4]]), average=None)
+        probe = average_precision_score(
+            np.array([[0, 1], [0, 0]]), np.array([[0.1, 0.2], [0.3, 0.4]]), average=None
+        )
     if np.signbit(probe[0]):
         pytest.skip("this scikit-learn still returns -0.0, so ivtmetrics gets NaN right")
     rng = np.random.default_rng(3)
@@ -104,7 +112,9 @@ def test_unwrapped_ivtmetrics_scores_absent_classes_as_zero():
     as_zero = np.nanmean(np.nan_to_num(np.stack(per_video), nan=0.0), axis=0)
     np.testing.assert_allclose(ref["AP"], as_zero, atol=1e-9)
     vid = np.repeat(np.arange(len(videos)), [len(v[0]) for v in videos])
-    ours = M.triplet_map(np.concatenate([v[0] for v in videos]), np.concatenate([v[1] for v in videos]), vid)[1]
+    ours = M.triplet_map(
+        np.concatenate([v[0] for v in videos]), np.concatenate([v[1] for v in videos]), vid
+    )[1]
     assert ours > ref["mAP"]  # dropping absent classes, not zeroing them
 
 

@@ -110,9 +110,7 @@ def video_slices(video_ids, n: int, name: str = "video_ids") -> list[slice]:
     return [slice(int(s), int(e)) for s, e in zip(starts, ends)]
 
 
-def per_video(
-    x, video_ids, name: str, conv, **kw
-) -> tuple[list[np.ndarray], np.ndarray | None]:
+def per_video(x, video_ids, name: str, conv, **kw) -> tuple[list[np.ndarray], np.ndarray | None]:
     """Accepts either a list of per-video arrays or one array plus ``video_ids``.
 
     Returns:

@@ -128,7 +128,9 @@ def all_metrics(d: dict, fps: float) -> dict[str, float]:
     sec["phase"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    targets = [M.anticipation_targets(e["phases"], N_PHASES, HORIZON_MIN, fps) for e in d["episodes"]]
+    targets = [
+        M.anticipation_targets(e["phases"], N_PHASES, HORIZON_MIN, fps) for e in d["episodes"]
+    ]
     M.anticipation_mae(np.concatenate(targets), d["ant_pred"], HORIZON_MIN)
     sec["anticipation"] = time.perf_counter() - t0
 
@@ -147,8 +149,10 @@ def all_metrics(d: dict, fps: float) -> dict[str, float]:
     t0 = time.perf_counter()
     eps = d["episodes"]
     M.complexity(
-        [e["phases"] for e in eps], [e["left_action"] for e in eps],
-        [e["right_action"] for e in eps], null_action=-1,
+        [e["phases"] for e in eps],
+        [e["left_action"] for e in eps],
+        [e["right_action"] for e in eps],
+        null_action=-1,
     )
     sec["complexity"] = time.perf_counter() - t0
 
@@ -189,14 +193,16 @@ def run(args) -> int:
             if best is None or sum(sec.values()) < sum(best.values()):
                 best = sec
         total = sum(best.values())
-        results.append({
-            "fps": fps,
-            "frames": int(len(d["phases"])),
-            "seconds": {k: round(v, 4) for k, v in best.items()},
-            "total_s": round(total, 4),
-            "target_s": TARGET_S if fps == 1 else None,
-            "meets_target": bool(total < TARGET_S) if fps == 1 else None,
-        })
+        results.append(
+            {
+                "fps": fps,
+                "frames": int(len(d["phases"])),
+                "seconds": {k: round(v, 4) for k, v in best.items()},
+                "total_s": round(total, 4),
+                "target_s": TARGET_S if fps == 1 else None,
+                "meets_target": bool(total < TARGET_S) if fps == 1 else None,
+            }
+        )
     out = {
         "bench": "metrics",
         "episodes": args.episodes,

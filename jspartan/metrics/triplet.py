@@ -228,9 +228,12 @@ def full_mapping(n_instruments: int = 2, n_verbs: int = 3, n_targets: int = 13) 
       (n_instruments * n_verbs * n_targets, 3) int; SPARTAN's defaults give
       78 rows, a superset of its 58 observed triplets.
     """
-    grid = np.stack(np.meshgrid(
-        np.arange(n_instruments), np.arange(n_verbs), np.arange(n_targets), indexing="ij"
-    ), axis=-1)
+    grid = np.stack(
+        np.meshgrid(
+            np.arange(n_instruments), np.arange(n_verbs), np.arange(n_targets), indexing="ij"
+        ),
+        axis=-1,
+    )
     return grid.reshape(-1, 3)
 
 

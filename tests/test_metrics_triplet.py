@@ -133,6 +133,9 @@ def test_arm_conversions_and_summary():
     k = MAPPING.tolist().index([0, 1, 4])
     lab = M.arm_labels_to_triplets([[1, -1]], [[4, -1]], MAPPING)
     assert lab.sum() == 1 and lab[0, k] == 1
+    # sims.vocab style nulls: verb 3, target 13 (the last ids)
+    lab2 = M.arm_labels_to_triplets([[1, 3]], [[4, 13]], MAPPING, null_verb=3, null_target=13)
+    np.testing.assert_array_equal(lab, lab2)
     vs = np.full((1, 2, 3), 1 / 3)
     ts = np.full((1, 2, 13), 1 / 13)
     vs[0, 0] = [0.2, 0.7, 0.1]

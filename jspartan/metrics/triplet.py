@@ -271,14 +271,18 @@ def arm_scores_to_triplets(verb_scores, target_scores, mapping) -> np.ndarray:
     return v * t
 
 
-def arm_labels_to_triplets(verbs, targets, mapping, null: int = -1) -> np.ndarray:
+def arm_labels_to_triplets(
+    verbs, targets, mapping, null_verb: int = -1, null_target: int = -1
+) -> np.ndarray:
     """Multi-hot triplet labels from per-arm verb and target ids.
 
     Args:
-      verbs: (N, n_instruments) int verb id per arm and frame; ``null`` = idle.
+      verbs: (N, n_instruments) int verb id per arm and frame.
       targets: (N, n_instruments) int target id per arm and frame.
       mapping: (K, 3) int, triplet -> (instrument, verb, target).
-      null: id marking an idle arm (in either array): no triplet that frame.
+      null_verb, null_target: ids marking an idle arm (``sims.vocab`` uses
+        ``NULL_VERB`` = 3 and ``NULL_TARGET`` = 13); an arm with either is
+        idle and has no triplet that frame.
 
     Returns:
       (N, K) int8: triplet k is 1 when its arm does its verb on its target.
@@ -293,9 +297,9 @@ def arm_labels_to_triplets(verbs, targets, mapping, null: int = -1) -> np.ndarra
     key = (m[:, 0] * nv + m[:, 1]) * nt + m[:, 2]
     lut = np.full(v.shape[1] * nv * nt, -1, np.int64)
     lut[key] = np.arange(len(m))
-    active = (v != null) & (t != null)
+    active = (v != null_verb) & (t != null_target)
     if np.any(active & ((v < 0) | (t < 0))):
-        C.fail("verbs", f"negative ids other than null={null}")
+        C.fail("verbs", "negative verb or target ids other than the null ids")
     arm = np.broadcast_to(np.arange(v.shape[1]), v.shape)
     k = np.where(active, lut[((arm * nv + np.maximum(v, 0)) * nt + np.maximum(t, 0))], -1)
     if np.any(active & (k < 0)):

@@ -36,7 +36,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--train-clips", type=int, default=8, help="clips per training step")
     p.add_argument("--dtype", default="bfloat16", choices=["bfloat16", "float32"])
     p.add_argument("--iters", type=int, default=100, help="timed calls per figure")
-    p.add_argument("--skip", default="", help="comma list of figures to skip: streaming,backbone,train")
+    p.add_argument(
+        "--skip", default="", help="comma list of figures to skip: streaming,backbone,train"
+    )
 
 
 def _time(fn, iters: int, block_each: bool) -> np.ndarray:

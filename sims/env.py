@@ -90,6 +90,43 @@ def ring_axis_distance(tip, ring_pos, ring_quat):
     return jnp.sqrt((radial - L.RING_RADIUS) ** 2 + h**2)
 
 
+def tool_poses(tip, grip):
+    """Instrument poses from the arm state (pure; the renderer uses it too).
+
+    Args:
+      tip: (2, 4) tip x, y, z, roll per arm. grip: (2,) opening in [0, 1].
+    Returns:
+      tip_quat (2, 4): the tip body (shaft + wrist), local z toward the trocar.
+      jaw_quat (2, 2, 4): the two jaw bodies, both at the tip position, local -z
+        along each jaw; they open symmetrically about the tip's local x axis.
+    """
+    q = R.align_z(jnp.asarray(L.TROCARS) - tip[:, :3], tip[:, 3])
+    ex = R.rotate(q, jnp.array([1.0, 0.0, 0.0]))  # jaw hinge axis (2, 3)
+    ang = 0.15 + 0.45 * grip  # half opening angle, rad
+    jaws = [R.quat_mul(R.axis_angle(ex, s * ang), q) for s in (1.0, -1.0)]
+    return q, jnp.stack(jaws, axis=1)
+
+
+MAX_LIN, MAX_ANG = 1.0, 200.0  # m/s, rad/s: far above anything the task produces
+
+
+def _guard(old, new):
+    """Keeps a step from blowing up: caps ring velocities; rejects a non-finite step.
+
+    MuJoCo C resets a diverged simulation with a warning; in a batch we instead
+    keep the previous state of that scene (and the velocity cap makes this rare).
+    """
+    v = new.qvel.reshape(-1, 6)
+    lin, ang = v[:, :3], v[:, 3:]
+    ln = jnp.linalg.norm(lin, axis=-1, keepdims=True)
+    an = jnp.linalg.norm(ang, axis=-1, keepdims=True)
+    lin = lin * jnp.minimum(1.0, MAX_LIN / jnp.maximum(ln, 1e-12))
+    ang = ang * jnp.minimum(1.0, MAX_ANG / jnp.maximum(an, 1e-12))
+    new = new.replace(qvel=jnp.concatenate([lin, ang], 1).reshape(-1))
+    ok = jnp.all(jnp.isfinite(new.qpos)) & jnp.all(jnp.isfinite(new.qvel))
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(ok, b, a), old, new)
+
+
 class PegRingEnv:
     """Static description of the scene plus pure reset/step functions."""
 
@@ -114,7 +151,6 @@ class PegRingEnv:
         self.ids = ids
         _IDS_CACHE["ring_body"] = ids.ring_body
         self._qpos0 = jnp.asarray(self.mj_model.qpos0)
-        self._trocar = jnp.asarray(L.TROCARS)
 
     # ----------------------------------------------------------------- reset
     def reset(self, ring_pos: jax.Array, ring_yaw: jax.Array, tip=None) -> EnvState:
@@ -142,21 +178,14 @@ class PegRingEnv:
         )
 
     # ------------------------------------------------------------ tool poses
-    def tool_quat(self, tip):
-        """(2, 4) tip orientation: local z along the shaft toward the trocar, rolled."""
-        return R.align_z(self._trocar - tip[:, :3], tip[:, 3])
-
     def _place_tools(self, data, tip, grip):
-        q = self.tool_quat(tip)
+        q, jaw_q = tool_poses(tip, grip)
         mpos, mquat = data.mocap_pos, data.mocap_quat
         mpos = mpos.at[self.ids.tip_mocap].set(tip[:, :3])
         mquat = mquat.at[self.ids.tip_mocap].set(q)
-        ex = R.rotate(q, jnp.array([1.0, 0.0, 0.0]))  # jaw hinge axis (2, 3)
-        ang = 0.15 + 0.45 * grip  # half opening angle, rad
-        for j, sgn in enumerate((1.0, -1.0)):
-            jq = R.quat_mul(R.axis_angle(ex, sgn * ang), q)
+        for j in range(2):
             mpos = mpos.at[self.ids.jaw_mocap[:, j]].set(tip[:, :3])
-            mquat = mquat.at[self.ids.jaw_mocap[:, j]].set(jq)
+            mquat = mquat.at[self.ids.jaw_mocap[:, j]].set(jaw_q[:, j])
         return data.replace(mocap_pos=mpos, mocap_quat=mquat)
 
     # ------------------------------------------------------------------ step
@@ -197,7 +226,7 @@ class PegRingEnv:
             grip = grip + dg
             data = self._place_tools(data, tip, grip)
             data = self._carry(state, data, tip, eff)
-            data = mjx.step(self.model, data)
+            data = _guard(data, mjx.step(self.model, data))
             return (data, tip, grip), None
 
         (data, tip, grip), _ = jax.lax.scan(

@@ -67,7 +67,7 @@ CARRY_Z = 0.048  # ring centre height while carrying (clears the pegs)
 HOVER_DZ = 0.018
 PEG_DROP_Z = L.PEG_HEIGHT + 0.007
 SLOT_DROP_Z = L.RING_TUBE + 0.004
-TOL_FINE, TOL_COARSE = 0.0012, 0.004
+TOL_FINE, TOL_COARSE = 0.0016, 0.004
 MISS_OFFSET = 0.0065  # a missed grasp closes this far outside the rim
 
 

@@ -7,9 +7,14 @@ user opens in MuJoCo's viewer is exactly the model the code steps.
 Modelling choices (measured in ``../shared/SIM-NOTES.md``):
 - pegs and ring segments are capsules (cylinders take MJX's slow SDF path);
 - rings collide with pegs and the table through contype/conaffinity bits;
-  rings collide with each other only through two crossed "proxy" capsules per
-  ring (explicit ``<pair>`` list: 4 pairs per ring pair), enough to stack
-  rings on a peg at a fraction of the cost of all segment-segment pairs;
+  rings collide with each other only through two crossed "proxy" capsules
+  spanning each ring (explicit frictionless ``<pair>`` list: 24 pairs),
+  enough to stack rings on a peg at a fraction of the cost of all 384
+  segment-segment pairs. The pairs use condim 1 so that MJX puts them in a
+  collision group of their own: with the ring-peg condim-3 capsule pairs they
+  were culled by ``max_geom_pairs`` and stacks sank. (Box proxies gave NaN in
+  MJX's box-box with parallel edges; centre spheres miss when rings sit
+  off-centre around a peg.);
 - ``max_geom_pairs`` = 32 (>= 8 segments x 4 rings; fewer drops needed
   ring-peg contacts);
 - instruments are mocap bodies (shaft + two jaws) without collision: a grasp is
@@ -63,6 +68,7 @@ def _ring_body(i: int, colour: str) -> str:
             f'fromto="{x0:.6f} {y0:.6f} 0 {x1:.6f} {y1:.6f} 0" {_SEGMENT} '
             f'mass="{L.RING_MASS / n:.6g}" material="ring_{colour}"/>'
         )
+    # Ring-ring contact proxies: two crossed capsules spanning the ring (see module doc).
     proxies = [
         f'      <geom name="ring{i}_p{a}" type="capsule" size="{t}" fromto="{-r * np.cos(a * np.pi / 2):.6f} '
         f'{-r * np.sin(a * np.pi / 2):.6f} 0 {r * np.cos(a * np.pi / 2):.6f} {r * np.sin(a * np.pi / 2):.6f} 0" '
@@ -114,8 +120,10 @@ def build_xml(task: str = "spartan", max_geom_pairs: int = 32) -> str:
         for j, ((px, py), c) in enumerate(zip(L.PEG_XY, L.PEG_COLOURS))
     )
     rings = "\n".join(_ring_body(i, c) for i, c in enumerate(L.RING_COLOURS))
+    # condim 1 puts the proxy pairs in their own MJX collision group (groups are keyed by
+    # geom types and condim), so the max_geom_pairs cull of ring-peg capsule pairs never drops them.
     pairs = "\n".join(
-        f'    <pair geom1="ring{a}_p{pa}" geom2="ring{b}_p{pb}" condim="3"/>'
+        f'    <pair geom1="ring{a}_p{pa}" geom2="ring{b}_p{pb}" condim="1"/>'
         for a, b in itertools.combinations(range(len(L.RING_COLOURS)), 2)
         for pa in (0, 1)
         for pb in (0, 1)

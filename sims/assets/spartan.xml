@@ -117,29 +117,29 @@
     </body>
   </worldbody>
   <contact>
-    <pair geom1="ring0_p0" geom2="ring1_p0" condim="3"/>
-    <pair geom1="ring0_p0" geom2="ring1_p1" condim="3"/>
-    <pair geom1="ring0_p1" geom2="ring1_p0" condim="3"/>
-    <pair geom1="ring0_p1" geom2="ring1_p1" condim="3"/>
-    <pair geom1="ring0_p0" geom2="ring2_p0" condim="3"/>
-    <pair geom1="ring0_p0" geom2="ring2_p1" condim="3"/>
-    <pair geom1="ring0_p1" geom2="ring2_p0" condim="3"/>
-    <pair geom1="ring0_p1" geom2="ring2_p1" condim="3"/>
-    <pair geom1="ring0_p0" geom2="ring3_p0" condim="3"/>
-    <pair geom1="ring0_p0" geom2="ring3_p1" condim="3"/>
-    <pair geom1="ring0_p1" geom2="ring3_p0" condim="3"/>
-    <pair geom1="ring0_p1" geom2="ring3_p1" condim="3"/>
-    <pair geom1="ring1_p0" geom2="ring2_p0" condim="3"/>
-    <pair geom1="ring1_p0" geom2="ring2_p1" condim="3"/>
-    <pair geom1="ring1_p1" geom2="ring2_p0" condim="3"/>
-    <pair geom1="ring1_p1" geom2="ring2_p1" condim="3"/>
-    <pair geom1="ring1_p0" geom2="ring3_p0" condim="3"/>
-    <pair geom1="ring1_p0" geom2="ring3_p1" condim="3"/>
-    <pair geom1="ring1_p1" geom2="ring3_p0" condim="3"/>
-    <pair geom1="ring1_p1" geom2="ring3_p1" condim="3"/>
-    <pair geom1="ring2_p0" geom2="ring3_p0" condim="3"/>
-    <pair geom1="ring2_p0" geom2="ring3_p1" condim="3"/>
-    <pair geom1="ring2_p1" geom2="ring3_p0" condim="3"/>
-    <pair geom1="ring2_p1" geom2="ring3_p1" condim="3"/>
+    <pair geom1="ring0_p0" geom2="ring1_p0" condim="1"/>
+    <pair geom1="ring0_p0" geom2="ring1_p1" condim="1"/>
+    <pair geom1="ring0_p1" geom2="ring1_p0" condim="1"/>
+    <pair geom1="ring0_p1" geom2="ring1_p1" condim="1"/>
+    <pair geom1="ring0_p0" geom2="ring2_p0" condim="1"/>
+    <pair geom1="ring0_p0" geom2="ring2_p1" condim="1"/>
+    <pair geom1="ring0_p1" geom2="ring2_p0" condim="1"/>
+    <pair geom1="ring0_p1" geom2="ring2_p1" condim="1"/>
+    <pair geom1="ring0_p0" geom2="ring3_p0" condim="1"/>
+    <pair geom1="ring0_p0" geom2="ring3_p1" condim="1"/>
+    <pair geom1="ring0_p1" geom2="ring3_p0" condim="1"/>
+    <pair geom1="ring0_p1" geom2="ring3_p1" condim="1"/>
+    <pair geom1="ring1_p0" geom2="ring2_p0" condim="1"/>
+    <pair geom1="ring1_p0" geom2="ring2_p1" condim="1"/>
+    <pair geom1="ring1_p1" geom2="ring2_p0" condim="1"/>
+    <pair geom1="ring1_p1" geom2="ring2_p1" condim="1"/>
+    <pair geom1="ring1_p0" geom2="ring3_p0" condim="1"/>
+    <pair geom1="ring1_p0" geom2="ring3_p1" condim="1"/>
+    <pair geom1="ring1_p1" geom2="ring3_p0" condim="1"/>
+    <pair geom1="ring1_p1" geom2="ring3_p1" condim="1"/>
+    <pair geom1="ring2_p0" geom2="ring3_p0" condim="1"/>
+    <pair geom1="ring2_p0" geom2="ring3_p1" condim="1"/>
+    <pair geom1="ring2_p1" geom2="ring3_p0" condim="1"/>
+    <pair geom1="ring2_p1" geom2="ring3_p1" condim="1"/>
   </contact>
 </mujoco>

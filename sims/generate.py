@@ -1,0 +1,133 @@
+"""``jspartan generate``: batched MJX rollouts written as a dataset.
+
+Each episode i is rolled out from ``fold_in(PRNGKey(seed), i)`` by user
+``i % users`` (users drawn from the seed), so an episode's content does not
+depend on the chunking or on which episodes were already on disk: re-running
+skips finished episodes and a run killed mid-way resumes where it stopped.
+Same seed and platform give identical files (checked by a test).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+
+import jax
+import numpy as np
+
+from jspartan.config import load_config
+from jspartan.data import dataset as D
+from jspartan.errors import UserError
+
+TASKS = ("spartan", "saras")
+
+
+def add_arguments(p):
+    p.add_argument("--task", default="spartan", help="spartan or saras")
+    p.add_argument("--config", default=None, help="configs/<task>.py[:variant] (default: the task's)")
+    p.add_argument("--episodes", type=int, default=None, help="number of episodes (config default)")
+    p.add_argument("--users", type=int, default=None, help="number of simulated users")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override")
+    p.add_argument("--quiet", action="store_true")
+
+
+def config_from_args(args):
+    if args.task not in TASKS:
+        raise UserError(f"unknown task '{args.task}': use one of {', '.join(TASKS)}")
+    overrides = list(args.set)
+    for flag in ("episodes", "users", "seed"):
+        v = getattr(args, flag)
+        if v is not None:
+            if flag != "seed" and v <= 0:
+                raise UserError(f"--{flag} must be positive, got {v}")
+            overrides.append(f"{flag}={v}")
+    return load_config(args.config or f"{args.task}", overrides, task=args.task)
+
+
+def run(args):
+    cfg = config_from_args(args)
+    summary = generate(cfg, args.out, progress=not args.quiet)
+    print(json.dumps(summary))
+    return 0
+
+
+def _task_module(task):
+    if task == "spartan":
+        from sims import spartan_task
+
+        return spartan_task
+    from sims import saras_task
+
+    return saras_task
+
+
+def generate(cfg, out: str, progress: bool = True) -> dict:
+    """Generates (or completes) the dataset of ``cfg`` in ``out``; returns a summary."""
+    from tqdm import tqdm
+
+    if cfg.episodes <= 0 or cfg.users <= 0:
+        raise UserError("episodes and users must be positive")
+    if os.path.exists(out) and not os.path.isdir(out):
+        raise UserError(f"--out '{out}' is a file: choose a directory")
+    config_json = json.loads(cfg.to_json(sort_keys=True))
+    manifest = D.read_manifest(out)
+    if manifest is not None and manifest.get("config") != config_json:
+        raise UserError(
+            f"'{out}' holds a dataset of another config ({manifest.get('config', {}).get('variant')}, "
+            f"{manifest.get('config', {}).get('episodes')} episodes): choose another --out or delete it"
+        )
+    if manifest is None:
+        if os.path.isdir(out) and any(not n.startswith(".") for n in os.listdir(out)):
+            raise UserError(f"'{out}' exists and is not a jspartan dataset: choose an empty or new directory")
+        manifest = {
+            "format": D.FORMAT_VERSION,
+            "task": cfg.task,
+            "config": config_json,
+            "seed": cfg.seed,
+            "versions": D.package_versions(),
+            "episodes": [],
+        }
+    task = _task_module(cfg.task)
+    done = D.finished_episodes(out, manifest)
+    entries = {e["index"]: e for e in manifest["episodes"] if e["index"] in done}
+    todo = [i for i in range(cfg.episodes) if i not in done]
+    meta = task.dataset_meta(cfg)
+    manifest.update(meta)
+    t0 = time.time()
+    if todo:
+        run_chunk = task.make_chunk_runner(cfg)
+        chunk = int(cfg.sim.chunk)
+        bar = tqdm(total=len(todo), desc=f"generate {cfg.task}", unit="ep", disable=not progress)
+        for s in range(0, len(todo), chunk):
+            idx = todo[s : s + chunk]
+            padded = idx + [idx[-1]] * (chunk - len(idx))  # static batch: no recompilation
+            episodes = run_chunk(np.asarray(padded))
+            for j, i in enumerate(idx):
+                arrays = {k: v[j] for k, v in episodes.items()}
+                arrays = task.finish_episode(cfg, i, arrays)
+                sha = D.write_episode(out, i, arrays)
+                entries[i] = {
+                    "index": i,
+                    "file": D.episode_name(i),
+                    "sha256": sha,
+                    "user": int(i % cfg.users),
+                    "frames": int(len(arrays["phase"])),
+                    **task.episode_summary(arrays),
+                }
+            manifest["episodes"] = [entries[k] for k in sorted(entries)]
+            D.write_manifest(out, manifest)
+            bar.update(len(idx))
+        bar.close()
+    manifest["episodes"] = [entries[k] for k in sorted(entries)]
+    D.write_manifest(out, manifest)
+    return {
+        "out": out,
+        "episodes": len(entries),
+        "generated": len(todo),
+        "skipped": cfg.episodes - len(todo),
+        "seconds": round(time.time() - t0, 2),
+        "device": jax.devices()[0].platform,
+    }

@@ -1,0 +1,382 @@
+"""Jittable RGB renderer of the peg-and-ring scene: an analytic ray caster in JAX.
+
+``img = render(frame, params, height, width)`` draws one frame (anything with
+``ring_pos`` (4, 3), ``ring_quat`` (4, 4), ``tip`` (2, 4), ``grip`` (2,), e.g.
+:class:`sims.rollout.Frame`) as an (H, W, 3) float32 image in [0, 1]. It is
+pure: jit it with ``static_argnames=("height", "width", "scene")`` and vmap it
+over frames, over :class:`RenderParams`, or both.
+
+How (measured in ``../shared/SIM-NOTES.md``): the static geoms (table, board,
+pegs, any other static geom of the model) are cast over every pixel into a
+background of depth, shaded colour and object id, which depends only on the
+camera and light; vmapped over frames with shared params it is computed once.
+Each moving body's small geoms (ring segments, wrist, jaws) are then cast only
+inside a fixed-size pixel window around the projection of the body's bounding
+sphere and depth-composited; the long instrument shafts are cast densely.
+Shading is Lambert (one directional light plus a headlight) plus ambient.
+Window sizes are static: they bound a body at camera depth >= ``min_depth``
+of the scene (9 cm; the nominal camera sees the board from 27 cm), a body
+closer than that may be clipped at its window's edge.
+
+Domain randomisation (:func:`sample_render_params`): camera orbiting the
+view target within a cone around the nominal view direction, distance and
+roll changes; light direction and intensities; brightness, contrast,
+saturation and hue jitter; Gaussian pixel noise.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import ml_collections
+import numpy as np
+from flax import struct
+
+from sims import _raycast as RC
+from sims import rotations as R
+from sims._render_scene import RenderScene, body_poses, render_scene
+
+__all__ = [
+    "RenderParams",
+    "default_render_config",
+    "nominal_render_params",
+    "sample_render_params",
+    "render",
+    "render_ids",
+    "object_names",
+    "render_scene",
+    "bench_render",
+]
+
+
+@struct.dataclass
+class RenderParams:
+    """Per-image rendering parameters (all traced: vmap over them freely).
+
+    Fields:
+      cam_pos: (3,) camera position. cam_mat: (3, 3) camera axes as columns
+        (MuJoCo convention: x right, y up, looking along -z).
+      light_dir: (3,) unit direction the light travels. light: () its diffuse
+        intensity. headlight: () diffuse intensity of a light along the view.
+        ambient: ().
+      brightness, contrast, saturation: () multiplicative factors (1 = none).
+      hue: () hue rotation in radians (0 = none).
+      noise_std: () standard deviation of Gaussian pixel noise.
+      noise_key: PRNG key of the noise.
+    """
+
+    cam_pos: jax.Array
+    cam_mat: jax.Array
+    light_dir: jax.Array
+    light: jax.Array
+    headlight: jax.Array
+    ambient: jax.Array
+    brightness: jax.Array
+    contrast: jax.Array
+    saturation: jax.Array
+    hue: jax.Array
+    noise_std: jax.Array
+    noise_key: jax.Array
+
+
+def default_render_config() -> ml_collections.ConfigDict:
+    """Ranges of the domain randomisation (``sample_render_params``)."""
+    c = ml_collections.ConfigDict()
+    c.cone_deg = 20.0  # camera view direction within this cone of the nominal one
+    c.dist_scale = 0.1  # camera distance to the target times U(1 - s, 1 + s)
+    c.roll_deg = 10.0  # camera roll about its view axis, U(-r, r)
+    c.light_cone_deg = 35.0
+    c.light = (0.5, 1.0)
+    c.headlight = (0.2, 0.5)
+    c.ambient = (0.05, 0.25)
+    c.brightness = 0.2  # factor U(1 - b, 1 + b); contrast and saturation alike
+    c.contrast = 0.2
+    c.saturation = 0.3
+    c.hue = 0.15  # rotation U(-h, h) radians
+    c.noise_std = (0.0, 0.03)
+    return c
+
+
+def _scene(scene):
+    return render_scene("spartan") if scene is None else scene
+
+
+def nominal_render_params(scene: RenderScene | None = None) -> RenderParams:
+    """The model's camera and lights, no colour jitter, no noise."""
+    s = _scene(scene)
+    f = lambda v: jnp.asarray(v, jnp.float32)
+    return RenderParams(
+        cam_pos=f(s.cam_pos),
+        cam_mat=f(s.cam_mat),
+        light_dir=f(s.light_dir),
+        light=f(s.light_diffuse),
+        headlight=f(s.headlight),
+        ambient=f(s.ambient),
+        brightness=f(1.0),
+        contrast=f(1.0),
+        saturation=f(1.0),
+        hue=f(0.0),
+        noise_std=f(0.0),
+        noise_key=jax.random.PRNGKey(0),
+    )
+
+
+def _cone(key, axis, e1, e2, max_deg):
+    """A unit vector uniform on the spherical cap of half-angle max_deg about axis."""
+    kc, kp = jax.random.split(key)
+    cos_t = jax.random.uniform(kc, minval=jnp.cos(jnp.deg2rad(max_deg)), maxval=1.0)
+    sin_t = jnp.sqrt(jnp.maximum(1.0 - cos_t**2, 0.0))
+    phi = jax.random.uniform(kp, maxval=2 * jnp.pi)
+    perp = jnp.cos(phi) * e1 + jnp.sin(phi) * e2
+    return cos_t * axis + sin_t * perp, jnp.arctan2(sin_t, cos_t), jnp.cross(axis, perp)
+
+
+def sample_render_params(key, cfg: ml_collections.ConfigDict | None = None, scene=None) -> RenderParams:
+    """Randomised :class:`RenderParams` from ``key`` within ``cfg``'s ranges (jittable)."""
+    cfg = default_render_config() if cfg is None else cfg
+    s = _scene(scene)
+    nom = nominal_render_params(s)
+    ks = dict(zip("cam dist roll light li hl amb br co sa hu ns noise".split(), jax.random.split(key, 13)))
+    u = lambda k, lo, hi: jax.random.uniform(ks[k], minval=lo, maxval=hi)
+    # Camera: orbit the target so the view direction stays within the cone.
+    m0 = nom.cam_mat
+    d0 = -m0[:, 2]
+    pivot = nom.cam_pos + s.pivot_dist * d0
+    d, theta, axis = _cone(ks["cam"], d0, m0[:, 0], m0[:, 1], cfg.cone_deg)
+    rot = R.to_matrix(R.axis_angle(axis / jnp.linalg.norm(axis), theta))
+    roll = jnp.deg2rad(u("roll", -cfg.roll_deg, cfg.roll_deg))
+    rot = R.to_matrix(R.axis_angle(d, roll)) @ rot
+    dist = s.pivot_dist * u("dist", 1 - cfg.dist_scale, 1 + cfg.dist_scale)
+    # Light: a cone about the nominal direction.
+    l0 = nom.light_dir
+    a = jnp.where(jnp.abs(l0[0]) < 0.9, jnp.array([1.0, 0, 0]), jnp.array([0, 1.0, 0]))
+    e1 = jnp.cross(l0, a)
+    e1 = e1 / jnp.linalg.norm(e1)
+    light_dir, _, _ = _cone(ks["light"], l0, e1, jnp.cross(l0, e1), cfg.light_cone_deg)
+    sym = lambda k, w: u(k, 1.0 - w, 1.0 + w)
+    return RenderParams(
+        cam_pos=pivot - dist * d,
+        cam_mat=rot @ m0,
+        light_dir=light_dir,
+        light=u("li", *cfg.light),
+        headlight=u("hl", *cfg.headlight),
+        ambient=u("amb", *cfg.ambient),
+        brightness=sym("br", cfg.brightness),
+        contrast=sym("co", cfg.contrast),
+        saturation=sym("sa", cfg.saturation),
+        hue=u("hu", -cfg.hue, cfg.hue),
+        noise_std=u("ns", *cfg.noise_std),
+        noise_key=ks["noise"],
+    )
+
+
+# ----------------------------------------------------------------------- casting
+def _focal(height: int, fovy: float) -> float:
+    return 0.5 * height / np.tan(np.deg2rad(fovy) / 2)
+
+
+def _rays(params, rows, cols, f, height, width):
+    """Unit world directions (len(rows) * len(cols), 3) through pixel centres."""
+    x = (cols.astype(jnp.float32) + 0.5 - width / 2) / f
+    y = -(rows.astype(jnp.float32) + 0.5 - height / 2) / f
+    x, y = jnp.broadcast_arrays(x[None, :], y[:, None])
+    dc = jnp.stack([x, y, -jnp.ones_like(x)], -1).reshape(-1, 3)
+    d = dc @ params.cam_mat.T
+    return d / jnp.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def _shade(albedo, n, d, params):
+    n = jnp.where((jnp.sum(n * d, -1) > 0)[..., None], -n, n)  # face the camera
+    lam = (
+        params.ambient
+        + params.light * jnp.maximum(-n @ params.light_dir, 0.0)
+        + params.headlight * jnp.maximum(-jnp.sum(n * d, -1), 0.0)
+    )
+    return albedo * lam[..., None]
+
+
+def _cast(prims, pos, mat, o, d, params):
+    """Nearest hit of rays d (N, 3) among prims: depth (N,), colour (N, 3), object id (N,)."""
+    size = jnp.asarray(prims.size)
+    ts = [RC.intersect(t, o, d, pos[a:b], mat[a:b], size[a:b]) for t, a, b in prims.groups]
+    tt = jnp.concatenate(ts, 0)
+    k = jnp.argmin(tt, 0)
+    t = jnp.min(tt, 0)
+    hit = jnp.isfinite(t)
+    p = o + jnp.where(hit, t, 0.0)[:, None] * d
+    pk, mk, sk = pos[k], mat[k], size[k]
+    n = RC.normal(prims.groups[0][0], p, pk, mk, sk)
+    for gt, a, b in prims.groups[1:]:
+        n = jnp.where(((k >= a) & (k < b))[:, None], RC.normal(gt, p, pk, mk, sk), n)
+    col = _shade(jnp.asarray(prims.rgb)[k], n, d, params)
+    return t, jnp.where(hit[:, None], col, 0.0), jnp.where(hit, jnp.asarray(prims.obj)[k], 0)
+
+
+def _composite(layer, t, col, obj):
+    depth, rgb, ids = layer
+    near = t < depth
+    return jnp.where(near, t, depth), jnp.where(near[..., None], col, rgb), jnp.where(near, obj, ids)
+
+
+def _posed(prims, bpos, bmat):
+    """World pos (K, 3) and mat (K, 3, 3) of body-frame prims given body poses (B, ...)."""
+    b = prims.body
+    pos = bpos[b] + jnp.einsum("kij,kj->ki", bmat[b], jnp.asarray(prims.pos))
+    return pos, jnp.einsum("kij,kjl->kil", bmat[b], jnp.asarray(prims.mat))
+
+
+def _window_shape(radius, height, width, f, min_depth):
+    beta = np.arcsin(min(radius / min_depth, 0.99))
+
+    def span(half_px, n):
+        a = min(np.arctan(half_px / f), np.pi / 2 - beta - 0.05)
+        return int(min(np.ceil(f * (np.tan(a + beta) - np.tan(a - beta))) + 2, n))
+
+    return span(height / 2, height), span(width / 2, width)
+
+
+def _window_origin(params, centre, radius, f, height, width, shape):
+    """Top-left pixel of a window of ``shape`` holding the projection of a sphere."""
+    v = params.cam_mat.T @ (centre - params.cam_pos)
+    x, y, z = v[0], v[1], -v[2]
+
+    def rng(a_num, n, size, sign):
+        rho = jnp.sqrt(a_num**2 + z**2)
+        beta = jnp.arcsin(jnp.clip(radius / jnp.maximum(rho, 1e-9), 0.0, 0.99))
+        alpha = jnp.arctan2(a_num, z)
+        lo = jnp.tan(jnp.clip(alpha - beta, -1.5, 1.5))
+        hi = jnp.tan(jnp.clip(alpha + beta, -1.5, 1.5))
+        mid = n / 2 + sign * f * 0.5 * (lo + hi)
+        return jnp.clip(jnp.round(mid - size / 2), 0, n - size).astype(jnp.int32)
+
+    return rng(y, height, shape[0], -1.0), rng(x, width, shape[1], 1.0)
+
+
+def background(params: RenderParams, height: int, width: int, scene: RenderScene):
+    """The static geoms over every pixel: depth (H, W), colour (H, W, 3), ids (H, W)."""
+    f = _focal(height, scene.cam_fovy)
+    d = _rays(params, jnp.arange(height), jnp.arange(width), f, height, width)
+    st = scene.static
+    t, col, obj = _cast(st, jnp.asarray(st.pos), jnp.asarray(st.mat), params.cam_pos, d, params)
+    return t.reshape(height, width), col.reshape(height, width, 3), obj.reshape(height, width)
+
+
+def _layers(frame, params, height, width, scene):
+    """Composited depth, linear colour and object ids of one frame."""
+    f = _focal(height, scene.cam_fovy)
+    layer = background(params, height, width, scene)
+    bpos, bquat = body_poses(scene, frame.ring_pos, frame.ring_quat, frame.tip, frame.grip)
+    bmat = R.to_matrix(bquat)
+    o = params.cam_pos
+    if scene.dense.n:
+        d = _rays(params, jnp.arange(height), jnp.arange(width), f, height, width)
+        pos, mat = _posed(scene.dense, bpos, bmat)
+        t, col, obj = _cast(scene.dense, pos, mat, o, d, params)
+        layer = _composite(layer, t.reshape(height, width), col.reshape(height, width, 3),
+                           obj.reshape(height, width))
+    for win in scene.windows:
+        shape = _window_shape(win.radius, height, width, f, scene.min_depth)
+        centre = bpos[win.body] + bmat[win.body] @ jnp.asarray(win.centre)
+        r0, c0 = _window_origin(params, centre, win.radius, f, height, width, shape)
+        rows, cols = r0 + jnp.arange(shape[0]), c0 + jnp.arange(shape[1])
+        d = _rays(params, rows, cols, f, height, width)
+        pos, mat = _posed(win.prims, bpos, bmat)
+        t, col, obj = _cast(win.prims, pos, mat, o, d, params)
+        sub = tuple(
+            jax.lax.dynamic_slice(x, (r0, c0) + (0,) * (x.ndim - 2), shape + x.shape[2:])
+            for x in layer
+        )
+        sub = _composite(sub, t.reshape(shape), col.reshape(shape + (3,)), obj.reshape(shape))
+        layer = tuple(
+            jax.lax.dynamic_update_slice(x, s, (r0, c0) + (0,) * (x.ndim - 2))
+            for x, s in zip(layer, sub)
+        )
+    return layer
+
+
+def _jitter(img, params):
+    """Brightness, contrast, saturation and hue (a rotation of the YIQ chroma plane)."""
+    lum_w = jnp.array([0.299, 0.587, 0.114], jnp.float32)
+    img = img * params.brightness
+    mean = jnp.mean(img @ lum_w)
+    img = (img - mean) * params.contrast + mean
+    lum = (img @ lum_w)[..., None]
+    img = lum + params.saturation * (img - lum)
+    yiq = jnp.array([[0.299, 0.587, 0.114], [0.596, -0.274, -0.322], [0.211, -0.523, 0.312]])
+    c, s = jnp.cos(params.hue), jnp.sin(params.hue)
+    rot = jnp.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
+    m = jnp.linalg.inv(yiq) @ rot @ yiq
+    return img @ m.T
+
+
+def render(frame, params: RenderParams, height: int = 128, width: int = 128, *, key=None,
+           scene: RenderScene | None = None) -> jax.Array:
+    """RGB image of one frame.
+
+    Args:
+      frame: ring_pos (4, 3), ring_quat (4, 4) (w, x, y, z), tip (2, 4), grip (2,).
+      params: :class:`RenderParams` (camera, light, colour jitter, noise).
+      height, width: image size in pixels (static).
+      key: PRNG key of the pixel noise; ``params.noise_key`` when None (pass a
+        per-frame key when one params is shared by many frames).
+      scene: :func:`render_scene` of the task (static); the SPARTAN board when None.
+    Returns:
+      (height, width, 3) float32 in [0, 1].
+    """
+    scene = _scene(scene)
+    _, rgb, _ = _layers(frame, params, height, width, scene)
+    img = _jitter(rgb, params)
+    key = params.noise_key if key is None else key
+    img = img + params.noise_std * jax.random.normal(key, img.shape, img.dtype)
+    return jnp.clip(img, 0.0, 1.0).astype(jnp.float32)
+
+
+def render_ids(frame, params: RenderParams, height: int = 128, width: int = 128, *,
+               scene: RenderScene | None = None) -> jax.Array:
+    """Per-pixel object ids (height, width) int32; names in :func:`object_names`."""
+    scene = _scene(scene)
+    return _layers(frame, params, height, width, scene)[2].astype(jnp.int32)
+
+
+def object_names(scene: RenderScene | None = None) -> tuple:
+    """Names of the object ids of :func:`render_ids` (0 = ``none``: nothing hit)."""
+    return _scene(scene).object_names
+
+
+def bench_render(batch: int = 16, height: int = 128, width: int = 128, *,
+                 shared_params: bool = True, reps: int = 5, seed: int = 0) -> float:
+    """Frames per second of ``jit(vmap(render))`` over ``batch`` distinct frames.
+
+    ``shared_params=True``: one camera for the batch (a clip; the static
+    background is cast once); False: randomised params per frame.
+    """
+    import time
+
+    from sims import layout as L
+
+    key = jax.random.PRNGKey(seed)
+    kf, kp = jax.random.split(key)
+    ring_xy = jnp.asarray(L.PEG_XY[[0, 2, 5, 7]])
+    jitter = 0.01 * jax.random.normal(kf, (batch, 4, 3))
+    ring_pos = jnp.concatenate([ring_xy, jnp.full((4, 1), 0.01)], 1)[None] + jitter
+    ring_quat = jnp.tile(jnp.array([1.0, 0, 0, 0]), (batch, 4, 1))
+    tip = jnp.tile(jnp.concatenate([jnp.asarray(L.TIP_HOME), jnp.zeros((2, 1))], 1), (batch, 1, 1))
+    frames = _BenchFrame(ring_pos, ring_quat, tip + 0.01 * jitter[:, :2, :1], jnp.ones((batch, 2)))
+    if shared_params:
+        params, axes = sample_render_params(kp), None
+    else:
+        params, axes = jax.vmap(sample_render_params)(jax.random.split(kp, batch)), 0
+    fn = jax.jit(jax.vmap(lambda fr, p: render(fr, p, height, width), in_axes=(0, axes)))
+    fn(frames, params).block_until_ready()
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        fn(frames, params).block_until_ready()
+    return batch * reps / (time.perf_counter() - t0)
+
+
+@struct.dataclass
+class _BenchFrame:
+    ring_pos: jax.Array
+    ring_quat: jax.Array
+    tip: jax.Array
+    grip: jax.Array

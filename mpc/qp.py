@@ -26,6 +26,7 @@ count is static (``lax.fori_loop``, which reverse-differentiates as a scan).
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -34,7 +35,14 @@ import numpy as np
 from mpc.geometry import safe_norm
 from mpc.types import MPCConfig, MPCParams
 
-__all__ = ["objective", "project_velocity", "solve_halfspaces", "solve_convex", "halfspace_violation", "tips"]
+__all__ = [
+    "objective",
+    "project_velocity",
+    "solve_halfspaces",
+    "solve_convex",
+    "halfspace_violation",
+    "tips",
+]
 
 Halfspaces = Callable[[jax.Array], tuple[jax.Array, jax.Array]]
 
@@ -62,13 +70,22 @@ def project_velocity(u: jax.Array, bound: jax.Array, rot_bound: jax.Array, norm:
     ``norm`` "l2" bounds the Euclidean norm of u_xyz (radial projection),
     "inf" each axis (clipping). Both bounds are scalars >= 0.
     """
-    xyz, w = u[..., :3], u[..., 3:]
+    return project_velocity_axis(u, bound, rot_bound, norm, axis=-1)
+
+
+def project_velocity_axis(u, bound, rot_bound, norm: str, axis: int):
+    """``project_velocity`` with the 4 components along ``axis``; the bounds
+    broadcast against the trailing (batch) axes."""
+    axis = axis % u.ndim
+    take = lambda a, b: jax.lax.slice_in_dim(u, a, b, axis=axis)
+    xyz, w = take(0, 3), take(3, 4)
     if norm == "l2":
-        n = safe_norm(xyz)[..., None]
+        n = safe_norm(xyz, axis=axis)
+        n = jnp.expand_dims(n, axis)
         xyz = xyz * jnp.where(n > bound, bound / jnp.where(n > 0, n, 1.0), 1.0)
     else:
         xyz = jnp.clip(xyz, -bound, bound)
-    return jnp.concatenate([xyz, jnp.clip(w, -rot_bound, rot_bound)], axis=-1)
+    return jnp.concatenate([xyz, jnp.clip(w, -rot_bound, rot_bound)], axis=axis)
 
 
 def objective(
@@ -104,6 +121,62 @@ def halfspace_violation(
     return jnp.max(jnp.maximum(offsets - jnp.sum(normals * t, axis=-1), 0.0) / nn)
 
 
+class ScaledProblem(NamedTuple):
+    """The horizon problem in scaled units (V = U / v_max, positions in steps).
+
+    Attributes:
+      vmax: (4,) velocity scale; sc: (4,) one step's travel dt * vmax.
+      g: (4,) waypoint offset in steps; wc: (4,) tracking curvature w * sc^2.
+      wc_p: position curvature wc[0]; tw: (4,) wc / wc_p.
+      eff: (4,) effort curvature relative to wc_p; step_len: weighted length
+        of one step [m], sqrt(wc_p).
+      halfspaces: ``f(V (p, 4)) -> (n_hat (p, 3), c (p,))``, the constraints
+        n_hat_i . (S V)_i >= c_i with unit (or zero) normals.
+    """
+
+    vmax: jax.Array
+    sc: jax.Array
+    g: jax.Array
+    wc: jax.Array
+    wc_p: jax.Array
+    tw: jax.Array
+    eff: jax.Array
+    step_len: jax.Array
+    halfspaces: Callable
+
+
+def scaled_problem(config, params, x0, x_w, halfspaces) -> ScaledProblem:
+    """Scales the problem so that every instance has the same conditioning."""
+    dtype = x0.dtype
+    vmax = _vmax(params)
+    sc = config.dt * vmax
+    wc = _state_weights(params) * sc * sc
+    wc_p = jnp.maximum(wc[0], jnp.finfo(dtype).tiny)
+    tw = jnp.maximum(wc / wc_p, 1e-6)
+
+    def scaled_halfspaces(v):
+        # v: (p, 4); the ADMM core passes the same layout for one problem.
+        n, b = halfspaces(x0[:3] + sc[:3] * jnp.cumsum(v, axis=0)[:, :3])
+        nn = safe_norm(n)
+        ok = nn > 0
+        inv = jnp.where(ok, 1.0 / jnp.where(ok, nn, 1.0), 0.0)
+        # n . (x0 + sc S v) >= b  <=>  n_hat . (S v) >= (b - n . x0) / (|n| sc)
+        c = (b - jnp.sum(n * x0[:3], axis=-1)) * inv / sc[0]
+        return n * inv[:, None], jnp.where(ok, c, 0.0)
+
+    return ScaledProblem(
+        vmax=vmax,
+        sc=sc,
+        g=(x_w - x0) / sc,
+        wc=wc,
+        wc_p=wc_p,
+        tw=tw,
+        eff=params.w_effort * vmax * vmax / wc_p,
+        step_len=jnp.sqrt(wc_p),
+        halfspaces=scaled_halfspaces,
+    )
+
+
 def solve_halfspaces(
     config: MPCConfig,
     params: MPCParams,
@@ -112,35 +185,42 @@ def solve_halfspaces(
     alpha: jax.Array,
     halfspaces: Halfspaces,
     u_init: jax.Array,
-    lam_init: jax.Array,
+    dual_init: jax.Array,
 ) -> tuple[jax.Array, jax.Array]:
     """Minimises ``objective`` over plans in C subject to half-spaces on the tips.
 
     Args:
-      config: static settings (horizon p, iterations, dt, objective, ...).
+      config: static settings (horizon p, iterations, dt, objective, method).
       params: weights and speed limits.
       x0: (4,) current state; x_w: (4,) waypoint state; alpha: scalar in [0, 1].
       halfspaces: ``f(tips (p, 3)) -> (normals (p, 3), offsets (p,))``, the
         constraints n_i . tip(k+i) >= b_i in metres. Called once about
         ``u_init`` or, with ``config.relinearize``, about every iterate.
-      u_init: (p, 4) warm start; lam_init: (p,) multiplier warm start (>= 0).
+      u_init: (p, 4) warm start; dual_init: (p, 8) multiplier warm start.
 
     Returns:
-      (u_plan (p, 4) in C exactly, lam (p,)).
+      (u_plan (p, 4), exactly in C; dual (p, 8)).
     """
+    if config.method == "admm":
+        from mpc.admm import admm_solve
+
+        return admm_solve(config, params, x0, x_w, alpha, halfspaces, u_init, dual_init)
+    u, lam = _fista(config, params, x0, x_w, alpha, halfspaces, u_init, dual_init[:, 0])
+    return u, jnp.zeros_like(dual_init).at[:, 0].set(lam)
+
+
+def _fista(config, params, x0, x_w, alpha, halfspaces, u_init, lam_init):
+    """FISTA with restarts on an augmented Lagrangian of the half-spaces."""
     p, dt = config.horizon, config.dt
     dtype = x0.dtype
-    vmax = _vmax(params)
-    sc = dt * vmax  # one step's travel per coordinate
-    wc = _state_weights(params) * sc * sc  # tracking curvature in scaled units
+    sp = scaled_problem(config, params, x0, x_w, halfspaces)
+    vmax, sc, wc, g_scaled = sp.vmax, sp.sc, sp.wc, sp.g
     lmax = _lambda_max(p)
-    g_scaled = (x_w - x0) / sc  # waypoint offset in steps
-
     if config.objective == "squared":
         curv = wc
     else:
         # Hessian of sqrt(q + delta^2) <= W / delta; "norm" takes one step as delta.
-        delta = config.smooth_delta if config.objective == "smooth" else sc[0] * jnp.sqrt(wc[0])
+        delta = config.smooth_delta if config.objective == "smooth" else sp.step_len
         delta = jnp.maximum(delta, jnp.finfo(dtype).tiny)
         curv = wc / delta
     rho = config.rho * curv[0]
@@ -149,15 +229,7 @@ def solve_halfspaces(
     lip = lip.at[:3].add(lmax * rho)
     step = 1.0 / jnp.maximum(lip, jnp.finfo(dtype).tiny)
     bound = alpha
-
-    def scaled_halfspaces(v):
-        n, b = halfspaces(x0[:3] + sc[:3] * jnp.cumsum(v, axis=0)[:, :3])
-        nn = safe_norm(n)
-        ok = nn > 0
-        inv = jnp.where(ok, 1.0 / jnp.where(ok, nn, 1.0), 0.0)
-        # n . (x0 + sc S v) >= b  <=>  n_hat . (S v) >= (b - n . x0) / (|n| sc)
-        c = (b - jnp.sum(n * x0[:3], axis=-1)) * inv / sc[0]
-        return n * inv[:, None], jnp.where(ok, c, 0.0)
+    scaled_halfspaces = sp.halfspaces
 
     def grad(v, lam, hs):
         n_hat, c = hs
@@ -219,20 +291,20 @@ def solve_convex(
     normals: jax.Array,
     offsets: jax.Array,
     u_init: jax.Array | None = None,
-    lam_init: jax.Array | None = None,
+    dual_init: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array]:
     """The horizon problem with fixed half-spaces (the convex case with "squared").
 
     Args:
       x0, x_w: (4,); alpha: scalar; normals: (p, 3); offsets: (p,) so that
         the constraints read normals[i] . tip(k+i+1) >= offsets[i] [m].
-      u_init: (p, 4) warm start (zeros if None); lam_init: (p,) (zeros if None).
+      u_init: (p, 4) warm start (zeros if None); dual_init: (p, 8) (zeros if None).
 
     Returns:
-      (u_plan (p, 4), lam (p,)).
+      (u_plan (p, 4), dual (p, 8)).
     """
     p = config.horizon
     u_init = jnp.zeros((p, 4), x0.dtype) if u_init is None else u_init
-    lam_init = jnp.zeros((p,), x0.dtype) if lam_init is None else lam_init
+    dual_init = jnp.zeros((p, 8), x0.dtype) if dual_init is None else dual_init
     hs = lambda _: (normals, offsets)
-    return solve_halfspaces(config, params, x0, x_w, alpha, hs, u_init, lam_init)
+    return solve_halfspaces(config, params, x0, x_w, alpha, hs, u_init, dual_init)

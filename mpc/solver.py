@@ -80,7 +80,7 @@ class MPCInfo:
 def init(config: MPCConfig, x0: jax.Array) -> MPCState:
     """Initial solver state: a zero plan. x0: (4,) sets the dtype."""
     p = config.horizon
-    return MPCState(u_plan=jnp.zeros((p, 4), x0.dtype), lam=jnp.zeros((p,), x0.dtype))
+    return MPCState(u_plan=jnp.zeros((p, 4), x0.dtype), dual=jnp.zeros((p, 8), x0.dtype))
 
 
 def own_distance(
@@ -163,8 +163,8 @@ def solve(
         d, n = dist_grad(tips)
         return n, config.d_s - d + jnp.sum(n * tips, axis=-1)
 
-    u_plan, lam = solve_halfspaces(
-        config, params, x, x_w, alpha, halfspaces, _shift(state.u_plan), _shift(state.lam)
+    u_plan, dual = solve_halfspaces(
+        config, params, x, x_w, alpha, halfspaces, _shift(state.u_plan), _shift(state.dual)
     )
     nrm, off = halfspaces(x[:3] + config.dt * jnp.cumsum(u_plan[:, :3], axis=0))
     violation = halfspace_violation(x, u_plan, config.dt, nrm, off)
@@ -182,11 +182,11 @@ def solve(
     ok = d_next >= jnp.minimum(config.d_s, d0)
     i = jnp.argmax(ok)  # first (largest) safe factor; tau = 0 is always safe
     u = u0 * taus[i]
-    finite = jnp.all(jnp.isfinite(u)) & jnp.all(jnp.isfinite(u_plan)) & jnp.all(jnp.isfinite(lam))
+    finite = jnp.all(jnp.isfinite(u)) & jnp.all(jnp.isfinite(u_plan)) & jnp.all(jnp.isfinite(dual))
     good = valid & finite
     u = jnp.where(good, u, 0.0)
     new_state = MPCState(
-        u_plan=jnp.where(good, u_plan, 0.0), lam=jnp.where(good, lam, 0.0)
+        u_plan=jnp.where(good, u_plan, 0.0), dual=jnp.where(good, dual, 0.0)
     )  # fmt: skip
 
     flag = (

@@ -41,15 +41,19 @@ class MPCConfig:
         (per axis; a QP, so OSQP can solve the same problem).
       relinearize: re-linearise the capsule constraint about the current plan
         at every iteration (True) or once per solve about the warm start.
-      rho: augmented-Lagrangian penalty, relative to the tracking curvature.
-      dual_every: iterations between multiplier updates (momentum restarts).
+      method: "admm" (operator splitting, ``mpc.admm``; the default) or
+        "fista" (accelerated projected gradient on an augmented Lagrangian).
+      rho: ADMM step / augmented-Lagrangian penalty, relative to the tracking
+        curvature (ADMM default 1; FISTA needs ~30).
+      rho_velocity: ADMM step of the velocity block relative to ``rho``.
+      dual_every: FISTA iterations between multiplier updates (restarts).
       waypoints: replace the goal by the paper's waypoint when the path is blocked.
       n_circle, n_path: waypoint circle and path sample counts.
       waypoint_margin: circle radius = margin * (radii + d_s).
     """
 
     horizon: int = struct.field(pytree_node=False, default=10)
-    iterations: int = struct.field(pytree_node=False, default=60)
+    iterations: int = struct.field(pytree_node=False, default=80)
     dt: float = struct.field(pytree_node=False, default=0.05)
     u_max: float = struct.field(pytree_node=False, default=0.03)
     rot_max: float = struct.field(pytree_node=False, default=0.5)
@@ -63,7 +67,9 @@ class MPCConfig:
     smooth_delta: float = struct.field(pytree_node=False, default=0.002)
     velocity_norm: str = struct.field(pytree_node=False, default="l2")
     relinearize: bool = struct.field(pytree_node=False, default=True)
-    rho: float = struct.field(pytree_node=False, default=1.0)
+    method: str = struct.field(pytree_node=False, default="admm")
+    rho: float = struct.field(pytree_node=False, default=10.0)
+    rho_velocity: float = struct.field(pytree_node=False, default=3.0)
     dual_every: int = struct.field(pytree_node=False, default=10)
     waypoints: bool = struct.field(pytree_node=False, default=True)
     n_circle: int = struct.field(pytree_node=False, default=16)
@@ -73,6 +79,8 @@ class MPCConfig:
     def __post_init__(self):
         if self.objective not in OBJECTIVES:
             raise ValueError(f"objective must be one of {OBJECTIVES}, got {self.objective!r}")
+        if self.method not in ("admm", "fista"):
+            raise ValueError("method must be 'admm' or 'fista'")
         if self.velocity_norm not in VELOCITY_NORMS:
             raise ValueError(f"velocity_norm must be one of {VELOCITY_NORMS}")
         if self.horizon < 1 or self.iterations < 1 or self.dual_every < 1:
@@ -118,11 +126,12 @@ class MPCState:
     Attributes:
       u_plan: (p, 4) last optimal velocity plan [vx, vy, vz, omega]; the next
         solve warm-starts from it shifted by one step.
-      lam: (p,) last multipliers of the linearised capsule constraints.
+      dual: (p, 8) last multipliers (ADMM: velocity block, state block;
+        FISTA: column 0 holds those of the capsule constraints).
     """
 
     u_plan: jax.Array
-    lam: jax.Array
+    dual: jax.Array
 
 
 def default_config() -> ml_collections.ConfigDict:

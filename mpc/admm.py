@@ -1,0 +1,204 @@
+"""Operator-splitting solver of the horizon problem (the default method).
+
+Why not plain accelerated projected gradient on the velocities: the tracking
+Hessian is dt^2 S^T W S (S the p x p lower-triangular ones matrix), whose
+condition number is ~4 lambda_max(S^T S) ~ 180 at p = 10, and the capsule
+half-spaces act on cumulative sums, so an augmented Lagrangian around FISTA
+(``method="fista"``, kept for comparison) needed ~600 iterations to reach the
+reference accuracy (measured, see docs/bench/mpc.md). Splitting the problem
+into its two simple parts removes both difficulties:
+
+    min_V  effort(V) + iota_C(V) + g(S V),   g(Z) = tracking(Z) + iota_H(Z)
+
+with C the per-step velocity set (ball or box, exact projection) and g
+separable per predicted state (closed-form prox: a weighted average with the
+waypoint, then projection on the state's half-space). ADMM (the iteration OSQP
+uses, with over-relaxation 1.6) alternates one linear solve in V with these
+two projections. The linear system is eff I + rho (I + S^T S) per coordinate;
+S^T S has a fixed eigenbasis Q (a numpy constant), so the solve is
+Q diag(1 / k) Q^T: two small constant matrix products, no factorisation, and
+differentiable in the weights. Products with S and S^T are cumulative sums.
+
+The non-quadratic objectives ("smooth", "norm") enter through iteratively
+reweighted least squares inside the prox: state i gets weight 1 / r_i with
+r_i = sqrt(|e_i|_W^2 + delta^2) at the current iterate (Weiszfeld), which
+keeps the linear system fixed. Relinearising the capsule constraint only
+changes the half-spaces, i.e. the projection, so it costs one distance
+evaluation per predicted state.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mpc.types import MPCConfig, MPCParams
+
+__all__ = ["admm_solve", "admm_core", "admm_convex_batched"]
+
+_RELAX = 1.6
+
+
+@functools.cache
+def _eig(p: int) -> tuple[np.ndarray, np.ndarray]:
+    s = np.tril(np.ones((p, p)))
+    mu, q = np.linalg.eigh(s.T @ s)
+    return mu, q
+
+
+def _cumsum(a: jax.Array) -> jax.Array:
+    """Cumulative sum over axis 0, unrolled (static p): fuses with its neighbours on CPU."""
+    out = [a[0]]
+    for i in range(1, a.shape[0]):
+        out.append(out[-1] + a[i])
+    return jnp.stack(out)
+
+
+def _rcumsum(a: jax.Array) -> jax.Array:
+    """Reversed cumulative sum over axis 0 (the adjoint of ``_cumsum``)."""
+    return _cumsum(a[::-1])[::-1]
+
+
+def admm_core(config: MPCConfig, sp, alpha, v0, y1, y2, halfspaces):
+    """ADMM iterations in batch-minor layout: arrays are (p, 4, *batch).
+
+    Args:
+      config: static settings.
+      sp: ``mpc.qp.ScaledProblem`` whose array fields have trailing batch
+        axes (g, tw, eff: (4, *batch); wc_p, step_len: (*batch)).
+      alpha: (*batch) confidence; v0, y1, y2: (p, 4, *batch) warm start and
+        unscaled multipliers of the velocity and state blocks.
+      halfspaces: ``f(V (p, 4, *batch)) -> (n_hat (p, 3, *batch), c (p, *batch))``.
+
+    Returns:
+      (V (p, 4, *batch) in C, y1, y2).
+    """
+    from mpc.qp import project_velocity_axis
+
+    p = config.horizon
+    g, tw, eff = sp.g[None], sp.tw[None], sp.eff[None]
+
+    def weights(z):
+        # IRLS weights of the tracking terms; 1 for the squared objective.
+        if config.objective == "squared":
+            return jnp.ones_like(z[:, :1])
+        e = g - z
+        r2 = sp.wc_p * jnp.sum(tw * e * e, axis=1, keepdims=True)
+        if config.objective == "smooth":
+            return 1.0 / jnp.sqrt(r2 + config.smooth_delta**2)
+        floor = 1e-3 * sp.step_len  # a thousandth of a step
+        return 1.0 / jnp.sqrt(jnp.maximum(r2, floor * floor))
+
+    z2_0 = _cumsum(v0)
+    rho = config.rho * jnp.mean(weights(z2_0), axis=(0, 1))  # (*batch)
+    rho_c = rho * tw  # per coordinate, so the state prox stays isotropic
+    rho_v = config.rho_velocity * rho_c  # velocity block
+    # The V-system (b I + rho_c S^T S) V = rhs, b = eff + rho_v, is solved in
+    # state form: with D = S^-1 (differences), W = S V solves the tridiagonal
+    # T W = D^T rhs, T = rho_c I + b D^T D, and V = D W. Thomas factors once.
+    b = (eff + rho_v)[0]
+    off = -b
+    cps, invs = [], []
+    for i in range(p):
+        diag = rho_c[0] + (2.0 if i < p - 1 else 1.0) * b
+        denom = diag - (off * cps[-1] if cps else 0.0)
+        invs.append(1.0 / denom)
+        cps.append(off / denom)
+
+    def tri_solve(d):
+        dp = [d[0] * invs[0]]
+        for i in range(1, p):
+            dp.append((d[i] - off * dp[-1]) * invs[i])
+        x = [dp[-1]]
+        for i in range(p - 2, -1, -1):
+            x.append(dp[i] - cps[i] * x[-1])
+        return jnp.stack(x[::-1])
+
+    def diff(w):  # D w
+        return jnp.concatenate([w[:1], w[1:] - w[:-1]], axis=0)
+
+    def diff_t(r):  # D^T r
+        return jnp.concatenate([r[:-1] - r[1:], r[-1:]], axis=0)
+
+    def prox_states(w, om, hs):
+        n_hat, c = hs
+        z = (om * g + rho * w) / (om + rho)
+        zx = z[:, :3]
+        zx = zx + jnp.maximum(c - jnp.sum(n_hat * zx, axis=1), 0.0)[:, None] * n_hat
+        return jnp.concatenate([zx, z[:, 3:]], axis=1)
+
+    def proj(v):
+        return project_velocity_axis(v, alpha, alpha, config.velocity_norm, axis=1)
+
+    def body(_, carry):
+        z1, z2, u1, u2, hs = carry
+        # D^T S^T = I, so D^T rhs needs no cumulative sum; S V = W.
+        w = tri_solve(diff_t(rho_v * (z1 - u1)) + rho_c * (z2 - u2))
+        v = diff(w)
+        if config.relinearize:
+            hs = halfspaces(v)
+        r1 = _RELAX * v + (1 - _RELAX) * z1
+        r2 = _RELAX * w + (1 - _RELAX) * z2
+        z1n = proj(r1 + u1)
+        z2n = prox_states(r2 + u2, weights(z2), hs)
+        return z1n, z2n, u1 + r1 - z1n, u2 + r2 - z2n, hs
+
+    v0 = proj(v0)
+    carry = (v0, _cumsum(v0), y1 / rho_v, y2 / rho_c, halfspaces(v0))
+    z1, _, u1, u2, _ = jax.lax.fori_loop(0, config.iterations, body, carry)
+    return z1, u1 * rho_v, u2 * rho_c
+
+
+def admm_solve(
+    config: MPCConfig,
+    params: MPCParams,
+    x0: jax.Array,
+    x_w: jax.Array,
+    alpha: jax.Array,
+    halfspaces,
+    u_init: jax.Array,
+    dual_init: jax.Array,
+) -> tuple[jax.Array, jax.Array]:
+    """ADMM on one horizon problem; see ``mpc.qp.solve_halfspaces`` for the arguments.
+
+    ``dual_init``/returned dual: (p, 8), the multipliers of V in C
+    (columns 0-3) and of the state block (columns 4-7), unscaled.
+    """
+    from mpc.qp import scaled_problem
+
+    sp = scaled_problem(config, params, x0, x_w, halfspaces)
+    v, y1, y2 = admm_core(
+        config, sp, alpha, u_init / sp.vmax, dual_init[:, :4], dual_init[:, 4:], sp.halfspaces
+    )
+    return v * sp.vmax, jnp.concatenate([y1, y2], axis=-1)
+
+
+def admm_convex_batched(config, params, x0, x_w, alpha, normals, offsets):
+    """Many convex problems in one call, laid out batch-minor for CPU vector units.
+
+    Equivalent to ``jax.vmap(mpc.solve_convex)`` from a zero warm start (same
+    iterates), but the batch is the last axis inside, so every operation runs
+    over contiguous batch vectors. Shapes: x0, x_w (B, 4); alpha (B,);
+    normals (B, p, 3); offsets (B, p). Returns u_plan (B, p, 4).
+    """
+    from mpc.qp import scaled_problem
+
+    p, b = config.horizon, x0.shape[0]
+    sp = jax.vmap(
+        lambda a, w: scaled_problem(config, params, a, w, None)._replace(halfspaces=None)
+    )(x0, x_w)
+    nn = jnp.linalg.norm(normals, axis=-1)
+    ok = nn > 0
+    inv = jnp.where(ok, 1.0 / jnp.where(ok, nn, 1.0), 0.0)
+    n_hat = normals * inv[..., None]
+    c = (offsets - jnp.einsum("bpc,bc->bp", normals, x0[:, :3])) * inv / sp.sc[:, :1]
+    hs = (jnp.moveaxis(n_hat, 0, -1), jnp.moveaxis(jnp.where(ok, c, 0.0), 0, -1))
+    spt = sp._replace(
+        g=sp.g.T, tw=sp.tw.T, eff=sp.eff.T, halfspaces=None, vmax=None, sc=None, wc=None
+    )
+    zeros = jnp.zeros((p, 4, b), x0.dtype)
+    v, _, _ = admm_core(config, spt, alpha, zeros, zeros, zeros, lambda _: hs)
+    return jnp.moveaxis(v, -1, 0) * sp.vmax[:, None, :]

@@ -1,0 +1,160 @@
+"""``jspartan bench mpc``: the batched MPC against OSQP on the same problems.
+
+Problems: random convex instances (``mpc.reference.random_problems``: squared
+objective, per-axis velocity box so that OSQP solves the same QP, capsule
+constraints linearised into half-spaces; p = 10 by default). Figures:
+
+* ``jax_batch_us_per_problem``: one jitted, vmapped call over ``--batch``
+  problems on the CPU, divided by the batch size;
+* ``osqp_us_per_problem``: OSQP (set up once, then per problem ``update`` +
+  warm-started ``solve``, eps_abs = eps_rel = ``--osqp-eps``), one by one;
+* ``speedup_vs_osqp``: their ratio;
+* ``jax_vmap_us_per_problem``: the same through ``jax.vmap(mpc.solve_convex)``
+  (batch-major layout; the batched figure uses the batch-minor kernel);
+* ``objective_gap`` (max relative) and ``max_constraint_violation`` of the JAX
+  plans against CVXPY/Clarabel solutions (interior point, not timed);
+* ``cpu_solve_us``: latency of one jitted single-problem convex solve, and
+  ``cpu_full_solve_us`` of one ``mpc.solve`` tick (waypoint, capsules,
+  relinearisation, safety filter);
+* ``gpu_batch_ms``: the batched call on the first GPU, when there is one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["add_arguments", "run", "bench"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--quick", action="store_true", help="smaller run (< 1 min on CPU)")
+    parser.add_argument("--batch", type=int, default=4096, help="problems per vmapped call")
+    parser.add_argument("--horizon", type=int, default=10, help="horizon p")
+    parser.add_argument("--iterations", type=int, default=120, help="solver iterations")
+    parser.add_argument("--osqp-problems", type=int, default=None, help="OSQP solves timed")
+    parser.add_argument("--osqp-eps", type=float, default=1e-5, help="OSQP eps_abs = eps_rel")
+    parser.add_argument("--repeats", type=int, default=None, help="timed repeats")
+    parser.add_argument("--seed", type=int, default=0)
+
+
+def _time(fn, repeats: int) -> float:
+    """Median wall time [s] of fn() (which blocks), after one warm-up call."""
+    fn()
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts))
+
+
+def bench(args) -> dict:
+    from mpc import reference as ref
+    from mpc.admm import admm_convex_batched
+    from mpc.qp import halfspace_violation, solve_convex
+    from mpc.solver import init, solve
+    from mpc.types import MPCConfig
+
+    if args.batch < 1 or args.horizon < 1 or args.iterations < 1:
+        from jspartan.errors import UserError
+
+        raise UserError("--batch, --horizon and --iterations must be >= 1")
+    repeats = args.repeats or (3 if args.quick else 10)
+    n_osqp = min(args.osqp_problems or (512 if args.quick else args.batch), args.batch)
+    cfg = MPCConfig(
+        horizon=args.horizon, iterations=args.iterations, objective="squared",
+        velocity_norm="inf", relinearize=False, waypoints=False,
+    )  # fmt: skip
+    prm = cfg.params()
+    pr = ref.random_problems(args.seed, cfg, prm, args.batch)
+    keys = ("x0", "x_w", "alpha", "normals", "offsets")
+    cpu = jax.devices("cpu")[0]
+    one = lambda x0, xw, a, n, b: solve_convex(cfg, prm, x0, xw, a, n, b)[0]
+    batched = jax.jit(lambda *a: admm_convex_batched(cfg, prm, *a))
+    vmapped = jax.jit(jax.vmap(one))
+    data_cpu = [jax.device_put(jnp.asarray(pr[k]), cpu) for k in keys]
+    t_batch = _time(lambda: batched(*data_cpu).block_until_ready(), repeats)
+    t_vmap = _time(lambda: vmapped(*data_cpu).block_until_ready(), repeats)
+    u_jax = np.asarray(batched(*data_cpu))
+
+    single = jax.jit(one)
+    d0 = [jax.device_put(a[0], cpu) for a in data_cpu]
+    t_single = _time(lambda: single(*d0).block_until_ready(), 50 if args.quick else 200)
+
+    full_cfg = MPCConfig(horizon=args.horizon, iterations=args.iterations)
+    state = init(full_cfg, d0[0])
+    obstacle = jnp.array([[0.05, 0.05, 0.1], [0.0, 0.01, 0.0]])
+    full = jax.jit(lambda s, x, g, a: solve(full_cfg, s, x, g, a, obstacle, jnp.zeros(3) + 0.1))
+    fargs = (state, d0[0], d0[1], d0[2])
+    t_full = _time(lambda: full(*fargs)[1].block_until_ready(), 50 if args.quick else 200)
+
+    # OSQP: one by one, warm-started, timed; then tight reference solutions.
+    datas = [ref.qp_data(cfg, prm, *[pr[k][i] for k in keys]) for i in range(args.batch)]
+    osqp = ref.OSQPSolver(datas[0], eps=args.osqp_eps)
+    t0 = time.perf_counter()
+    u_osqp = [osqp.solve(d)[0] for d in datas[:n_osqp]]
+    t_osqp = (time.perf_counter() - t0) / n_osqp
+    n_ref = min(64 if args.quick else 256, args.batch)
+    gaps, ogaps, viols, vviols = [], [], [], []
+    for i in range(n_ref):
+        d = datas[i]
+        u_ref = ref.solve_cvxpy(d, "inf")
+        f_ref = ref.qp_objective(d, u_ref)
+        denom = max(abs(f_ref), 1e-12)
+        gaps.append(abs(ref.qp_objective(d, u_jax[i]) - f_ref) / denom)
+        ogaps.append(abs(ref.qp_objective(d, u_osqp[i]) - f_ref) / denom)
+        viols.append(float(halfspace_violation(
+            jnp.asarray(pr["x0"][i]), jnp.asarray(u_jax[i]), cfg.dt,
+            jnp.asarray(pr["normals"][i]), jnp.asarray(pr["offsets"][i]),
+        )))  # fmt: skip
+        bound = d.alpha * d.vmax
+        vviols.append(float(np.max(np.abs(u_jax[i]) - bound)))
+    out = {
+        "target": "mpc",
+        "card": platform.processor() or platform.machine(),
+        "jax": jax.__version__,
+        "batch": args.batch,
+        "horizon": args.horizon,
+        "iterations": args.iterations,
+        "jax_batch_us_per_problem": t_batch / args.batch * 1e6,
+        "jax_vmap_us_per_problem": t_vmap / args.batch * 1e6,
+        "osqp_us_per_problem": t_osqp * 1e6,
+        "osqp_problems": n_osqp,
+        "osqp_eps": args.osqp_eps,
+        "speedup_vs_osqp": t_osqp / (t_batch / args.batch),
+        "objective_gap": float(np.max(gaps)),
+        "objective_gap_median": float(np.median(gaps)),
+        "osqp_objective_gap": float(np.max(ogaps)),
+        "max_constraint_violation": float(max(np.max(viols), max(np.max(vviols), 0.0))),
+        "max_halfspace_violation_m": float(np.max(viols)),
+        "max_velocity_violation_mps": float(max(np.max(vviols), 0.0)),
+        "cpu_solve_us": t_single * 1e6,
+        "osqp_single_us": t_osqp * 1e6,
+        "cpu_full_solve_us": t_full * 1e6,
+        "reference_problems": n_ref,
+    }
+    gpus = [d for d in jax.devices() if d.platform == "gpu"]
+    if gpus:
+        data_gpu = [jax.device_put(a, gpus[0]) for a in data_cpu]
+        t_gpu = _time(lambda: batched(*data_gpu).block_until_ready(), repeats * 3)
+        out["gpu_batch_ms"] = t_gpu * 1e3
+        out["gpu"] = gpus[0].device_kind
+    return out
+
+
+def run(args) -> int:
+    out = bench(args)
+    if args.json:
+        print(json.dumps(out, indent=1))
+    else:
+        for k, v in out.items():
+            print(f"{k:28s} {v}")
+    return 0

@@ -7,6 +7,9 @@ Each predictor is a pair of pure functions over an immutable state::
     state, out = jax.jit(streamer.step)(state, frame)            # (B, H, W, 3)
     state, out = jax.jit(saras.step)(state, frame, kinematics)   # + (B, kin_dim)
 
+Use ``streamer.jit_step()`` (jit with the state donated) in a control loop: the
+state carries the variables, and without donation every step would copy them.
+
 A new frame costs one backbone pass: the state keeps a buffer of per-frame
 embeddings (SpartanNet: the last T projected embeddings; EdSkResNet: the last
 ``seq_len`` spatial-kinematic features, plus the previous grey frame, the
@@ -57,13 +60,21 @@ def _prepare(model, variables, fold_bn: bool):
         if "batch_stats" not in variables:
             raise UserError("variables hold no batch_stats: pass model.init/train output")
         return model.clone(fused_backbone=True), fold_batchnorm(variables)
-    return model, variables
+    # Device arrays, so that the state passed to the first and later steps hashes alike.
+    return model, jax.tree.map(jnp.asarray, variables)
 
 
 def _check_frame(frame: jax.Array, image_size, batch: int) -> None:
     inputs.check_frames(frame, "frame", image_size, ndim=4)
     if frame.shape[0] != batch:
         raise UserError(f"frame has batch {frame.shape[0]} but the state was built for {batch}")
+
+
+class _Streamer:
+    def jit_step(self):
+        """``jax.jit(self.step)`` donating the state: the buffers and the variables the
+        state carries are updated in place instead of copied on every frame."""
+        return jax.jit(self.step, donate_argnums=0)
 
 
 @struct.dataclass
@@ -76,7 +87,7 @@ class SpartanStreamState:
     count: jax.Array
 
 
-class SpartanStreamer:
+class SpartanStreamer(_Streamer):
     """Per-frame SpartanNet predictor (see the module docstring)."""
 
     def __init__(self, model: SpartanNet, fold_bn: bool = True):
@@ -123,7 +134,7 @@ class SarasStreamState:
     count: jax.Array
 
 
-class SarasStreamer:
+class SarasStreamer(_Streamer):
     """Per-frame EdSkResNet (or ablation) predictor (see the module docstring)."""
 
     def __init__(self, model: EdSkResNet, fold_bn: bool = True):

@@ -5,18 +5,23 @@ Three figures, all on the default JAX device:
 * ``streaming``: per-frame latency of :class:`jspartan.streaming.SpartanStreamer`
   (jitted ``step``, batch 1, BatchNorm folded, ``--dtype`` compute), median and
   90th percentile of ``--iters`` calls, each blocked until its outputs are ready.
+* ``saras_streaming``: the same for :class:`jspartan.streaming.SarasStreamer`
+  (EdSkResNet: ResNet-34 on RGB + MHI, kinematics, 100-step ED-TCN).
 * ``backbone``: inference throughput of the ResNet (pooled features) at
   ``--batch`` uint8 frames already on the device, BN folded ("fused") and, for
   comparison, with inference BatchNorm ("unfused").
 * ``train``: SpartanNet training steps (forward + backward + AdamW, BN in train
   mode, ``--dtype`` compute with float32 params) on ``--train-clips`` clips of T frames.
 
+Weights are random (numpy-drawn, :mod:`jspartan.models.testing`): speed does not
+depend on their values, and compiling ``model.init`` would dominate ``--quick``.
 ``--quick`` uses the tiny test network at 32x32 with small batches (CPU, < 1 min).
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import time
 
@@ -25,6 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jspartan.errors import UserError
+from jspartan.models.testing import random_variables
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -34,7 +40,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--image-size", type=int, default=224)
     p.add_argument("--batch", type=int, default=1024, help="backbone throughput batch")
     p.add_argument("--train-clips", type=int, default=8, help="clips per training step")
-    p.add_argument("--dtype", default="bfloat16", choices=["bfloat16", "float32"])
+    p.add_argument(
+        "--dtype",
+        default=None,
+        choices=["bfloat16", "float32"],
+        help="compute dtype (default bfloat16; float32 with --quick, CPUs lack fast bf16)",
+    )
     p.add_argument("--iters", type=int, default=100, help="timed calls per figure")
     p.add_argument(
         "--skip", default="", help="comma list of figures to skip: streaming,backbone,train"
@@ -79,10 +90,10 @@ def bench_streaming(args, key) -> dict:
     cfg = _model_config(args)
     model = SpartanNet.from_config(cfg)
     h, w = cfg.image_size
-    variables = model.init(key, jnp.zeros((1, 1, h, w, 3), jnp.uint8))
+    variables = random_variables(model, jnp.zeros((1, 1, h, w, 3), jnp.uint8))
     streamer = SpartanStreamer(model)
     state = streamer.init(variables, 1)
-    step = jax.jit(streamer.step)
+    step = streamer.jit_step()
     frames = jax.random.randint(key, (8, 1, h, w, 3), 0, 256).astype(jnp.uint8)
     box = {"state": state, "i": 0}
 
@@ -103,6 +114,42 @@ def bench_streaming(args, key) -> dict:
     }
 
 
+def bench_saras(args, key) -> dict:
+    from jspartan.models.saras import EdSkResNet, default_config, tiny_config
+    from jspartan.streaming import SarasStreamer
+
+    cfg = tiny_config() if args.quick else default_config()
+    if not args.quick:
+        cfg.image_size = (args.image_size, args.image_size)
+    cfg.dtype, cfg.dropout = args.dtype, 0.0
+    model = EdSkResNet.from_config(cfg)
+    h, w = cfg.image_size
+    f0, k0 = jnp.zeros((1, 1, h, w, 3), jnp.uint8), jnp.zeros((1, 1, cfg.kin_dim))
+    variables = random_variables(model, f0, k0)
+    streamer = SarasStreamer(model)
+    step = streamer.jit_step()
+    frames = jax.random.randint(key, (8, 1, h, w, 3), 0, 256).astype(jnp.uint8)
+    kin = jax.random.normal(key, (8, 1, cfg.kin_dim))
+    box = {"state": streamer.init(variables, 1), "i": 0}
+
+    def call():
+        i = box["i"] % 8
+        box["state"], out = step(box["state"], frames[i], kin[i])
+        box["i"] += 1
+        return out
+
+    ts = _time(call, args.iters, block_each=True) * 1e3
+    return {
+        "model": cfg.variant,
+        "backbone": cfg.backbone,
+        "image_size": h,
+        "seq_len": cfg.seq_len,
+        "batch": 1,
+        "median_ms": float(np.median(ts)),
+        "p90_ms": float(np.percentile(ts, 90)),
+    }
+
+
 def bench_backbone(args, key) -> dict:
     from jspartan.models import inputs
     from jspartan.models.fold import fold_batchnorm
@@ -116,7 +163,7 @@ def bench_backbone(args, key) -> dict:
     x = jax.random.randint(key, (batch, h, w, 3), 0, 256).astype(jnp.uint8)
     out = {"backbone": cfg.backbone, "image_size": h, "batch": batch, "dtype": args.dtype}
     plain = make_backbone(cfg.backbone, dtype=dtype)
-    variables = plain.init(key, jnp.zeros((1, h, w, 3)))
+    variables = random_variables(plain, jnp.zeros((1, h, w, 3)))
     for name, fused in (("fused", True), ("unfused", False)):
         net = make_backbone(cfg.backbone, dtype=dtype, fused=fused)
         v = fold_batchnorm(variables) if fused else variables
@@ -149,7 +196,7 @@ def bench_train(args, key) -> dict:
         "verb": jnp.zeros((b,), jnp.int32),
         "target": jnp.zeros((b,), jnp.int32),
     }
-    variables = model.init(key, frames[:1])
+    variables = random_variables(model, frames[:1])
     tx = optax.adamw(1e-4, weight_decay=2e-4)
     opt = tx.init(variables["params"])
 
@@ -165,7 +212,7 @@ def bench_train(args, key) -> dict:
             loss += ce(out[f"target_{arm}"], labels["target"]).mean()
         return loss, new["batch_stats"]
 
-    @jax.jit
+    @functools.partial(jax.jit, donate_argnums=(0, 1, 2))
     def train_step(params, stats, opt):
         (loss, stats), g = jax.value_and_grad(loss_fn, has_aux=True)(params, stats)
         upd, opt = tx.update(g, opt, params)
@@ -191,13 +238,23 @@ def bench_train(args, key) -> dict:
     }
 
 
+_FIGURES = {
+    "streaming": bench_streaming,
+    "saras_streaming": bench_saras,
+    "backbone": bench_backbone,
+    "train": bench_train,
+}
+
+
 def run(args) -> int:
     skip = {s for s in args.skip.split(",") if s}
-    unknown = skip - {"streaming", "backbone", "train"}
+    unknown = skip - set(_FIGURES)
     if unknown:
-        raise UserError(f"--skip knows streaming, backbone, train; got {sorted(unknown)}")
+        raise UserError(f"--skip knows {', '.join(_FIGURES)}; got {sorted(unknown)}")
     if args.iters < 1 or args.batch < 1 or args.train_clips < 1:
         raise UserError("--iters, --batch and --train-clips must be positive")
+    if args.dtype is None:
+        args.dtype = "float32" if args.quick else "bfloat16"
     key = jax.random.PRNGKey(0)
     dev = jax.devices()[0]
     result = {
@@ -206,11 +263,7 @@ def run(args) -> int:
         "jax": jax.__version__,
         "quick": bool(args.quick),
     }
-    for name, fn in (
-        ("streaming", bench_streaming),
-        ("backbone", bench_backbone),
-        ("train", bench_train),
-    ):
+    for name, fn in _FIGURES.items():
         if name not in skip:
             result[name] = fn(args, key)
     if args.json:

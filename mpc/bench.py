@@ -102,7 +102,7 @@ def bench(args) -> dict:
     t0 = time.perf_counter()
     u_osqp = [osqp.solve(d)[0] for d in datas[:n_osqp]]
     t_osqp = (time.perf_counter() - t0) / n_osqp
-    n_ref = min(64 if args.quick else 256, args.batch)
+    n_ref = min(64 if args.quick else 256, n_osqp)
     gaps, ogaps, viols, vviols = [], [], [], []
     for i in range(n_ref):
         d = datas[i]

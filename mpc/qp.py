@@ -211,10 +211,9 @@ def solve_halfspaces(
 
 def _fista(config, params, x0, x_w, alpha, halfspaces, u_init, lam_init):
     """FISTA with restarts on an augmented Lagrangian of the half-spaces."""
-    p, dt = config.horizon, config.dt
-    dtype = x0.dtype
+    p, dtype = config.horizon, x0.dtype
     sp = scaled_problem(config, params, x0, x_w, halfspaces)
-    vmax, sc, wc, g_scaled = sp.vmax, sp.sc, sp.wc, sp.g
+    vmax, wc, g_scaled = sp.vmax, sp.wc, sp.g
     lmax = _lambda_max(p)
     if config.objective == "squared":
         curv = wc

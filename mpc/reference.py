@@ -66,9 +66,9 @@ def qp_data(config, params, x0, x_w, alpha, normals, offsets) -> QPData:
     c = (np.asarray(offsets, np.float64) - normals @ x0[:3]) / nn / sc[0]
     A = sp.vstack([sp.eye(4 * p), sp.csc_matrix(rows)], format="csc")
     a = float(alpha)
-    l = np.concatenate([-a * np.ones(4 * p), c])
-    u = np.concatenate([a * np.ones(4 * p), np.full(p, np.inf)])
-    return QPData(P=P, q=q, const=const, A=A, l=l, u=u, obj_scale=obj_scale, vmax=vmax,
+    lo = np.concatenate([-a * np.ones(4 * p), c])
+    hi = np.concatenate([a * np.ones(4 * p), np.full(p, np.inf)])
+    return QPData(P=P, q=q, const=const, A=A, l=lo, u=hi, obj_scale=obj_scale, vmax=vmax,
                   alpha=a, n_hat=n_hat, c=c, p=p)  # fmt: skip
 
 

@@ -148,8 +148,8 @@ def solve(
     clearance = config.radius_own + config.radius_obstacle + config.d_s
     if config.waypoints:
         w, blocked = waypoint(
-            trocar, x[:3], goal[:3], obstacles, config.waypoint_margin * clearance,
-            config.n_circle, config.n_path,
+            trocar, x[:3], goal[:3], obstacles, clearance, config.n_circle, config.n_path,
+            radius=config.waypoint_margin * clearance,
         )  # fmt: skip
         x_w = jnp.concatenate([w, goal[3:]])
     else:

@@ -78,6 +78,7 @@ def waypoint(
     clearance: jax.Array,
     n_circle: int = 16,
     n_path: int = 8,
+    radius: jax.Array | None = None,
 ) -> tuple[jax.Array, jax.Array]:
     """The paper's waypoint for the tip, or the goal when the straight path is free.
 
@@ -88,6 +89,9 @@ def waypoint(
       clearance: scalar axis distance that counts as free: own radius plus
         obstacle radius plus the safety distance d_s.
       n_circle, n_path: static sample counts of the circle and the path.
+      radius: circle radius (default ``clearance``); a little larger than the
+        clearance so that, once the tip is at the waypoint, the path onward
+        counts as free and the goal is tracked again.
 
     Returns:
       (waypoint (3,), blocked) where blocked is a bool scalar: True when the
@@ -100,7 +104,8 @@ def waypoint(
     o = obstacles[jnp.argmin(d)]
     _, t = closest_params(tip, goal, o[0], o[1])
     center = o[0] + t * (o[1] - o[0])
-    pts = circle_samples(center, o[1] - o[0], clearance, n_circle)
+    radius = clearance if radius is None else radius
+    pts = circle_samples(center, o[1] - o[0], radius, n_circle)
     q = pts[jnp.argmin(jnp.sum((pts - trocar) ** 2, axis=-1))]
     # Plane of motion through trocar, tip and goal; skip when it is undefined.
     normal = jnp.cross(goal - tip, trocar - tip)

@@ -134,3 +134,21 @@ def test_bad_input_raises_user_error(setup, shape, dtype, match):
     _, v, _ = setup
     with pytest.raises(UserError, match=r"frames .*" + match):
         MODEL.apply(v, jnp.zeros(shape, dtype))
+
+
+def test_config_embedding_and_unknown_keys():
+    """A `model` section embedded in an experiment config builds the net; a typo'd key
+    or dtype raises UserError naming it."""
+    import ml_collections
+
+    exp = ml_collections.ConfigDict({"model": spartan_tiny_config()})
+    exp.model.pretrained = "weights/resnet18.npz"  # read by callers, not a module field
+    assert SpartanNet.from_config(exp.model).d_model == CFG.d_model
+    bad = spartan_tiny_config()
+    bad.d_modle = 8
+    with pytest.raises(UserError, match="d_modle"):
+        SpartanNet.from_config(bad)
+    bad = spartan_tiny_config()
+    bad.dtype = "bf16"
+    with pytest.raises(UserError, match="model.dtype"):
+        SpartanNet.from_config(bad)

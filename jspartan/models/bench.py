@@ -152,9 +152,9 @@ def bench_saras(args, key) -> dict:
 
 def bench_backbone(args, key) -> dict:
     from jspartan.models import inputs
+    from jspartan.models._config import DTYPES
     from jspartan.models.fold import fold_batchnorm
     from jspartan.models.resnet import make_backbone
-    from jspartan.models.spartan import DTYPES
 
     cfg = _model_config(args)
     dtype = DTYPES[args.dtype]

@@ -34,17 +34,22 @@ import ml_collections
 
 from jspartan.errors import UserError
 from jspartan.models import inputs, mhi
+from jspartan.models._config import module_kwargs
 from jspartan.models.layers import CausalConv1D
 from jspartan.models.resnet import make_backbone
-from jspartan.models.spartan import DTYPES
 
 Dtype = Any
 VARIANTS = ("kClass", "ResNet", "sResNet", "skResNet", "EdSkResNet")
 
 
 def default_config() -> ml_collections.ConfigDict:
-    """The paper's EdSkResNet: ResNet-34, 2 s MHI and kinematics, 10 s ED-TCN (k=60)."""
+    """The paper's EdSkResNet: ResNet-34, 2 s MHI and kinematics, 10 s ED-TCN (k=60).
+
+    ``pretrained``: optional torchvision ResNet-34 weights (.npz/.safetensors) for
+    ``load_torchvision_weights(variables, path, prefix=("resnet",))``; empty for none.
+    """
     c = ml_collections.ConfigDict()
+    c.pretrained = ""
     c.variant = "EdSkResNet"  # one of VARIANTS
     c.backbone = "resnet34"
     c.image_size = (224, 224)
@@ -104,12 +109,8 @@ class EdSkResNet(nn.Module):
 
     @classmethod
     def from_config(cls, cfg: ml_collections.ConfigDict, **overrides) -> EdSkResNet:
-        kw = cfg.to_dict()
-        for k in ("dtype", "param_dtype"):
-            kw[k] = DTYPES[kw[k]] if isinstance(kw[k], str) else kw[k]
-        kw["image_size"] = tuple(kw["image_size"])
-        kw.update(overrides)
-        return cls(**kw)
+        """Builds the network from :func:`default_config`-shaped ``cfg``."""
+        return cls(**module_kwargs(cls, cfg, overrides))
 
     @property
     def history(self) -> int:

@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import ml_collections
 
 from jspartan.models import inputs
+from jspartan.models._config import module_kwargs
 from jspartan.models.layers import (
     MLP,
     ConformerBlock,
@@ -37,13 +38,18 @@ from jspartan.models.layers import (
 from jspartan.models.resnet import make_backbone
 
 Dtype = Any
-DTYPES = {"float32": jnp.float32, "bfloat16": jnp.bfloat16, "float16": jnp.float16}
 
 
 def default_config() -> ml_collections.ConfigDict:
-    """The paper's sizes (d = 256, T = 16, Ts = 8) on SPARTAN labels (6 phases, V=4, U=14)."""
+    """The paper's sizes (d = 256, T = 16, Ts = 8) on SPARTAN labels (6 phases, V=4, U=14).
+
+    ``pretrained``: optional path of torchvision ImageNet weights (.npz/.safetensors)
+    for the backbone, loaded with ``load_torchvision_weights(variables, path,
+    prefix=("resnet",))``; empty for none.
+    """
     c = ml_collections.ConfigDict()
     c.name = "spartan"
+    c.pretrained = ""
     c.backbone = "resnet18"
     c.image_size = (224, 224)
     c.num_phases = 6  # C
@@ -121,13 +127,8 @@ class SpartanNet(nn.Module):
 
     @classmethod
     def from_config(cls, cfg: ml_collections.ConfigDict, **overrides) -> SpartanNet:
-        """Builds the network from :func:`default_config`-shaped ``cfg`` (``name`` ignored)."""
-        kw = {k: v for k, v in cfg.to_dict().items() if k != "name"}
-        for k in ("dtype", "param_dtype"):
-            kw[k] = DTYPES[kw[k]] if isinstance(kw[k], str) else kw[k]
-        kw["image_size"] = tuple(kw["image_size"])
-        kw.update(overrides)
-        return cls(**kw)
+        """Builds the network from :func:`default_config`-shaped ``cfg``."""
+        return cls(**module_kwargs(cls, cfg, overrides))
 
     def setup(self):
         if not 1 <= self.short_len <= self.long_len:

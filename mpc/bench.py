@@ -38,7 +38,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--quick", action="store_true", help="smaller run (< 1 min on CPU)")
     parser.add_argument("--batch", type=int, default=4096, help="problems per vmapped call")
     parser.add_argument("--horizon", type=int, default=10, help="horizon p")
-    parser.add_argument("--iterations", type=int, default=120, help="solver iterations")
+    parser.add_argument("--iterations", type=int, default=200, help="solver iterations")
     parser.add_argument("--osqp-problems", type=int, default=None, help="OSQP solves timed")
     parser.add_argument("--osqp-eps", type=float, default=1e-5, help="OSQP eps_abs = eps_rel")
     parser.add_argument("--repeats", type=int, default=None, help="timed repeats")

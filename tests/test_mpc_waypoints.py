@@ -19,7 +19,7 @@ WAYPOINT = jax.jit(mpc.waypoint)
 
 def _ref_waypoint(trocar, tip, goal, obst, radius):
     # centre: point of the obstacle axis nearest to the tip path (fine grid)
-    s = np.linspace(0, 1, 2001)
+    s = np.linspace(0, 1, 801)
     path = tip + s[:, None] * (goal - tip)
     axis = obst[0] + s[:, None] * (obst[1] - obst[0])
     d = ((path[:, None] - axis[None]) ** 2).sum(-1)

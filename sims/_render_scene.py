@@ -48,12 +48,21 @@ class Prims:
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class Window:
-    """The small geoms of one moving body and their bounding sphere (body frame)."""
+class Windows:
+    """G moving bodies with the same small-geom layout, cast in equal pixel windows.
 
-    body: int
-    prims: Prims
-    centre: np.ndarray  # (3,)
+    Arrays have a leading G axis; ``pos``/``mat`` and ``centre`` (the bounding
+    sphere's centre) are in each body's frame; ``radius`` bounds them all.
+    """
+
+    body: np.ndarray  # (G,) moving-body index
+    pos: np.ndarray  # (G, K, 3)
+    mat: np.ndarray  # (G, K, 3, 3)
+    size: np.ndarray  # (G, K, 3)
+    rgb: np.ndarray  # (G, K, 3)
+    obj: np.ndarray  # (G, K)
+    groups: tuple
+    centre: np.ndarray  # (G, 3)
     radius: float
 
 
@@ -64,7 +73,7 @@ class RenderScene:
     task: str
     static: Prims
     dense: Prims  # moving geoms cast over the whole image (body frame)
-    windows: tuple  # of Window
+    windows: tuple  # of Windows
     bodies: tuple  # per moving body: ("ring", i) | ("tip", arm) | ("jaw", arm, j)
     object_names: tuple
     geom_obj: np.ndarray  # (ngeom,) object id of each MuJoCo geom (-1: not drawn)
@@ -79,16 +88,16 @@ class RenderScene:
     min_depth: float  # closest camera depth of a moving body (window sizes)
 
 
-def _bound_radius(gtype: int, size) -> float:
+def _support(gtype: int, pos, mat, size):
+    """Points (P, 3) and a radius whose balls cover the geom (body frame)."""
     if gtype == RC.SPHERE:
-        return float(size[0])
-    if gtype == RC.CAPSULE:
-        return float(size[0] + size[1])
-    if gtype == RC.CYLINDER:
-        return float(np.hypot(size[0], size[1]))
+        return pos[None], float(size[0])
+    if gtype in (RC.CAPSULE, RC.CYLINDER):
+        return pos + np.outer([-1.0, 1.0], size[1] * mat[:, 2]), float(size[0])
     if gtype == RC.BOX:
-        return float(np.linalg.norm(size))
-    return np.inf
+        corners = np.array(np.meshgrid(*[[-1.0, 1.0]] * 3)).reshape(3, -1).T * size
+        return pos + corners @ mat.T, 0.0
+    return pos[None], np.inf
 
 
 def _moving_body(name: str):
@@ -135,7 +144,7 @@ def _rgba(m: mujoco.MjModel, g: int) -> np.ndarray:
     return rgba
 
 
-def build_scene(m: mujoco.MjModel, task: str = "spartan", min_depth: float = 0.09) -> RenderScene:
+def build_scene(m: mujoco.MjModel, task: str = "spartan", min_depth: float = 0.07) -> RenderScene:
     """Reads the drawable geoms, camera and light of ``m`` (see module docstring)."""
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
@@ -166,20 +175,38 @@ def build_scene(m: mujoco.MjModel, task: str = "spartan", min_depth: float = 0.0
             gm = np.zeros(9)
             mujoco.mju_quat2Mat(gm, m.geom_quat[g])
             row.update(pos=m.geom_pos[g], mat=gm.reshape(3, 3), obj=body_obj[oname], body=bodies.index(src))
-            row["bound"] = _bound_radius(gtype, m.geom_size[g])
+            row["support"] = _support(gtype, row["pos"], row["mat"], m.geom_size[g])
+            pts, rad = row["support"]
+            row["bound"] = float(np.linalg.norm(pts - row["pos"], axis=1).max() + rad)
             moving_rows.append(row)
         geom_obj[g] = row["obj"]
     dense = [r for r in moving_rows if r["bound"] > DENSE_RADIUS]
-    windows = []
+    per_body = {}  # (type groups, radius) -> [(body, Prims, centre)]
     for bi in range(len(bodies)):
         rows = [r for r in moving_rows if r["body"] == bi and r["bound"] <= DENSE_RADIUS]
         if not rows:
             continue
-        c = np.array([r["pos"] for r in rows], np.float64)
-        rad = np.array([r["bound"] for r in rows])
-        centre = 0.5 * ((c - rad[:, None]).min(0) + (c + rad[:, None]).max(0))
-        radius = float(np.max(np.linalg.norm(c - centre, axis=1) + rad))
-        windows.append(Window(bi, _prims(rows), centre.astype(np.float32), radius))
+        pts = np.concatenate([r["support"][0] for r in rows])
+        rad = np.concatenate([np.full(len(r["support"][0]), r["support"][1]) for r in rows])
+        centre = 0.5 * ((pts - rad[:, None]).min(0) + (pts + rad[:, None]).max(0))
+        radius = round(float(np.max(np.linalg.norm(pts - centre, axis=1) + rad)), 6)
+        prims = _prims(rows)
+        per_body.setdefault((prims.groups, radius), []).append((bi, prims, centre))
+    # Bodies of the same layout (the four rings, the four jaws) are cast together.
+    windows = tuple(
+        Windows(
+            body=np.array([b for b, _, _ in v], np.int32),
+            pos=np.stack([p.pos for _, p, _ in v]),
+            mat=np.stack([p.mat for _, p, _ in v]),
+            size=np.stack([p.size for _, p, _ in v]),
+            rgb=np.stack([p.rgb for _, p, _ in v]),
+            obj=np.stack([p.obj for _, p, _ in v]),
+            groups=groups,
+            centre=np.stack([c for _, _, c in v]).astype(np.float32),
+            radius=radius + 1e-6,
+        )
+        for (groups, radius), v in per_body.items()
+    )
     cam = m.camera("endoscope").id
     cam_mat = d.cam_xmat[cam].reshape(3, 3).astype(np.float32)
     from sims import layout as L
@@ -191,7 +218,7 @@ def build_scene(m: mujoco.MjModel, task: str = "spartan", min_depth: float = 0.0
         task=task,
         static=_prims(static_rows),
         dense=_prims(dense),
-        windows=tuple(windows),
+        windows=windows,
         bodies=tuple(bodies),
         object_names=tuple(names),
         geom_obj=geom_obj,

@@ -21,7 +21,7 @@ from sims import layout as L
 N_LOC = 12
 LOC_CENTRE, LOC_OUTSIDE, LOC_BOARD, LOC_AIR = 8, 9, 10, 11
 REST_SPEED = 0.01  # m/s
-ON_PEG_XY = 0.0045  # ring centre within this of the peg axis (peg radius + clearance)
+ON_PEG_XY = 0.006  # ring centre within this of the peg axis (a tilted ring sits off-axis)
 ON_TABLE_Z = 0.006
 
 _cap = np.zeros((6, N_LOC), np.int32)
@@ -63,11 +63,17 @@ def settled(pos, loc, phase):
     return stack_rank(pos, loc) < cap
 
 
-def on_top(pos, loc):
-    """(4,) bool: no ring above this one at the same peg (rings elsewhere are always on top)."""
-    is_peg = loc < 8
-    higher = (loc[:, None] == loc[None, :]) & (pos[None, :, 2] > pos[:, None, 2] + 1e-4)
-    return ~(is_peg & jnp.any(higher, axis=1))
+def on_top(pos, loc=None):
+    """(4,) bool: no other ring overlaps this one from above.
+
+    Judged from geometry, not location classes: a tilted ring in a stack can sit
+    off the peg axis, and lifting the ring under it would drag it along.
+    """
+    del loc
+    dxy = jnp.linalg.norm(pos[:, None, :2] - pos[None, :, :2], axis=-1)
+    higher = pos[None, :, 2] > pos[:, None, 2] + 1e-3
+    over = (dxy < 2.2 * (L.RING_RADIUS + L.RING_TUBE)) & higher
+    return ~jnp.any(over, axis=1)
 
 
 def configuration_holds(pos, speed, held_any, phase):

@@ -107,7 +107,7 @@ def tool_poses(tip, grip):
     return q, jnp.stack(jaws, axis=1)
 
 
-MAX_LIN, MAX_ANG = 1.0, 200.0  # m/s, rad/s: far above anything the task produces
+MAX_LIN, MAX_ANG = 0.8, 40.0  # m/s, rad/s: above anything the task produces (a 3 cm fall: 0.77 m/s)
 
 
 def _guard(old, new):

@@ -53,8 +53,8 @@ SHAFT_LENGTH = 0.26
 JAW_LENGTH = 0.008
 JAW_RADIUS = 0.0012
 TIP_HOME = np.array([(-0.05, -0.02, 0.05), (0.05, -0.02, 0.05)], np.float32)
-WORKSPACE_LO = np.array([-0.14, -0.09, 0.0015], np.float32)
-WORKSPACE_HI = np.array([0.14, 0.09, 0.10], np.float32)
+WORKSPACE_LO = np.array([-0.17, -0.12, 0.0015], np.float32)
+WORKSPACE_HI = np.array([0.17, 0.12, 0.10], np.float32)
 
 # Handover point between the arms (above the board centre).
 EXCHANGE_POINT = np.array([0.0, 0.0, 0.045], np.float32)

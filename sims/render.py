@@ -15,7 +15,8 @@ inside a fixed-size pixel window around the projection of the body's bounding
 sphere and depth-composited; the long instrument shafts are cast densely.
 Shading is Lambert (one directional light plus a headlight) plus ambient.
 Window sizes are static: they bound a body at camera depth >= ``min_depth``
-of the scene (9 cm; the nominal camera sees the board from 27 cm), a body
+of the scene (7 cm: the closest in-view workspace point under the default
+randomisation; the nominal camera sees the board from 27 cm); a body
 closer than that may be clipped at its window's edge.
 
 Domain randomisation (:func:`sample_render_params`): camera orbiting the
@@ -176,40 +177,51 @@ def _focal(height: int, fovy: float) -> float:
 
 
 def _rays(params, rows, cols, f, height, width):
-    """Unit world directions (len(rows) * len(cols), 3) through pixel centres."""
+    """Unit world directions (3 arrays of len(rows) * len(cols)) through pixel centres."""
     x = (cols.astype(jnp.float32) + 0.5 - width / 2) / f
     y = -(rows.astype(jnp.float32) + 0.5 - height / 2) / f
-    x, y = jnp.broadcast_arrays(x[None, :], y[:, None])
-    dc = jnp.stack([x, y, -jnp.ones_like(x)], -1).reshape(-1, 3)
-    d = dc @ params.cam_mat.T
-    return d / jnp.linalg.norm(d, axis=-1, keepdims=True)
+    x, y = (v.reshape(-1) for v in jnp.broadcast_arrays(x[None, :], y[:, None]))
+    m = params.cam_mat
+    d = tuple(m[i, 0] * x + m[i, 1] * y - m[i, 2] for i in range(3))
+    inv = 1.0 / jnp.sqrt(RC.dot(d, d))
+    return tuple(v * inv for v in d)
 
 
 def _shade(albedo, n, d, params):
-    n = jnp.where((jnp.sum(n * d, -1) > 0)[..., None], -n, n)  # face the camera
+    """Lambert shading of albedo (N, 3) with normals n and view rays d (3 arrays (N,))."""
+    nd = RC.dot(n, d)
+    s = jnp.where(nd > 0, -1.0, 1.0)  # face the camera
     lam = (
         params.ambient
-        + params.light * jnp.maximum(-n @ params.light_dir, 0.0)
-        + params.headlight * jnp.maximum(-jnp.sum(n * d, -1), 0.0)
+        + params.light * jnp.maximum(-s * RC.dot(n, tuple(params.light_dir)), 0.0)
+        + params.headlight * jnp.maximum(-s * nd, 0.0)
     )
-    return albedo * lam[..., None]
+    return albedo * lam[:, None]
 
 
-def _cast(prims, pos, mat, o, d, params):
-    """Nearest hit of rays d (N, 3) among prims: depth (N,), colour (N, 3), object id (N,)."""
-    size = jnp.asarray(prims.size)
-    ts = [RC.intersect(t, o, d, pos[a:b], mat[a:b], size[a:b]) for t, a, b in prims.groups]
-    tt = jnp.concatenate(ts, 0)
+def _cast(groups, pos, mat, size, rgb, obj, o, d, params):
+    """Nearest hit of rays d (3 arrays (N,)) among K prims sorted into type ``groups``.
+
+    Returns depth (N,) (inf: miss), shaded colour (N, 3), object id (N,) (0: miss).
+    """
+    o = tuple(o)
+    tt = jnp.concatenate([RC.intersect(g, o, d, pos[a:b], mat[a:b], size[a:b]) for g, a, b in groups])
     k = jnp.argmin(tt, 0)
     t = jnp.min(tt, 0)
     hit = jnp.isfinite(t)
-    p = o + jnp.where(hit, t, 0.0)[:, None] * d
+    tz = jnp.where(hit, t, 0.0)
+    p = tuple(oi + tz * di for oi, di in zip(o, d))
     pk, mk, sk = pos[k], mat[k], size[k]
-    n = RC.normal(prims.groups[0][0], p, pk, mk, sk)
-    for gt, a, b in prims.groups[1:]:
-        n = jnp.where(((k >= a) & (k < b))[:, None], RC.normal(gt, p, pk, mk, sk), n)
-    col = _shade(jnp.asarray(prims.rgb)[k], n, d, params)
-    return t, jnp.where(hit[:, None], col, 0.0), jnp.where(hit, jnp.asarray(prims.obj)[k], 0)
+    n = RC.normal(groups[0][0], p, pk, mk, sk)
+    for g, a, b in groups[1:]:
+        sel = (k >= a) & (k < b)
+        n = tuple(jnp.where(sel, x, y) for x, y in zip(RC.normal(g, p, pk, mk, sk), n))
+    col = _shade(jnp.asarray(rgb)[k], n, d, params)
+    return t, jnp.where(hit[:, None], col, 0.0), jnp.where(hit, jnp.asarray(obj)[k], 0)
+
+
+def _cast_prims(prims, pos, mat, o, d, params):
+    return _cast(prims.groups, pos, mat, jnp.asarray(prims.size), prims.rgb, prims.obj, o, d, params)
 
 
 def _composite(layer, t, col, obj):
@@ -218,11 +230,10 @@ def _composite(layer, t, col, obj):
     return jnp.where(near, t, depth), jnp.where(near[..., None], col, rgb), jnp.where(near, obj, ids)
 
 
-def _posed(prims, bpos, bmat):
-    """World pos (K, 3) and mat (K, 3, 3) of body-frame prims given body poses (B, ...)."""
-    b = prims.body
-    pos = bpos[b] + jnp.einsum("kij,kj->ki", bmat[b], jnp.asarray(prims.pos))
-    return pos, jnp.einsum("kij,kjl->kil", bmat[b], jnp.asarray(prims.mat))
+def _posed(local_pos, local_mat, bpos, bmat):
+    """World pos (K, 3) and mat (K, 3, 3) of body-frame prims given their bodies' poses."""
+    pos = bpos + jnp.einsum("kij,kj->ki", bmat, jnp.asarray(local_pos))
+    return pos, jnp.einsum("kij,kjl->kil", bmat, jnp.asarray(local_mat))
 
 
 def _window_shape(radius, height, width, f, min_depth):
@@ -257,40 +268,50 @@ def background(params: RenderParams, height: int, width: int, scene: RenderScene
     f = _focal(height, scene.cam_fovy)
     d = _rays(params, jnp.arange(height), jnp.arange(width), f, height, width)
     st = scene.static
-    t, col, obj = _cast(st, jnp.asarray(st.pos), jnp.asarray(st.mat), params.cam_pos, d, params)
-    return t.reshape(height, width), col.reshape(height, width, 3), obj.reshape(height, width)
+    t, col, obj = _cast_prims(st, jnp.asarray(st.pos), jnp.asarray(st.mat), params.cam_pos, d, params)
+    return t, col, obj  # flat (H * W, ...)
+
+
+def _window_hits(win, bpos, bmat, params, f, height, width, min_depth):
+    """Casts one group of body windows: flat pixel index, depth, colour, id (G * S,)."""
+    shape = _window_shape(win.radius, height, width, f, min_depth)
+
+    def one(body, lpos, lmat, size, rgb, obj, centre):
+        p, m = bpos[body], bmat[body]
+        r0, c0 = _window_origin(params, p + m @ centre, win.radius, f, height, width, shape)
+        rows, cols = r0 + jnp.arange(shape[0]), c0 + jnp.arange(shape[1])
+        d = _rays(params, rows, cols, f, height, width)
+        k = lpos.shape[0]
+        pos, mat = _posed(lpos, lmat, jnp.broadcast_to(p, (k, 3)), jnp.broadcast_to(m, (k, 3, 3)))
+        t, col, oid = _cast(win.groups, pos, mat, size, rgb, obj, params.cam_pos, d, params)
+        return (rows[:, None] * width + cols[None, :]).reshape(-1), t, col, oid
+
+    out = jax.vmap(one)(*(jnp.asarray(x) for x in (win.body, win.pos, win.mat, win.size, win.rgb,
+                                                    win.obj, win.centre)))
+    return tuple(x.reshape((-1,) + x.shape[2:]) for x in out)
 
 
 def _layers(frame, params, height, width, scene):
-    """Composited depth, linear colour and object ids of one frame."""
+    """Composited depth, linear colour and object ids of one frame, flat (H * W, ...)."""
     f = _focal(height, scene.cam_fovy)
     layer = background(params, height, width, scene)
     bpos, bquat = body_poses(scene, frame.ring_pos, frame.ring_quat, frame.tip, frame.grip)
     bmat = R.to_matrix(bquat)
-    o = params.cam_pos
     if scene.dense.n:
         d = _rays(params, jnp.arange(height), jnp.arange(width), f, height, width)
-        pos, mat = _posed(scene.dense, bpos, bmat)
-        t, col, obj = _cast(scene.dense, pos, mat, o, d, params)
-        layer = _composite(layer, t.reshape(height, width), col.reshape(height, width, 3),
-                           obj.reshape(height, width))
-    for win in scene.windows:
-        shape = _window_shape(win.radius, height, width, f, scene.min_depth)
-        centre = bpos[win.body] + bmat[win.body] @ jnp.asarray(win.centre)
-        r0, c0 = _window_origin(params, centre, win.radius, f, height, width, shape)
-        rows, cols = r0 + jnp.arange(shape[0]), c0 + jnp.arange(shape[1])
-        d = _rays(params, rows, cols, f, height, width)
-        pos, mat = _posed(win.prims, bpos, bmat)
-        t, col, obj = _cast(win.prims, pos, mat, o, d, params)
-        sub = tuple(
-            jax.lax.dynamic_slice(x, (r0, c0) + (0,) * (x.ndim - 2), shape + x.shape[2:])
-            for x in layer
-        )
-        sub = _composite(sub, t.reshape(shape), col.reshape(shape + (3,)), obj.reshape(shape))
-        layer = tuple(
-            jax.lax.dynamic_update_slice(x, s, (r0, c0) + (0,) * (x.ndim - 2))
-            for x, s in zip(layer, sub)
-        )
+        b = scene.dense.body
+        pos, mat = _posed(scene.dense.pos, scene.dense.mat, bpos[b], bmat[b])
+        layer = _composite(layer, *_cast_prims(scene.dense, pos, mat, params.cam_pos, d, params))
+    if scene.windows:
+        hits = [_window_hits(w, bpos, bmat, params, f, height, width, scene.min_depth) for w in scene.windows]
+        idx, t, col, obj = (jnp.concatenate(x) for x in zip(*hits))
+        n = height * width
+        # One scatter-min for the nearest window hit per pixel, one scatter of its colour and id.
+        tmin = jnp.full(n, jnp.inf).at[idx].min(t)
+        wins = jnp.isfinite(t) & (t <= tmin[idx])
+        payload = jnp.concatenate([col, obj[:, None].astype(col.dtype)], 1)
+        pay = jnp.zeros((n, 4), col.dtype).at[jnp.where(wins, idx, n)].set(payload, mode="drop")
+        layer = _composite(layer, tmin, pay[:, :3], pay[:, 3].astype(jnp.int32))
     return layer
 
 
@@ -325,7 +346,7 @@ def render(frame, params: RenderParams, height: int = 128, width: int = 128, *, 
     """
     scene = _scene(scene)
     _, rgb, _ = _layers(frame, params, height, width, scene)
-    img = _jitter(rgb, params)
+    img = _jitter(rgb.reshape(height, width, 3), params)
     key = params.noise_key if key is None else key
     img = img + params.noise_std * jax.random.normal(key, img.shape, img.dtype)
     return jnp.clip(img, 0.0, 1.0).astype(jnp.float32)
@@ -335,7 +356,7 @@ def render_ids(frame, params: RenderParams, height: int = 128, width: int = 128,
                scene: RenderScene | None = None) -> jax.Array:
     """Per-pixel object ids (height, width) int32; names in :func:`object_names`."""
     scene = _scene(scene)
-    return _layers(frame, params, height, width, scene)[2].astype(jnp.int32)
+    return _layers(frame, params, height, width, scene)[2].reshape(height, width).astype(jnp.int32)
 
 
 def object_names(scene: RenderScene | None = None) -> tuple:

@@ -79,7 +79,8 @@ def _ring_body(i: int, colour: str) -> str:
     return "\n".join(
         [
             f'    <body name="ring{i}" pos="{x:.4f} {y:.4f} {t:.4f}">',
-            f'      <freejoint name="ring{i}"/>',
+            # Damping 1e-6: spin decays in ~0.1 s (I ~ m r^2), falls are untouched (m / c ~ 2000 s).
+            f'      <joint name="ring{i}" type="free" damping="1e-6"/>',
             *segs,
             *proxies,
             "    </body>",
@@ -205,7 +206,7 @@ class Ids:
 
 
 def main():
-    for task in ("spartan",):
+    for task in ("spartan", "saras"):
         with open(asset_path(task), "w") as f:
             f.write(build_xml(task))
         print("wrote", asset_path(task))

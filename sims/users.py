@@ -34,10 +34,10 @@ def sample_user(key: jax.Array, speed_scale: float = 1.0) -> UserParams:
     k = jax.random.split(key, 10)
     u = lambda i, lo, hi: jax.random.uniform(k[i], (), minval=lo, maxval=hi)
     return UserParams(
-        speed=u(0, 0.010, 0.020) * speed_scale,
+        speed=u(0, 0.016, 0.030) * speed_scale,
         offhand=u(1, 0.75, 0.95),
         dominant=(jax.random.uniform(k[2]) < 0.8).astype(jnp.int32),  # most are right-handed
-        reaction=u(3, 0.4, 1.6) / speed_scale,
+        reaction=u(3, 0.3, 1.2) / speed_scale,
         hesitation_rate=u(4, 0.03, 0.15),
         hesitation_s=u(5, 0.4, 2.0) / speed_scale,
         tremor=u(6, 0.0008, 0.0025),

@@ -1,0 +1,145 @@
+"""Physics of the peg-and-ring scene: MJX against MuJoCo C, and the behaviours the task needs.
+
+Compared: ring trajectories of ``mjx.step`` against ``mujoco.mj_step`` on the
+same compiled model from the same state, over 300 steps (0.6 s): a ring
+falling down the green peg (on its axis), one landing flat on the table, one
+landing tilted on the table and one at rest agree to 1 mm throughout (the
+non-chaotic regime, where two correct integrators must agree). Rings that hit
+a peg top off-axis or land on each other are chaotic (contact order decides
+the outcome), so there both engines are only required to reach the same
+qualitative end state (rings resting around the peg). The behaviour checks
+run the jitted env (MJX) itself.
+"""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from sims import layout as L
+from sims import scene
+from sims.env import PegRingEnv, ring_axis_distance
+
+GREEN = L.PEG_XY[L.PEG_OF_COLOUR["green"]]
+
+
+def _state(m, starts):
+    d = mujoco.MjData(m)
+    ids = scene.Ids(m)
+    for i, (x, y, z, tilt, yaw) in enumerate(starts):
+        a = ids.ring_qpos[i]
+        q = np.zeros(4)
+        mujoco.mju_euler2Quat(q, np.array([tilt, 0.0, yaw]), "xyz")
+        d.qpos[a : a + 3] = (x, y, z)
+        d.qpos[a + 3 : a + 7] = q
+    mujoco.mj_forward(m, d)
+    return d, ids
+
+
+def _both(m, d, ids, n):
+    ref = []
+    dc = mujoco.MjData(m)
+    dc.qpos[:], dc.qvel[:] = d.qpos, d.qvel
+    for _ in range(n):
+        mujoco.mj_step(m, dc)
+        ref.append(dc.xpos[ids.ring_body].copy())
+    mx = mjx.put_model(m)
+    dx = mjx.put_data(m, d)
+    run = jax.jit(lambda d: jax.lax.scan(lambda d, _: (mjx.step(mx, d), d.xpos), d, None, length=n))
+    _, xs = run(dx)
+    # xpos is computed at the start of each step: MJX's value before step k+1 is C's after step k.
+    return np.stack(ref)[:-1], np.asarray(xs)[1:, ids.ring_body]
+
+
+def test_mjx_matches_mujoco_c_over_300_steps():
+    m = scene.load_model()
+    starts = [
+        (GREEN[0], GREEN[1], 0.040, 0.0, 0.2),  # down the green peg, on axis
+        (0.06, 0.0, 0.010, 0.0, 0.0),  # flat onto the table
+        (-0.06, 0.0, 0.015, 0.3, 0.5),  # tilted onto the table
+        (0.115, -0.025, 0.0015, 0.0, 0.0),  # at rest outside
+    ]
+    ref, got = _both(m, *_state(m, starts), 300)
+    err = np.abs(got - ref).max()
+    assert np.isfinite(got).all()
+    assert err < 1e-3, f"MJX vs MuJoCo C ring positions differ by {err * 1e3:.2f} mm"
+    pos = got[-1, 0]
+    assert np.linalg.norm(pos[:2] - GREEN) < 0.006 and pos[2] < 0.006
+
+
+def test_chaotic_drops_reach_the_same_end_state():
+    m = scene.load_model()
+    starts = [
+        (GREEN[0] + 0.002, GREEN[1], 0.040, 0.2, 0.2),  # hits the peg top off-axis, tilted
+        (GREEN[0] - 0.001, GREEN[1] + 0.001, 0.050, 0.0, 0.9),  # lands on the first ring
+        (0.06, 0.0, 0.0015, 0.0, 0.0),
+        (0.115, -0.025, 0.0015, 0.0, 0.0),
+    ]
+    ref, got = _both(m, *_state(m, starts), 500)
+    for end in (ref[-1], got[-1]):
+        for i in (0, 1):  # both rings end around the green peg, stacked within the peg height
+            assert np.linalg.norm(end[i, :2] - GREEN) < 0.006 and end[i, 2] < 0.012, end
+
+
+def _env_and_state(ring_pos):
+    env = PegRingEnv(substeps=25)
+    state = env.reset(jnp.asarray(ring_pos, jnp.float32), jnp.zeros(4))
+    return env, state
+
+
+def _far_rings():
+    return np.array([[-0.115, 0.025, 0.0016], [-0.115, -0.025, 0.0016], [0.115, 0.025, 0.0016], [0.115, -0.025, 0.0016]])
+
+
+def test_released_ring_slides_down_peg_and_grasped_ring_follows_tip():
+    rings = _far_rings()
+    env, s = _env_and_state(rings)
+    step = jax.jit(env.step)
+    ring = 3  # at (0.115, -0.025): grasp it with the right arm
+    rim = np.array([0.115 - L.RING_RADIUS, -0.025, 0.0016])
+    s = s.replace(tip=s.tip.at[1, :3].set(jnp.asarray(rim, jnp.float32)))
+    close = jnp.zeros((2, 5)).at[0, 4].set(1.0)  # left open, right closes
+    for _ in range(4):
+        s = step(s, close)
+    assert int(s.held[1]) == ring
+    # Carry it above the green peg (tip velocity commands) and check it follows the tip.
+    goal = np.array([GREEN[0], GREEN[1], 0.045])  # ring centre above the peg
+    for _ in range(60):
+        off = np.asarray(s.ring_pos[ring] - s.tip[1, :3])
+        tgt = goal - off
+        v = np.clip((tgt - np.asarray(s.tip[1, :3])) * 4.0, -0.06, 0.06)
+        a = close.at[1, :3].set(jnp.asarray(v, jnp.float32))
+        s = step(s, a)
+        assert np.linalg.norm(np.asarray(s.ring_pos[ring] - s.tip[1, :3]) - off) < 1e-4
+    centre = np.asarray(s.ring_pos[ring])
+    assert np.linalg.norm(centre[:2] - GREEN) < 0.003, centre
+    # Release: the ring falls, slides down the peg and rests around it.
+    opened = jnp.ones((2, 5)).at[:, :4].set(0.0)
+    for _ in range(30):
+        s = step(s, opened)
+    assert int(s.held[1]) == -1
+    pos = np.asarray(s.ring_pos[ring])
+    assert np.linalg.norm(pos[:2] - GREEN) < 0.006 and pos[2] < 0.006, pos
+    # A released ring in the open falls and settles flat on the table.
+    assert np.all(np.abs(np.asarray(s.ring_pos[:3, 2]) - 0.0015) < 5e-4)
+
+
+def test_grasp_needs_closing_near_the_rim():
+    rings = _far_rings()
+    env, s = _env_and_state(rings)
+    step = jax.jit(env.step)
+    d = np.asarray(ring_axis_distance(s.tip[:, :3], s.ring_pos, s.ring_quat))
+    assert d.min() > env.grasp_tol  # tips at home are far from every ring
+    s = step(s, jnp.zeros((2, 5)))  # close both grippers in the air
+    assert np.all(np.asarray(s.held) == -1)
+
+
+def test_env_step_is_pure_jittable_and_vmappable():
+    env, s = _env_and_state(_far_rings())
+    batch = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), s)
+    a = jnp.zeros((2, 2, 5)).at[1, 0, 0].set(0.02)
+    out = jax.jit(jax.vmap(env.step))(batch, a)
+    tips = np.asarray(out.tip)
+    assert tips[1, 0, 0] > tips[0, 0, 0]  # only scene 1 moved its left tip
+    assert np.isfinite(np.asarray(out.data.qpos)).all()

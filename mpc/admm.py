@@ -14,10 +14,11 @@ with C the per-step velocity set (ball or box, exact projection) and g
 separable per predicted state (closed-form prox: a weighted average with the
 waypoint, then projection on the state's half-space). ADMM (the iteration OSQP
 uses, with over-relaxation 1.6) alternates one linear solve in V with these
-two projections. The linear system is eff I + rho (I + S^T S) per coordinate;
-S^T S has a fixed eigenbasis Q (a numpy constant), so the solve is
-Q diag(1 / k) Q^T: two small constant matrix products, no factorisation, and
-differentiable in the weights. Products with S and S^T are cumulative sums.
+two projections. The linear system b I + rho S^T S (per coordinate) becomes
+tridiagonal in state form (W = S V, D = S^-1 the difference operator):
+(rho I + b D^T D) W = D^T rhs, solved by an unrolled Thomas sweep whose
+factors are computed once per solve; since D^T S^T = I and S V = W, an
+iteration needs no cumulative sum and no dense matrix at all.
 
 The non-quadratic objectives ("smooth", "norm") enter through iteratively
 reweighted least squares inside the prox: state i gets weight 1 / r_i with
@@ -29,11 +30,8 @@ evaluation per predicted state.
 
 from __future__ import annotations
 
-import functools
-
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from mpc.types import MPCConfig, MPCParams
 
@@ -42,24 +40,12 @@ __all__ = ["admm_solve", "admm_core", "admm_convex_batched"]
 _RELAX = 1.6
 
 
-@functools.cache
-def _eig(p: int) -> tuple[np.ndarray, np.ndarray]:
-    s = np.tril(np.ones((p, p)))
-    mu, q = np.linalg.eigh(s.T @ s)
-    return mu, q
-
-
 def _cumsum(a: jax.Array) -> jax.Array:
     """Cumulative sum over axis 0, unrolled (static p): fuses with its neighbours on CPU."""
     out = [a[0]]
     for i in range(1, a.shape[0]):
         out.append(out[-1] + a[i])
     return jnp.stack(out)
-
-
-def _rcumsum(a: jax.Array) -> jax.Array:
-    """Reversed cumulative sum over axis 0 (the adjoint of ``_cumsum``)."""
-    return _cumsum(a[::-1])[::-1]
 
 
 def admm_core(config: MPCConfig, sp, alpha, v0, y1, y2, halfspaces):

@@ -2,6 +2,8 @@
 
 Variants: ``default`` (46 six-minute episodes of 15 users, 128x128 frames),
 ``demo`` (short episodes and small images for a CPU demo), ``tiny`` (tests).
+``model`` and ``train`` hold the SPARTAN network and its two-stage schedule
+(``jspartan train``); ``model.name`` picks the Table 4 row.
 """
 
 import ml_collections
@@ -17,6 +19,46 @@ def sim_config() -> ml_collections.ConfigDict:
     return c
 
 
+def model_config() -> ml_collections.ConfigDict:
+    """The network (``jspartan.models.spartan.default_config`` plus the row ``name``)."""
+    from jspartan.models.spartan import default_config
+
+    c = default_config()
+    c.name = "spartan"  # spartan (unified network), frame_only or prior (baselines)
+    c.image_size = (128, 128)  # frames are rendered at this size during training
+    c.dtype = "auto"  # bfloat16 on GPU, float32 on CPU
+    return c
+
+
+def train_config() -> ml_collections.ConfigDict:
+    """Two-stage schedule of the SPARTAN paper (AdamW, wd 2e-4, 1e-4 then 5e-5)."""
+    c = ml_collections.ConfigDict()
+    c.seed = 0  # training seed (init, sampling, augmentation); c.seed is the dataset's
+    c.batch_size = 16  # chunks per step (a multiple of the local device count)
+    c.chunk_len = 32  # label-rate frames per chunk: 32 - T + 1 windows share their frames
+    c.stage1_epochs = 10  # phase CE + anticipation MSE
+    c.stage2_epochs = 10  # adds the per-arm verb/target CE
+    c.warmup_epochs = 5  # linear warm-up of each stage, then cosine decay
+    c.lr1 = 1e-4
+    c.lr2 = 5e-5
+    c.weight_decay = 2e-4
+    c.ant_weight = 1.0
+    c.triplet_weight = 1.0
+    c.renderer = "raycast"  # sims.render; "splat" is a cheap stand-in for CPU tests
+    c.augment = True  # randomised camera, light and colour per chunk
+    c.offset_jitter = True  # sample the 1 Hz frames at a random offset within the stride
+    c.max_steps = -1  # > 0: stop after this many steps (tests, benches)
+    c.checkpoint_every = 500  # steps
+    c.keep_checkpoints = 2
+    c.log_every = 20
+    c.split = "paper"  # paper (41/5 episodes) or users (leave users out)
+    c.split_seed = 0
+    c.n_users_out = 2
+    c.eval_batch = 128  # frames per backbone call at evaluation
+    c.prior_bin_s = 10.0  # elapsed-time bin of the phase prior baseline
+    return c
+
+
 def get_config(arg=None) -> ml_collections.ConfigDict:
     variant = arg or "default"
     c = ml_collections.ConfigDict()
@@ -28,6 +70,8 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
     c.label_hz = 1.0  # the paper's annotation rate
     c.sim = sim_config()
     c.render = ml_collections.ConfigDict(dict(height=128, width=128, randomize=True))
+    c.model = model_config()
+    c.train = train_config()
     if variant == "default":
         pass
     elif variant == "demo":
@@ -37,6 +81,19 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
         c.sim.speed_scale = 3.0
         c.sim.chunk = 4
         c.render.height = c.render.width = 64
+        # A few CPU minutes: a small backbone on 64x64 frames, short schedule.
+        c.model.backbone = "tiny"
+        c.model.image_size = (64, 64)
+        c.model.d_model = 64
+        c.model.num_heads = 2
+        c.model.arm_hidden = c.model.head_hidden = 64
+        c.train.batch_size = 4
+        c.train.stage1_epochs = c.train.stage2_epochs = 6
+        c.train.warmup_epochs = 1
+        c.train.lr1, c.train.lr2 = 1e-3, 5e-4
+        c.train.checkpoint_every = 50
+        c.train.log_every = 5
+        c.train.n_users_out = 1
     elif variant == "tiny":
         c.episodes = 2
         c.users = 2
@@ -44,6 +101,22 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
         c.sim.speed_scale = 3.0
         c.sim.chunk = 2
         c.render.height = c.render.width = 32
+        from jspartan.models.spartan import tiny_config
+
+        name = c.model.name
+        c.model = tiny_config()
+        c.model.name = name
+        c.model.dtype = "auto"
+        c.train.batch_size = 4
+        c.train.chunk_len = 8
+        c.train.stage1_epochs = c.train.stage2_epochs = 1
+        c.train.warmup_epochs = 1
+        c.train.lr1, c.train.lr2 = 1e-3, 5e-4
+        c.train.max_steps = 6
+        c.train.checkpoint_every = 2
+        c.train.log_every = 1
+        c.train.n_users_out = 1
+        c.train.eval_batch = 16
     else:
         from jspartan.errors import UserError
 

@@ -1,0 +1,49 @@
+"""``jspartan train --config configs/<task>.py[:variant] --workdir W [--data DIR]``.
+
+Dispatches on ``cfg.task``: ``spartan`` runs :func:`training.spartan.train_and_evaluate`,
+``saras`` runs ``training.saras.train_and_evaluate(cfg, workdir)``. Re-running on
+the same workdir resumes from its last checkpoint; a workdir of another
+config is refused.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+
+from jspartan.config import load_config
+from jspartan.errors import UserError
+
+TRAINERS = {"spartan": "training.spartan", "saras": "training.saras"}
+
+
+def add_arguments(p) -> None:
+    p.add_argument("--config", default="configs/spartan.py", help="configs/<task>.py[:variant]")
+    p.add_argument("--workdir", required=True, help="checkpoints, logs and eval.json go here")
+    p.add_argument("--data", default=None,
+                   help="dataset directory (SPARTAN; default: generate one in WORKDIR/data)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="config override, e.g. --set train.seed=1 (repeatable)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true", help="print the final metrics as JSON")
+
+
+def run(args) -> int:
+    cfg = load_config(args.config, args.set)
+    task = cfg.get("task")
+    if task not in TRAINERS:
+        raise UserError(f"config '{args.config}' has task '{task}': `jspartan train` knows "
+                        f"{', '.join(TRAINERS)}")
+    mod = importlib.import_module(TRAINERS[task])
+    if task == "spartan":
+        result = mod.train_and_evaluate(cfg, args.workdir, args.data, progress=not args.quiet)
+    else:
+        if args.data is not None:
+            raise UserError("--data is for SPARTAN configs; SARAS configs name their data")
+        result = mod.train_and_evaluate(cfg, args.workdir)
+    if args.json:
+        print(json.dumps(result, sort_keys=True, default=str))
+    elif isinstance(result, dict):
+        keys = ("phase_accuracy", "ant_wMAE", "mAP_vt", "mAP_ivt")
+        print("  ".join(f"{k}={result[k]:.4f}" for k in keys if isinstance(result.get(k), float)))
+    return 0

@@ -1,0 +1,561 @@
+"""EdSkResNet action segmentation on the SARAS recordings: LOSO training and evaluation.
+
+``results = train_and_evaluate(cfg, workdir)`` (``jspartan train --config
+configs/saras.py:<variant>``) does what section VI-A/B of the SARAS paper
+describes, on simulated recordings:
+
+* **Data**: the config's dataset (generated into ``WORKDIR/data`` when
+  ``train.dataset`` is empty), frames rendered once per recording under its
+  own randomised light and camera (:func:`sims.saras_task.render_episode`),
+  the motion history image of each frame over ``model.mhi_window`` steps and
+  the kinematic window of both arms (x, y, z, gripper opening; fixed affine
+  normalisation) over ``model.kin_window`` steps, with the padding rule of
+  :mod:`jspartan.models.inputs`.
+* **Leave one sample out**: fold f tests on recording f. Every fold trains
+  its own network; the folds are ``jax.vmap``-ed into one program (one
+  compile, one large batch on the accelerator).
+* **Training**: Adam, categorical cross-entropy. The per-frame networks
+  (kClass, ResNet, sResNet, skResNet) are trained on single steps. EdSkResNet
+  is trained in two stages, as the paper allows ("pre-train the
+  Spatial-Kinematic network"): stage 1 is the skResNet; stage 2 trains the
+  ED-TCN and its classifier on the frozen stage-1 features over windows of
+  ``model.seq_len`` steps (loss summed over the window's real steps, eq. 1).
+  Both stages are exactly the model's ``frame_features`` and ``temporal``,
+  so the kept variables are a complete :class:`jspartan.models.EdSkResNet`
+  (its streaming predictor gives the same outputs as the evaluation here).
+* **Checkpoint selection** every ``eval_every`` steps, preferring edit-score
+  gains over accuracy gains (lexicographic: a higher edit wins; at equal edit
+  a higher accuracy), on ``train.select_on``: ``"val"`` (default: one
+  training recording, the next index, is held out of the fold's training
+  set) or ``"test"`` (the paper's protocol, which selects on the test
+  recording itself). With ``reload_best`` a worse evaluation reloads the best
+  weights (and optimiser state), "for the following iterations". Scores of
+  both selections are reported (test-selected ones track the best test
+  evaluation seen along the val-driven run).
+* **Look-ahead** (Table II): the TCN is trained and scored against labels
+  shifted ``s`` seconds into the future (``y[min(t + s * fps, T - 1)]``).
+* **Median model**: per row the fold whose test accuracy is the median is
+  kept (``WORKDIR/models/<row>.msgpack``) and its scores are reported beside
+  the mean and std over folds.
+
+Outputs in ``WORKDIR``: ``results.json``, ``confusion.png`` (EdSkResNet),
+``ribbons.png`` (Fig. 6-style), ``models/``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import time
+
+import flax
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from jspartan import metrics
+from jspartan.data import dataset as D
+from jspartan.errors import UserError
+from jspartan.models import EdSkResNet
+from jspartan.models.mhi import grayscale, motion_history
+from sims import saras_operators as O
+from sims import saras_task as T
+
+FRAME_VARIANTS = ("kClass", "ResNet", "sResNet", "skResNet")
+_KIN_CENTRE = np.array([0.0, 0.0, 0.05, 0.5], np.float32)
+_KIN_SCALE = np.array([0.1, 0.1, 0.05, 0.5], np.float32)
+
+
+# ----------------------------------------------------------------------------- data
+def load_recordings(cfg, workdir: str) -> list[dict]:
+    """Episodes of the config's dataset with rendered frames (cached in ``workdir``)."""
+    root = cfg.train.dataset or os.path.join(workdir, "data")
+    if D.read_manifest(root) is None or not cfg.train.dataset:
+        from sims.generate import generate
+
+        generate(cfg, root, progress=False)
+    m = D.open_dataset(root)
+    if m.get("task") != "saras":
+        raise UserError(f"dataset '{root}' is a {m.get('task')} dataset: point train.dataset at a saras one")
+    h, w = (int(v) for v in cfg.model.image_size)
+    key = json.dumps([[e["sha256"] for e in m["episodes"]], cfg.render.to_dict(), h, w], sort_keys=True)
+    cache = os.path.join(workdir, f"frames_{hashlib.sha256(key.encode()).hexdigest()[:12]}.npz")
+    cached = dict(np.load(cache)) if os.path.exists(cache) else {}
+    recs = []
+    for e in m["episodes"]:
+        ep = D.read_episode(root, e["index"])
+        name = f"ep{e['index']}"
+        if name not in cached:
+            cached[name] = T.render_episode(ep, cfg.render, h, w)
+        kin = np.concatenate([ep["tip"][:, :, :3], ep["grip"][:, :, None]], -1)  # (T, 2, 4)
+        kin = ((kin - _KIN_CENTRE) / _KIN_SCALE).reshape(len(kin), 8).astype(np.float32)
+        recs.append({"frames": cached[name], "kin": kin, "action": ep["action"].astype(np.int32),
+                     "index": e["index"], "colour": int(T.scalar(ep["colour"]))})
+    if not os.path.exists(cache):
+        os.makedirs(workdir, exist_ok=True)
+        np.savez(cache, **cached)
+    return recs
+
+
+def _stack(recs, mcfg):
+    """Flattened device arrays over all frames plus per-recording offsets."""
+    lens = np.array([len(r["action"]) for r in recs])
+    start = np.concatenate([[0], np.cumsum(lens)[:-1]])
+    lk, lm = int(mcfg.kin_window), int(mcfg.mhi_window)
+    thr = float(mcfg.mhi_threshold)
+    mhi_fn = jax.jit(lambda f: motion_history(grayscale(f.astype(jnp.float32) / 255.0)[None], lm, thr)[0])
+    mhis, kwin = [], []
+    for r in recs:
+        mhis.append(np.asarray(mhi_fn(jnp.asarray(r["frames"]))).astype(np.float16))
+        t = np.arange(len(r["kin"]))[:, None] - lk + 1 + np.arange(lk)
+        kwin.append(r["kin"][np.clip(t, 0, None)])
+    return {
+        "frames": jnp.asarray(np.concatenate([r["frames"] for r in recs])),
+        "mhi": jnp.asarray(np.concatenate(mhis)),
+        "kin": jnp.asarray(np.concatenate(kwin)),
+        "label": jnp.asarray(np.concatenate([r["action"] for r in recs])),
+        "start": start,
+        "lens": lens,
+    }
+
+
+def _folds(n_rec: int, tcfg):
+    """(test rec, selection rec, training recs) per fold."""
+    k = int(tcfg.folds) or n_rec
+    if tcfg.select_on not in ("val", "test"):
+        raise UserError(f"train.select_on must be 'val' or 'test', got {tcfg.select_on!r}")
+    if tcfg.select_on == "val" and n_rec < 3:
+        raise UserError("train.select_on='val' needs >= 3 recordings: add episodes or use 'test'")
+    out = []
+    for f in range(min(k, n_rec)):
+        val = (f + 1) % n_rec if tcfg.select_on == "val" else f
+        out.append((f, val, [r for r in range(n_rec) if r not in (f, val)]))
+    return out
+
+
+def _index_table(rows, data):
+    """Padded frame-index table (F, N) plus lengths (F,) of each fold's row of recordings."""
+    idx = [np.concatenate([np.arange(data["start"][r], data["start"][r] + data["lens"][r]) for r in row])
+           for row in rows]
+    n = max(len(i) for i in idx)
+    return jnp.asarray(np.stack([np.resize(i, n) for i in idx])), jnp.asarray([len(i) for i in idx])
+
+
+def _eval_table(folds, data):
+    """(F, 2, Tmax) frame indices of each fold's [test, selection] recording, padded."""
+    tmax = int(data["lens"].max())
+    tab = np.zeros((len(folds), 2, tmax), np.int32)
+    for f, (te, va, _) in enumerate(folds):
+        for j, r in enumerate((te, va)):
+            tab[f, j] = data["start"][r] + np.minimum(np.arange(tmax), data["lens"][r] - 1)
+    return tab
+
+
+def shifted(labels: np.ndarray, shift: int) -> np.ndarray:
+    """Look-ahead targets: ``labels[min(t + shift, T - 1)]``."""
+    return labels[np.minimum(np.arange(len(labels)) + shift, len(labels) - 1)]
+
+
+# ----------------------------------------------------------------------------- selection
+def _score(y, p):
+    s = metrics.segmentation_scores([y], [p], mode="video")
+    return s
+
+
+def _better(new, best):
+    """Edit-score gains first, then accuracy gains (the paper's validation strategy)."""
+    return (new["edit"], new["accuracy"]) > (best["edit"], best["accuracy"])
+
+
+def _where(mask, a, b):
+    """Per-fold select on trees with a leading fold axis."""
+    return jax.tree_util.tree_map(
+        lambda x, y: jnp.where(mask.reshape((-1,) + (1,) * (x.ndim - 1)), x, y), a, b)
+
+
+class _Selector:
+    """Tracks per-fold best checkpoints under both selection protocols."""
+
+    def __init__(self, folds, data, truths):
+        self.folds, self.data, self.truths = folds, data, truths
+        self.best_sel = [{"edit": -1.0, "accuracy": -1.0}] * len(folds)
+        self.best_test = [{"edit": -1.0, "accuracy": -1.0}] * len(folds)
+        self.pred_sel = [None] * len(folds)
+        self.pred_test = [None] * len(folds)
+
+    def update(self, preds):
+        """preds: (F, 2, Tmax) predictions on [test, selection]; returns improved (F,) bool."""
+        improved = np.zeros(len(self.folds), bool)
+        for f, (te, va, _) in enumerate(self.folds):
+            pt = preds[f, 0, : self.data["lens"][te]]
+            pv = preds[f, 1, : self.data["lens"][va]]
+            st, sv = _score(self.truths[te], pt), _score(self.truths[va], pv)
+            if _better(sv, self.best_sel[f]):
+                self.best_sel[f], self.pred_sel[f], improved[f] = sv, pt, True
+            if _better(st, self.best_test[f]):
+                self.best_test[f], self.pred_test[f] = st, pt
+        return improved
+
+
+# ----------------------------------------------------------------------------- stage 1
+def _frame_logits(module, frame, mhi, kin, train):
+    return module.classifier(module.frame_features(frame, mhi, kin, train))
+
+
+def _frame_feats(module, frame, mhi, kin):
+    return module.frame_features(frame, mhi, kin, False)
+
+
+def _shift_aug(frames, mhi, key, s):
+    if s <= 0:
+        return frames, mhi
+    d = jax.random.randint(key, (frames.shape[0], 2), -s, s + 1)
+    roll = jax.vmap(lambda x, dd: jnp.roll(x, (dd[0], dd[1]), axis=(0, 1)))
+    return roll(frames, d), roll(mhi, d)
+
+
+def train_frame_model(variant, cfg, data, folds, truths, log=print):
+    """Stage-1 / per-frame LOSO training of ``variant``; returns (selector, variables (F,...))."""
+    tc = cfg.train
+    model = EdSkResNet.from_config(cfg.model, variant=variant)
+    tr_idx, tr_n = _index_table([fo[2] for fo in folds], data)
+    etab = jnp.asarray(_eval_table(folds, data))
+    h, w = data["frames"].shape[1:3]
+    x0 = (jnp.zeros((1, h, w, 3), jnp.uint8), jnp.zeros((1, h, w)), data["kin"][:1])
+    nf = len(folds)
+    keys = jax.random.split(jax.random.PRNGKey(tc.seed), nf)
+    variables = jax.jit(jax.vmap(lambda k: model.init(k, *x0, False, method=_frame_logits)))(keys)
+    params = variables["params"]
+    stats = variables.get("batch_stats", {})
+    tx = optax.adam(tc.lr)
+    opt = jax.vmap(tx.init)(params)
+    bsz, shift = int(tc.batch_size), int(tc.augment_shift)
+
+    def gather(idx):
+        return data["frames"][idx], data["mhi"][idx].astype(jnp.float32), data["kin"][idx]
+
+    def step_one(params, stats, opt, idx_row, n, key):
+        kb, ka = jax.random.split(key)
+        idx = idx_row[jax.random.randint(kb, (bsz,), 0, n)]
+        f, m, k = gather(idx)
+        f, m = _shift_aug(f, m, ka, shift)
+        y = data["label"][idx]
+
+        def loss_fn(p):
+            v = {"params": p, "batch_stats": stats} if stats else {"params": p}
+            logits, upd = model.apply(v, f, m, k, True, method=_frame_logits, mutable=["batch_stats"])
+            loss = optax.softmax_cross_entropy_with_integer_labels(logits, y).mean()
+            return loss, upd.get("batch_stats", stats)
+
+        (loss, new_stats), g = jax.value_and_grad(loss_fn, has_aux=True)(params)
+        upd, opt = tx.update(g, opt, params)
+        return optax.apply_updates(params, upd), new_stats, opt, loss
+
+    @jax.jit
+    def train_step(params, stats, opt, step):
+        ks = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(tc.seed + 1), step), nf)
+        return jax.vmap(step_one)(params, stats, opt, tr_idx, tr_n, ks)
+
+    @jax.jit
+    def predict(params, stats, idx):  # idx (F, C) -> (F, C) argmax
+        def one(p, s, i):
+            v = {"params": p, "batch_stats": s} if s else {"params": p}
+            return jnp.argmax(model.apply(v, *gather(i), False, method=_frame_logits), -1)
+
+        return jax.vmap(one)(params, stats, idx)
+
+    def evaluate(params, stats):
+        flat = etab.reshape(nf, -1)
+        c = int(tc.eval_chunk)
+        n = flat.shape[1]
+        pad = (-n) % c
+        flat = jnp.concatenate([flat, jnp.repeat(flat[:, -1:], pad, 1)], 1)
+        out = [predict(params, stats, flat[:, s : s + c]) for s in range(0, n + pad, c)]
+        return np.asarray(jnp.concatenate(out, 1)[:, :n]).reshape(etab.shape)
+
+    sel = _Selector(folds, data, truths)
+    best = (params, stats, opt)
+    t0 = time.time()
+    for step in range(int(tc.steps)):
+        params, stats, opt, loss = train_step(params, stats, opt, step)
+        if (step + 1) % int(tc.eval_every) == 0 or step + 1 == int(tc.steps):
+            imp = jnp.asarray(sel.update(evaluate(params, stats)))
+            best = _where(imp, (params, stats, opt), best)
+            if tc.reload_best:
+                params, stats, opt = best
+            log(f"  {variant} step {step + 1}: loss {float(jnp.mean(loss)):.3f} sel-edit "
+                f"{np.mean([b['edit'] for b in sel.best_sel]):.1f} sel-acc "
+                f"{np.mean([b['accuracy'] for b in sel.best_sel]):.3f} ({time.time() - t0:.0f} s)")
+    params, stats, _ = best
+    v = {"params": params, "batch_stats": stats} if stats else {"params": params}
+    return sel, v, model
+
+
+# ----------------------------------------------------------------------------- stage 2
+def _temporal(module, x, train):
+    return module.temporal(x, train)
+
+
+def train_tcn(cfg, data, folds, truths, stage1, model1, shift: int, log=print):
+    """Stage 2: the ED-TCN on frozen stage-1 features; returns (selector, full variables)."""
+    tc = cfg.train
+    model = EdSkResNet.from_config(cfg.model, variant="EdSkResNet")
+    nf, n_all = len(folds), int(data["label"].shape[0])
+    feat_fn = jax.jit(jax.vmap(lambda v, i: model1.apply(
+        v, data["frames"][i], data["mhi"][i].astype(jnp.float32), data["kin"][i],
+        method=_frame_feats)))
+    c = int(tc.eval_chunk)
+    chunks = []
+    for s in range(0, n_all, c):
+        i = jnp.minimum(jnp.arange(s, s + c), n_all - 1)
+        chunks.append(feat_fn(stage1, jnp.broadcast_to(i, (nf, c))))
+    feats = jnp.concatenate(chunks, 1)[:, :n_all]  # (F, N, D)
+    L = int(cfg.model.seq_len)
+    rec_of = np.repeat(np.arange(len(data["lens"])), data["lens"])
+    start_of = jnp.asarray(data["start"][rec_of])
+    t_of = jnp.asarray(np.arange(n_all) - data["start"][rec_of])
+    len_of = jnp.asarray(data["lens"][rec_of])
+    tr_idx, tr_n = _index_table([fo[2] for fo in folds], data)
+    labels = data["label"]
+
+    def window(g):
+        """Feature indices (L,), target labels (L,), real-step mask (L,) of the window ending at g."""
+        tt = t_of[g] - L + 1 + jnp.arange(L)
+        src = start_of[g] + jnp.maximum(tt, 0)
+        tgt = start_of[g] + jnp.minimum(jnp.maximum(tt, 0) + shift, len_of[g] - 1)
+        return src, labels[tgt], tt >= 0
+
+    keys = jax.random.split(jax.random.PRNGKey(tc.seed + 2), nf)
+    x0 = jnp.zeros((1, L, feats.shape[-1]))
+    params = jax.jit(jax.vmap(lambda k: model.init(k, x0, False, method=_temporal)["params"]))(keys)
+    tx = optax.adam(tc.tcn_lr)
+    opt = jax.vmap(tx.init)(params)
+    bsz = int(tc.tcn_batch_size)
+
+    def step_one(params, opt, fe, idx_row, n, key):
+        kb, kd = jax.random.split(key)
+        g = idx_row[jax.random.randint(kb, (bsz,), 0, n)]
+        src, y, mask = jax.vmap(window)(g)
+
+        def loss_fn(p):
+            logits = model.apply({"params": p}, fe[src], True, method=_temporal, rngs={"dropout": kd})
+            ce = optax.softmax_cross_entropy_with_integer_labels(logits, y)
+            return jnp.sum(ce * mask) / jnp.maximum(jnp.sum(mask), 1.0)
+
+        loss, g_ = jax.value_and_grad(loss_fn)(params)
+        upd, opt = tx.update(g_, opt, params)
+        return optax.apply_updates(params, upd), opt, loss
+
+    @jax.jit
+    def train_step(params, opt, step):
+        ks = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(tc.seed + 3), step), nf)
+        return jax.vmap(step_one)(params, opt, feats, tr_idx, tr_n, ks)
+
+    @jax.jit
+    def predict(params, idx):  # (F, C) global frame ids -> last-step argmax (F, C)
+        def one(p, fe, i):
+            src = jax.vmap(window)(i)[0]
+            return jnp.argmax(model.apply({"params": p}, fe[src], False, method=_temporal)[:, -1], -1)
+
+        return jax.vmap(one)(params, feats, idx)
+
+    etab = jnp.asarray(_eval_table(folds, data))
+    ce = max(1, min(c, 64))
+
+    def evaluate(params):
+        flat = etab.reshape(nf, -1)
+        n = flat.shape[1]
+        pad = (-n) % ce
+        flat = jnp.concatenate([flat, jnp.repeat(flat[:, -1:], pad, 1)], 1)
+        out = [predict(params, flat[:, s : s + ce]) for s in range(0, n + pad, ce)]
+        return np.asarray(jnp.concatenate(out, 1)[:, :n]).reshape(etab.shape)
+
+    sel = _Selector(folds, data, truths)
+    best = (params, opt)
+    t0 = time.time()
+    for step in range(int(tc.tcn_steps)):
+        params, opt, loss = train_step(params, opt, step)
+        if (step + 1) % int(tc.tcn_eval_every) == 0 or step + 1 == int(tc.tcn_steps):
+            imp = jnp.asarray(sel.update(evaluate(params)))
+            best = _where(imp, (params, opt), best)
+            if tc.reload_best:
+                params, opt = best
+            log(f"  EdSkResNet(+{shift}) step {step + 1}: loss {float(jnp.mean(loss)):.3f} sel-edit "
+                f"{np.mean([b['edit'] for b in sel.best_sel]):.1f} ({time.time() - t0:.0f} s)")
+    full = {"params": {**{k: v for k, v in stage1["params"].items() if k != "classifier"},
+                       **best[0]}}
+    if "batch_stats" in stage1:
+        full["batch_stats"] = stage1["batch_stats"]
+    return sel, full
+
+
+# ----------------------------------------------------------------------------- reporting
+def _summary(sel: _Selector, folds, truths, data):
+    rows = {}
+    for name, preds in (("val_selected", sel.pred_sel), ("test_selected", sel.pred_test)):
+        per = []
+        for f, (te, _, _) in enumerate(folds):
+            s = _score(truths[te], preds[f])
+            per.append({"fold": f, "test_recording": te, **s})
+        keys = [k for k in per[0] if k not in ("fold", "test_recording")]
+        order = np.argsort([p["accuracy"] for p in per], kind="stable")
+        med = int(order[(len(order) - 1) // 2])
+        rows[name] = {
+            "folds": per,
+            "mean": {k: float(np.mean([p[k] for p in per])) for k in keys},
+            "std": {k: float(np.std([p[k] for p in per])) for k in keys},
+            "median_fold": med,
+            "median": {k: per[med][k] for k in keys},
+        }
+    return rows
+
+
+def confusion(truths: list, preds: list, n: int = O.N_ACTIONS) -> np.ndarray:
+    """Row-normalised confusion matrix (n, n): rows true, columns predicted."""
+    cm = np.zeros((n, n))
+    for y, p in zip(truths, preds):
+        np.add.at(cm, (y, p), 1)
+    return cm / np.maximum(cm.sum(1, keepdims=True), 1)
+
+
+def _plots(workdir, cm, ribbons):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import ListedColormap
+
+    fig, ax = plt.subplots(figsize=(5, 4.5))
+    im = ax.imshow(cm, vmin=0, vmax=1, cmap="Blues")
+    ax.set_xticks(range(O.N_ACTIONS), O.ACTIONS, rotation=45)
+    ax.set_yticks(range(O.N_ACTIONS), O.ACTIONS)
+    ax.set_xlabel("predicted")
+    ax.set_ylabel("true")
+    for i in range(O.N_ACTIONS):
+        for j in range(O.N_ACTIONS):
+            if cm[i, j] >= 0.01:
+                ax.text(j, i, f"{cm[i, j]:.2f}", ha="center", va="center", fontsize=6,
+                        color="white" if cm[i, j] > 0.5 else "black")
+    fig.colorbar(im)
+    fig.tight_layout()
+    fig.savefig(os.path.join(workdir, "confusion.png"), dpi=120)
+    plt.close(fig)
+    cmap = ListedColormap(plt.get_cmap("tab10").colors[: O.N_ACTIONS])
+    fig, axes = plt.subplots(len(ribbons), 1, figsize=(8, 0.6 * len(ribbons) + 0.6), sharex=True)
+    axes = np.atleast_1d(axes)
+    gt = ribbons[0][1]
+    bounds = np.flatnonzero(np.diff(O.PHASE_OF_ACTION[gt])) + 0.5
+    for ax, (name, seq) in zip(axes, ribbons):
+        ax.imshow(seq[None], aspect="auto", cmap=cmap, vmin=-0.5, vmax=O.N_ACTIONS - 0.5,
+                  interpolation="nearest")
+        for b in bounds:
+            ax.axvline(b, color="k", ls="--", lw=1)
+        ax.set_yticks([0], [name])
+    axes[-1].set_xlabel("frame (10 Hz)")
+    handles = [plt.Rectangle((0, 0), 1, 1, color=cmap(i)) for i in range(O.N_ACTIONS)]
+    fig.legend(handles, O.ACTIONS, ncol=8, loc="upper center", fontsize=7)
+    fig.tight_layout(rect=(0, 0, 1, 0.9))
+    fig.savefig(os.path.join(workdir, "ribbons.png"), dpi=120)
+    plt.close(fig)
+
+
+def _save(workdir, name, variables, fold):
+    os.makedirs(os.path.join(workdir, "models"), exist_ok=True)
+    one = jax.tree_util.tree_map(lambda a: np.asarray(a[fold]), variables)
+    with open(os.path.join(workdir, "models", f"{name}.msgpack"), "wb") as f:
+        f.write(flax.serialization.to_bytes(one))
+
+
+# ----------------------------------------------------------------------------- entry point
+def train_and_evaluate(cfg, workdir: str, log=print) -> dict:
+    """LOSO training of ``cfg.train.variants`` (+ look-ahead rows); writes WORKDIR outputs."""
+    tc = cfg.train
+    bad = [v for v in tc.variants if v not in FRAME_VARIANTS + ("EdSkResNet",)]
+    if bad:
+        raise UserError(f"unknown train.variants {bad}: choose from {FRAME_VARIANTS + ('EdSkResNet',)}")
+    os.makedirs(workdir, exist_ok=True)
+    t0 = time.time()
+    recs = load_recordings(cfg, workdir)
+    data = _stack(recs, cfg.model)
+    truths = [r["action"] for r in recs]
+    folds = _folds(len(recs), tc)
+    fps = 10.0
+    timing = {"data_s": time.time() - t0}
+    log(f"SARAS: {len(recs)} recordings, {int(data['lens'].sum())} frames, {len(folds)} folds "
+        f"({timing['data_s']:.0f} s to load and render)")
+    results, preds_for_plot, kept = {}, {}, {}
+    todo = list(dict.fromkeys([v for v in tc.variants if v in FRAME_VARIANTS]
+                              + (["skResNet"] if "EdSkResNet" in tc.variants else [])))
+    for v in todo:
+        t1 = time.time()
+        sel, variables, model1 = train_frame_model(v, cfg, data, folds, truths, log)
+        timing[v] = time.time() - t1
+        if v in tc.variants:
+            results[v] = _summary(sel, folds, truths, data)
+            _save(workdir, v, variables, results[v]["val_selected"]["median_fold"])
+            preds_for_plot[v] = sel.pred_sel
+        kept[v] = (variables, model1)
+    if "EdSkResNet" in tc.variants:
+        stage1, model1 = kept["skResNet"]
+        for la in tc.lookahead_s:
+            shift = int(round(la * fps))
+            name = "EdSkResNet" if shift == 0 else f"EdSkResNet+{la:g}s"
+            t1 = time.time()
+            tr = [shifted(y, shift) for y in truths]
+            sel, full = train_tcn(cfg, data, folds, tr, stage1, model1, shift, log)
+            timing[name] = time.time() - t1 + timing.get("skResNet", 0.0) * (shift == 0)
+            results[name] = _summary(sel, folds, tr, data)
+            _save(workdir, name, full, results[name]["val_selected"]["median_fold"])
+            preds_for_plot[name] = sel.pred_sel
+    out = {"recordings": len(recs), "frames": int(data["lens"].sum()), "folds": len(folds),
+           "select_on": tc.select_on, "device": jax.devices()[0].device_kind,
+           "seconds": timing, "rows": results}
+    if "EdSkResNet" in results:
+        ed = results["EdSkResNet"]["val_selected"]
+        out["confusion_EdSkResNet"] = confusion(
+            [truths[te] for te, _, _ in folds], preds_for_plot["EdSkResNet"]).round(4).tolist()
+        med = ed["median_fold"]
+        te = folds[med][0]
+        rib = [("ground truth", truths[te])]
+        for name in ("skResNet", "EdSkResNet", "EdSkResNet+1s"):
+            if name in preds_for_plot:
+                rib.append((name, preds_for_plot[name][med]))
+        _plots(workdir, np.asarray(out["confusion_EdSkResNet"]), rib)
+    timing["total_s"] = time.time() - t0
+    with open(os.path.join(workdir, "results.json"), "w") as f:
+        json.dump(out, f, indent=1)
+    return out
+
+
+def streaming_latency(cfg, workdir: str, steps: int = 200) -> dict:
+    """Per-step online latency (batch 1) of the kept EdSkResNet in the streaming predictor."""
+    from jspartan.streaming import SarasStreamer
+
+    model = EdSkResNet.from_config(cfg.model, variant="EdSkResNet")
+    h, w = (int(v) for v in cfg.model.image_size)
+    frame = jnp.zeros((1, h, w, 3), jnp.uint8)
+    kin = jnp.zeros((1, int(cfg.model.kin_dim)), jnp.float32)
+    shapes = jax.eval_shape(lambda: model.init(jax.random.PRNGKey(0), frame[:, None], kin[:, None]))
+    path = os.path.join(workdir, "models", "EdSkResNet.msgpack")
+    variables = jax.tree_util.tree_map(lambda s: np.zeros(s.shape, s.dtype), shapes)
+    if os.path.exists(path):
+        with open(path, "rb") as f:
+            variables = flax.serialization.from_bytes(variables, f.read())
+    streamer = SarasStreamer(model)
+    state = streamer.init(variables, 1)
+    step = streamer.jit_step()
+    for _ in range(5):
+        state, out = step(state, frame, kin)
+    jax.block_until_ready(out)
+    times = []
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        state, out = step(state, frame, kin)
+        jax.block_until_ready(out)
+        times.append(time.perf_counter() - t0)
+    ms = 1e3 * np.asarray(times)
+    return {"batch": 1, "steps": steps, "median_ms": float(np.median(ms)),
+            "p90_ms": float(np.percentile(ms, 90)), "device": jax.devices()[0].device_kind,
+            "trained_weights": os.path.exists(path)}

@@ -25,7 +25,8 @@ every t including the warm-up steps before the buffer is full. The full
 forward of a SpartanNet window ending at t is ``model(causal_window(frames, t, T))``.
 
 By default BatchNorm is folded into the backbone convolutions at ``init``
-(inference only; same outputs to rounding, fewer memory passes). ``count`` is
+(inference only; same outputs to rounding, fewer memory passes), and the
+weights are cast once to the model's compute ``dtype``. ``count`` is
 per batch entry; set an entry's count to 0 to restart that episode.
 """
 
@@ -59,9 +60,18 @@ def _prepare(model, variables, fold_bn: bool):
     if fold_bn and not model.fused_backbone:
         if "batch_stats" not in variables:
             raise UserError("variables hold no batch_stats: pass model.init/train output")
-        return model.clone(fused_backbone=True), fold_batchnorm(variables)
-    # Device arrays, so that the state passed to the first and later steps hashes alike.
-    return model, jax.tree.map(jnp.asarray, variables)
+        variables = fold_batchnorm(variables)
+    # Inference weights are cast once to the compute dtype (bf16 on GPU) rather than on
+    # every frame; device arrays, so that the first and later states hash alike.
+    dt = jnp.dtype(model.dtype)
+
+    def cast(a):
+        a = jnp.asarray(a)
+        return a.astype(dt) if jnp.issubdtype(a.dtype, jnp.floating) else a
+
+    out = {k: jax.tree.map(jnp.asarray, v) for k, v in variables.items()}
+    out["params"] = jax.tree.map(cast, variables["params"])  # not the BN running stats
+    return out
 
 
 def _check_frame(frame: jax.Array, image_size, batch: int) -> None:
@@ -97,7 +107,7 @@ class SpartanStreamer(_Streamer):
 
     def init(self, variables: Any, batch_size: int) -> SpartanStreamState:
         """Empty state for ``batch_size`` streams, holding ``variables``."""
-        _, variables = _prepare(self.model, variables, self.fold_bn)
+        variables = _prepare(self.model, variables, self.fold_bn)
         m = self.model
         return SpartanStreamState(
             variables=variables,
@@ -151,7 +161,7 @@ class SarasStreamer(_Streamer):
 
     def init(self, variables: Any, batch_size: int) -> SarasStreamState:
         """Empty state for ``batch_size`` streams, holding ``variables``."""
-        _, variables = _prepare(self.model, variables, self.fold_bn)
+        variables = _prepare(self.model, variables, self.fold_bn)
         m = self.model
         h, w = m.image_size
         return SarasStreamState(

@@ -44,7 +44,8 @@ def test_spartan_stream_equals_full_window():
         for k, val in out.items():
             ref = full[k].reshape((b, steps) + full[k].shape[1:])[:, t]
             np.testing.assert_allclose(val, ref, rtol=1e-4, atol=1e-5, err_msg=f"{k} step {t}")
-    assert step._cache_size() == 1  # no recompilation across steps
+    if hasattr(step, "_cache_size"):  # private jax API: guard against its removal
+        assert step._cache_size() == 1  # no recompilation across steps
     np.testing.assert_array_equal(state.count, steps)
 
 
@@ -68,7 +69,8 @@ def test_saras_stream_equals_full_window(variant):
         state, out = step(state, frames[:, t], kin[:, t])
         np.testing.assert_allclose(out["probs"], ref[:, t], rtol=1e-4, atol=1e-5, err_msg=f"{t}")
         np.testing.assert_array_equal(out["confidence"], np.max(out["probs"], -1))
-    assert step._cache_size() == 1
+    if hasattr(step, "_cache_size"):
+        assert step._cache_size() == 1
 
 
 def test_stream_bad_inputs():

@@ -68,6 +68,10 @@ def main(argv: list[str] | None = None) -> int:
     except ModuleNotFoundError as e:
         return _fail(f"this subcommand is not available in this install ({e.name} missing)")
     args = parser.parse_args(argv)
+    if module is not None:
+        from jspartan import jaxcache
+
+        jaxcache.enable()
     if module is None:
         parser.print_help()
         return 0 if not argv else 2

@@ -34,7 +34,7 @@ def sample_user(key: jax.Array, speed_scale: float = 1.0) -> UserParams:
     k = jax.random.split(key, 10)
     u = lambda i, lo, hi: jax.random.uniform(k[i], (), minval=lo, maxval=hi)
     return UserParams(
-        speed=u(0, 0.016, 0.030) * speed_scale,
+        speed=u(0, 0.012, 0.024) * speed_scale,
         offhand=u(1, 0.75, 0.95),
         dominant=(jax.random.uniform(k[2]) < 0.8).astype(jnp.int32),  # most are right-handed
         reaction=u(3, 0.3, 1.2) / speed_scale,

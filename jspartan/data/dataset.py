@@ -64,7 +64,7 @@ def write_episode(root: str, index: int, arrays: dict) -> str:
     """Writes one episode atomically; returns its sha256."""
     buf = io.BytesIO()
     # Fixed member order and no timestamps inside: same arrays -> same bytes.
-    np.savez_compressed(buf, **{k: np.ascontiguousarray(arrays[k]) for k in sorted(arrays)})
+    np.savez_compressed(buf, **{k: np.array(arrays[k], order="C") for k in sorted(arrays)})
     data = buf.getvalue()
     atomic_write_bytes(os.path.join(root, episode_name(index)), data)
     return hashlib.sha256(data).hexdigest()

@@ -1,0 +1,78 @@
+"""``jspartan stats DIR [--json]``: what a generated dataset contains."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from jspartan import metrics
+from jspartan.data import dataset as D
+from jspartan.data import labels as LB
+from sims import vocab
+
+
+def add_arguments(p):
+    p.add_argument("dir", help="dataset directory (made by `jspartan generate`)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def dataset_stats(root: str) -> dict:
+    m = D.open_dataset(root)
+    if m["task"] != "spartan":
+        from sims import saras_task
+
+        return saras_task.stats(root, m)
+    fps, label_hz = float(m["fps"]), float(m["label_hz"])
+    phases, lefts, rights = [], [], []
+    durations, phase_dur = [], {k: [] for k in range(vocab.N_PHASES)}
+    in_order, trip_set, trip_durs = [], set(), []
+    users = set()
+    for e in m["episodes"]:
+        ep = D.read_episode(root, e["index"])
+        users.add(int(ep["user"]))
+        ph = ep["phase"].astype(np.int32)
+        durations.append(len(ph) / fps)
+        for k in range(vocab.N_PHASES):
+            phase_dur[k].append(np.sum(ph == k) / fps)
+        visited = [int(s[0]) for s in LB.segments(ph)]
+        in_order.append(visited == list(range(vocab.N_PHASES)))
+        tid = LB.triplet_ids(ep["verb"], ep["target"])
+        for arm in range(2):
+            for lab, _, n in LB.segments(tid[:, arm]):
+                if lab >= 0:
+                    trip_set.add(int(lab))
+                    trip_durs.append(n / fps)
+        lab = LB.sample_labels(ep, fps, label_hz)
+        phases.append(lab["phase"].astype(np.int32))
+        lefts.append(LB.arm_action_ids(lab["verb"][:, 0], lab["target"][:, 0]))
+        rights.append(LB.arm_action_ids(lab["verb"][:, 1], lab["target"][:, 1]))
+    cx = metrics.complexity(phases, lefts, rights, null_action=LB.NULL_ACTION)
+    td = np.asarray(trip_durs) if trip_durs else np.zeros(1)
+    return {
+        "task": "spartan",
+        "episodes": len(m["episodes"]),
+        "users": len(users),
+        "frames": int(sum(e["frames"] for e in m["episodes"])),
+        "fps": fps,
+        "label_hz": label_hz,
+        "duration_s_mean": float(np.mean(durations)),
+        "phase_durations_s": {str(k): float(np.mean(v)) for k, v in phase_dur.items()},
+        "phases_in_order": bool(all(in_order)),
+        "episodes_complete": int(sum(in_order)),
+        "distinct_triplets": len(trip_set),
+        "triplet_duration_s_p5": float(np.percentile(td, 5)),
+        "triplet_duration_s_p95": float(np.percentile(td, 95)),
+        "triplet_duration_s_median": float(np.median(td)),
+        "complexity": {k: (float(v) if isinstance(v, (int, float, np.floating, np.integer)) else v) for k, v in cx.items()},
+    }
+
+
+def run(args):
+    s = dataset_stats(args.dir)
+    if args.json:
+        print(json.dumps(s))
+    else:
+        for k, v in s.items():
+            print(f"{k:>24}: {v}")
+    return 0

@@ -156,13 +156,17 @@ def build_scene(m: mujoco.MjModel, task: str = "spartan", min_depth: float = 0.0
             continue  # invisible (ring collision proxies)
         gtype = int(m.geom_type[g])
         if gtype not in RC.SUPPORTED:
-            raise ValueError(f"geom '{m.geom(g).name}' has type {gtype}: the ray caster draws "
-                             "only planes, spheres, capsules, cylinders and boxes")
+            raise ValueError(
+                f"geom '{m.geom(g).name}' has type {gtype}: the ray caster draws "
+                "only planes, spheres, capsules, cylinders and boxes"
+            )
         b = int(m.geom_bodyid[g])
         row = dict(type=gtype, size=m.geom_size[g], rgb=rgba[:3])
         if m.body_weldid[b] == 0 and m.body_mocapid[b] < 0:
             names.append(m.geom(g).name or f"geom{g}")
-            row.update(pos=d.geom_xpos[g], mat=d.geom_xmat[g].reshape(3, 3), obj=len(names) - 1, body=-1)
+            row.update(
+                pos=d.geom_xpos[g], mat=d.geom_xmat[g].reshape(3, 3), obj=len(names) - 1, body=-1
+            )
             static_rows.append(row)
         else:
             src = _moving_body(m.body(b).name)
@@ -174,7 +178,9 @@ def build_scene(m: mujoco.MjModel, task: str = "spartan", min_depth: float = 0.0
                 body_obj[oname] = len(names) - 1
             gm = np.zeros(9)
             mujoco.mju_quat2Mat(gm, m.geom_quat[g])
-            row.update(pos=m.geom_pos[g], mat=gm.reshape(3, 3), obj=body_obj[oname], body=bodies.index(src))
+            row.update(
+                pos=m.geom_pos[g], mat=gm.reshape(3, 3), obj=body_obj[oname], body=bodies.index(src)
+            )
             row["support"] = _support(gtype, row["pos"], row["mat"], m.geom_size[g])
             pts, rad = row["support"]
             row["bound"] = float(np.linalg.norm(pts - row["pos"], axis=1).max() + rad)
@@ -228,13 +234,15 @@ def build_scene(m: mujoco.MjModel, task: str = "spartan", min_depth: float = 0.0
         pivot_dist=pivot,
         light_dir=light.astype(np.float32),
         light_diffuse=float(m.light_diffuse[0].mean()) if m.nlight else 0.8,
-        ambient=float(m.vis.headlight.ambient.mean() + (m.light_ambient[0].mean() if m.nlight else 0)),
+        ambient=float(
+            m.vis.headlight.ambient.mean() + (m.light_ambient[0].mean() if m.nlight else 0)
+        ),
         headlight=float(m.vis.headlight.diffuse.mean()) if m.vis.headlight.active else 0.0,
         min_depth=min_depth,
     )
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def render_scene(task: str = "spartan") -> RenderScene:
     """The cached :class:`RenderScene` of ``task`` (from :func:`sims.scene.load_model`)."""
     return build_scene(scene_lib.load_model(task), task)

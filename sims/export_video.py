@@ -28,7 +28,9 @@ def mj_data_from_frame(m: mujoco.MjModel, d: mujoco.MjData, ring_pos, ring_quat,
     from sims.env import tool_poses
 
     ids = scene_lib.Ids(m)
-    tip_q, jaw_q = (np.asarray(x, np.float64) for x in tool_poses(jnp.asarray(tip), jnp.asarray(grip)))
+    tip_q, jaw_q = (
+        np.asarray(x, np.float64) for x in tool_poses(jnp.asarray(tip), jnp.asarray(grip))
+    )
     tip = np.asarray(tip, np.float64)
     for i, a in enumerate(ids.ring_qpos):
         d.qpos[a : a + 3] = ring_pos[i]
@@ -64,8 +66,16 @@ def interpolate_frames(frames, src_dt: float, fps: float):
     return lerp(rp), q, lerp(tp), grip
 
 
-def render_video_mujoco(frames, path: str, width: int = 720, height: int = 576, fps: int = 30,
-                        task: str = "spartan", src_dt: float = 0.1, camera: str = "endoscope") -> int:
+def render_video_mujoco(
+    frames,
+    path: str,
+    width: int = 720,
+    height: int = 576,
+    fps: int = 30,
+    task: str = "spartan",
+    src_dt: float = 0.1,
+    camera: str = "endoscope",
+) -> int:
     """Renders ``frames`` (10 Hz ticks by default) to an MP4 at ``fps``; returns the frame count."""
     import imageio.v2 as imageio
 
@@ -75,9 +85,10 @@ def render_video_mujoco(frames, path: str, width: int = 720, height: int = 576, 
         m.vis.global_.offwidth, m.vis.global_.offheight = max(width, 720), max(height, 576)
     d = mujoco.MjData(m)
     rp, rq, tp, gr = interpolate_frames(frames, src_dt, fps)
-    with mujoco.Renderer(m, height, width) as r, imageio.get_writer(
-        path, fps=fps, codec="libx264", quality=8, macro_block_size=1
-    ) as out:
+    with (
+        mujoco.Renderer(m, height, width) as r,
+        imageio.get_writer(path, fps=fps, codec="libx264", quality=8, macro_block_size=1) as out,
+    ):
         for t in range(len(rp)):
             mj_data_from_frame(m, d, rp[t], rq[t], tp[t], gr[t])
             r.update_scene(d, camera)

@@ -132,12 +132,16 @@ def _cone(key, axis, e1, e2, max_deg):
     return cos_t * axis + sin_t * perp, jnp.arctan2(sin_t, cos_t), jnp.cross(axis, perp)
 
 
-def sample_render_params(key, cfg: ml_collections.ConfigDict | None = None, scene=None) -> RenderParams:
+def sample_render_params(
+    key, cfg: ml_collections.ConfigDict | None = None, scene=None
+) -> RenderParams:
     """Randomised :class:`RenderParams` from ``key`` within ``cfg``'s ranges (jittable)."""
     cfg = default_render_config() if cfg is None else cfg
     s = _scene(scene)
     nom = nominal_render_params(s)
-    ks = dict(zip("cam dist roll light li hl amb br co sa hu ns noise".split(), jax.random.split(key, 13)))
+    ks = dict(
+        zip("cam dist roll light li hl amb br co sa hu ns noise".split(), jax.random.split(key, 13))
+    )
     u = lambda k, lo, hi: jax.random.uniform(ks[k], minval=lo, maxval=hi)
     # Camera: orbit the target so the view direction stays within the cone.
     m0 = nom.cam_mat
@@ -205,7 +209,9 @@ def _cast(groups, pos, mat, size, rgb, obj, o, d, params):
     Returns depth (N,) (inf: miss), shaded colour (N, 3), object id (N,) (0: miss).
     """
     o = tuple(o)
-    tt = jnp.concatenate([RC.intersect(g, o, d, pos[a:b], mat[a:b], size[a:b]) for g, a, b in groups])
+    tt = jnp.concatenate(
+        [RC.intersect(g, o, d, pos[a:b], mat[a:b], size[a:b]) for g, a, b in groups]
+    )
     k = jnp.argmin(tt, 0)
     t = jnp.min(tt, 0)
     hit = jnp.isfinite(t)
@@ -221,13 +227,19 @@ def _cast(groups, pos, mat, size, rgb, obj, o, d, params):
 
 
 def _cast_prims(prims, pos, mat, o, d, params):
-    return _cast(prims.groups, pos, mat, jnp.asarray(prims.size), prims.rgb, prims.obj, o, d, params)
+    return _cast(
+        prims.groups, pos, mat, jnp.asarray(prims.size), prims.rgb, prims.obj, o, d, params
+    )
 
 
 def _composite(layer, t, col, obj):
     depth, rgb, ids = layer
     near = t < depth
-    return jnp.where(near, t, depth), jnp.where(near[..., None], col, rgb), jnp.where(near, obj, ids)
+    return (
+        jnp.where(near, t, depth),
+        jnp.where(near[..., None], col, rgb),
+        jnp.where(near, obj, ids),
+    )
 
 
 def _posed(local_pos, local_mat, bpos, bmat):
@@ -268,7 +280,9 @@ def background(params: RenderParams, height: int, width: int, scene: RenderScene
     f = _focal(height, scene.cam_fovy)
     d = _rays(params, jnp.arange(height), jnp.arange(width), f, height, width)
     st = scene.static
-    t, col, obj = _cast_prims(st, jnp.asarray(st.pos), jnp.asarray(st.mat), params.cam_pos, d, params)
+    t, col, obj = _cast_prims(
+        st, jnp.asarray(st.pos), jnp.asarray(st.mat), params.cam_pos, d, params
+    )
     return t, col, obj  # flat (H * W, ...)
 
 
@@ -286,8 +300,12 @@ def _window_hits(win, bpos, bmat, params, f, height, width, min_depth):
         t, col, oid = _cast(win.groups, pos, mat, size, rgb, obj, params.cam_pos, d, params)
         return (rows[:, None] * width + cols[None, :]).reshape(-1), t, col, oid
 
-    out = jax.vmap(one)(*(jnp.asarray(x) for x in (win.body, win.pos, win.mat, win.size, win.rgb,
-                                                    win.obj, win.centre)))
+    out = jax.vmap(one)(
+        *(
+            jnp.asarray(x)
+            for x in (win.body, win.pos, win.mat, win.size, win.rgb, win.obj, win.centre)
+        )
+    )
     return tuple(x.reshape((-1,) + x.shape[2:]) for x in out)
 
 
@@ -303,7 +321,10 @@ def _layers(frame, params, height, width, scene):
         pos, mat = _posed(scene.dense.pos, scene.dense.mat, bpos[b], bmat[b])
         layer = _composite(layer, *_cast_prims(scene.dense, pos, mat, params.cam_pos, d, params))
     if scene.windows:
-        hits = [_window_hits(w, bpos, bmat, params, f, height, width, scene.min_depth) for w in scene.windows]
+        hits = [
+            _window_hits(w, bpos, bmat, params, f, height, width, scene.min_depth)
+            for w in scene.windows
+        ]
         idx, t, col, obj = (jnp.concatenate(x) for x in zip(*hits))
         n = height * width
         # One scatter-min for the nearest window hit per pixel, one scatter of its colour and id.
@@ -330,8 +351,15 @@ def _jitter(img, params):
     return img @ m.T
 
 
-def render(frame, params: RenderParams, height: int = 128, width: int = 128, *, key=None,
-           scene: RenderScene | None = None) -> jax.Array:
+def render(
+    frame,
+    params: RenderParams,
+    height: int = 128,
+    width: int = 128,
+    *,
+    key=None,
+    scene: RenderScene | None = None,
+) -> jax.Array:
     """RGB image of one frame.
 
     Args:
@@ -352,8 +380,14 @@ def render(frame, params: RenderParams, height: int = 128, width: int = 128, *, 
     return jnp.clip(img, 0.0, 1.0).astype(jnp.float32)
 
 
-def render_ids(frame, params: RenderParams, height: int = 128, width: int = 128, *,
-               scene: RenderScene | None = None) -> jax.Array:
+def render_ids(
+    frame,
+    params: RenderParams,
+    height: int = 128,
+    width: int = 128,
+    *,
+    scene: RenderScene | None = None,
+) -> jax.Array:
     """Per-pixel object ids (height, width) int32; names in :func:`object_names`."""
     scene = _scene(scene)
     return _layers(frame, params, height, width, scene)[2].reshape(height, width).astype(jnp.int32)
@@ -364,8 +398,15 @@ def object_names(scene: RenderScene | None = None) -> tuple:
     return _scene(scene).object_names
 
 
-def bench_render(batch: int = 16, height: int = 128, width: int = 128, *,
-                 shared_params: bool = True, reps: int = 5, seed: int = 0) -> float:
+def bench_render(
+    batch: int = 16,
+    height: int = 128,
+    width: int = 128,
+    *,
+    shared_params: bool = True,
+    reps: int = 5,
+    seed: int = 0,
+) -> float:
     """Frames per second of ``jit(vmap(render))`` over ``batch`` distinct frames.
 
     ``shared_params=True``: one camera for the batch (a clip; the static

@@ -1,0 +1,144 @@
+"""Dataset generation: labels, determinism, resumption, manifest, stats and CLI errors.
+
+Compared: two generations with the same seed are byte-identical; a resumed
+run equals an uninterrupted one; labels are consistent with the vocabulary
+and with the board state they are derived from (``sims.board_state``).
+"""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from jspartan.config import load_config
+from jspartan.data import dataset as D
+from jspartan.data import labels as LB
+from jspartan.data.stats import dataset_stats
+from jspartan.errors import UserError
+from sims import board_state as B
+from sims import vocab
+from sims.generate import generate
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    cfg = load_config("configs/spartan.py:tiny")
+    out = str(tmp_path_factory.mktemp("ds") / "tiny")
+    generate(cfg, out, progress=False)
+    return cfg, out
+
+
+def test_manifest_and_episodes(tiny):
+    cfg, out = tiny
+    m = D.open_dataset(out)
+    assert m["task"] == "spartan" and m["seed"] == cfg.seed
+    assert m["versions"]["mujoco"] == "4.0.1"
+    assert len(m["episodes"]) == cfg.episodes
+    for e in m["episodes"]:
+        assert D.sha256_file(os.path.join(out, e["file"])) == e["sha256"]
+        ep = D.read_episode(out, e["index"])
+        t = len(ep["phase"])
+        assert t == e["frames"] == int(round(cfg.sim.episode_s_max * m["fps"]))
+        assert ep["ring_pos"].shape == (t, 4, 3) and ep["tip"].shape == (t, 2, 4)
+        assert ep["user"].shape == () and int(ep["user"]) == e["index"] % cfg.users
+
+
+def test_labels_are_consistent(tiny):
+    _, out = tiny
+    for i in range(2):
+        ep = D.read_episode(out, i)
+        ph = ep["phase"].astype(int)
+        assert ph[0] == 0 and np.all(np.diff(ph) >= 0) and np.all(np.diff(ph) <= 1)
+        verb, target = ep["verb"].astype(int), ep["target"].astype(int)
+        assert np.all((verb >= 0) & (verb <= vocab.NULL_VERB))
+        assert np.all((target >= 0) & (target <= vocab.NULL_TARGET))
+        assert np.all((verb == vocab.NULL_VERB) == (target == vocab.NULL_TARGET))
+        tid = LB.triplet_ids(ep["verb"], ep["target"])
+        active = verb != vocab.NULL_VERB
+        assert np.all(tid[active] >= 0), "every active label is a vocabulary triplet"
+        # The initial board matches no phase configuration (the phase-0 rule).
+        cfgs = np.asarray(B.any_configuration(ep["ring_pos"][0]))
+        assert not cfgs.any()
+
+
+def test_same_seed_same_bytes_and_resume(tiny, tmp_path):
+    cfg, out = tiny
+    other = str(tmp_path / "again")
+    # Simulate a run killed after episode 0: only episode 0 and a manifest listing it.
+    os.makedirs(os.path.join(other, "episodes"))
+    m = D.read_manifest(out)
+    with open(os.path.join(out, m["episodes"][0]["file"]), "rb") as f:
+        D.atomic_write_bytes(os.path.join(other, m["episodes"][0]["file"]), f.read())
+    partial = dict(m, episodes=m["episodes"][:1])
+    D.write_manifest(other, partial)
+    # A half-written temporary file from the killed run must not matter.
+    with open(os.path.join(other, "episodes", ".tmp-junk"), "wb") as f:
+        f.write(b"partial")
+    s = generate(cfg, other, progress=False)
+    assert s["generated"] == 1 and s["skipped"] == 1
+    for e in m["episodes"]:
+        a = open(os.path.join(out, e["file"]), "rb").read()
+        b = open(os.path.join(other, e["file"]), "rb").read()
+        assert a == b
+    # Re-running a finished dataset generates nothing.
+    assert generate(cfg, other, progress=False)["generated"] == 0
+    # A corrupted episode is detected by its checksum and regenerated.
+    with open(os.path.join(other, m["episodes"][1]["file"]), "wb") as f:
+        f.write(b"corrupt")
+    assert generate(cfg, other, progress=False)["generated"] == 1
+
+
+def test_refuses_dataset_of_another_config(tiny):
+    _, out = tiny
+    cfg2 = load_config("configs/spartan.py:tiny", ["seed=7"])
+    before = {n: os.path.getmtime(os.path.join(out, "episodes", n)) for n in os.listdir(os.path.join(out, "episodes"))}
+    with pytest.raises(UserError, match="another config"):
+        generate(cfg2, out, progress=False)
+    after = {n: os.path.getmtime(os.path.join(out, "episodes", n)) for n in os.listdir(os.path.join(out, "episodes"))}
+    assert before == after
+
+
+def test_stats(tiny):
+    _, out = tiny
+    s = dataset_stats(out)
+    for key in ("episodes", "users", "frames", "duration_s_mean", "phase_durations_s", "phases_in_order",
+                "distinct_triplets", "triplet_duration_s_p5", "triplet_duration_s_p95"):
+        assert key in s
+    assert s["episodes"] == 2 and s["users"] == 2 and s["frames"] == 60
+    assert s["phases_in_order"] is False  # 3-second episodes never leave phase 0
+    for key in ("cond_entropy_bits", "top1_coverage", "phase_jaccard", "joint_states", "both_active_frac"):
+        assert key in s["complexity"]
+
+
+def _cli(*args, cwd=None):
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    return subprocess.run([sys.executable, "-m", "jspartan.cli", *args], capture_output=True, text=True, env=env, cwd=cwd)
+
+
+@pytest.mark.parametrize(
+    "args, msg",
+    [
+        (["generate", "--task", "juggling", "--out", "X"], "unknown task"),
+        (["generate", "--episodes", "0", "--out", "X"], "--episodes must be positive"),
+        (["generate", "--users", "-3", "--out", "X"], "--users must be positive"),
+        (["generate", "--config", "configs/spartan.py:huge", "--out", "X"], "unknown spartan config variant"),
+        (["generate", "--set", "sim.teleport=1", "--out", "X"], "unknown config key"),
+        (["stats", "/nonexistent/dir"], "no dataset"),
+    ],
+)
+def test_cli_bad_input(args, msg, tmp_path):
+    r = _cli(*args, cwd=tmp_path)
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.strip().splitlines() if "warp" not in ln]
+    assert len(lines) == 1 and msg in lines[0], r.stderr
+    assert not os.path.exists(tmp_path / "X")
+
+
+def test_cli_stats_json(tiny):
+    _, out = tiny
+    r = _cli("stats", out, "--json")
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["episodes"] == 2

@@ -430,10 +430,12 @@ def bench_render(
         params, axes = jax.vmap(sample_render_params)(jax.random.split(kp, batch)), 0
     fn = jax.jit(jax.vmap(lambda fr, p: render(fr, p, height, width), in_axes=(0, axes)))
     fn(frames, params).block_until_ready()
-    t0 = time.perf_counter()
+    times = []
     for _ in range(reps):
+        t0 = time.perf_counter()
         fn(frames, params).block_until_ready()
-    return batch * reps / (time.perf_counter() - t0)
+        times.append(time.perf_counter() - t0)
+    return batch / float(np.median(times))
 
 
 @struct.dataclass

@@ -246,3 +246,9 @@ def test_render_video_mujoco_writes_interpolated_mp4(tmp_path):
     assert n == 7
     video = imageio.mimread(path)
     assert len(video) == 7 and video[0].shape == (64, 96, 3)
+
+
+def test_bench_render_runs():
+    """The bench entry point sims/bench.py calls returns a positive frame rate."""
+    fps = RD.bench_render(batch=2, height=16, width=16, reps=1)
+    assert np.isfinite(fps) and fps > 0

@@ -46,7 +46,7 @@ EXCHANGE_HALF = 0.012
 EXCHANGE_RGBA = (0.62, 0.60, 0.74, 1.0)
 
 # Where the surgeon presents the ring to the endoscope (toward the camera, up and forward).
-SHOW_POINT = np.array([-0.028, -0.062, 0.085], np.float32)
+SHOW_POINT = np.array([-0.035, -0.05, 0.07], np.float32)
 
 # Initial ring centres: the surgeon's (left) half, clear of the pegs.
 RING_AREA_LO = np.array([-0.085, -0.048], np.float32)
@@ -106,7 +106,7 @@ def model_xml(orient: int = 0) -> str:
     return xml.replace(extra_geoms_xml(0), extra_geoms_xml(orient))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def render_scene(orient: int = 0):
     """The cached :class:`sims._render_scene.RenderScene` of orientation ``orient``."""
     import mujoco

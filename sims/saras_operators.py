@@ -68,12 +68,43 @@ N_ACTIONS = len(ACTIONS)
 PHASES = ("surgeon", "cooperation", "execution")
 PHASE_OF_ACTION = np.array([0, 0, 1, 1, 1, 2, 2, 2], np.int32)
 
-(MS_START, MS_REACH, MS_DESCEND, MS_CLOSE, MS_MISS, MS_RETRY, MS_LIFT, MS_SHOW, MS_PRESENT,
- MS_CUT, MS_TO_EXCH, MS_AT_EXCH, MS_OPEN, MS_WITHDRAW, MS_HOME, MS_DONE) = range(16)
-MS_MODES = ("start reach descend close miss retry lift show present cut to_exch at_exch open "
-            "withdraw home done").split()
-(AS_WAIT, AS_GO, AS_IN, AS_CLOSE, AS_BACKOFF, AS_HOLD, AS_CARRY, AS_LOWER, AS_OPEN, AS_RETREAT,
- AS_HOME, AS_DONE, AS_REIN) = range(13)
+(
+    MS_START,
+    MS_REACH,
+    MS_DESCEND,
+    MS_CLOSE,
+    MS_MISS,
+    MS_RETRY,
+    MS_LIFT,
+    MS_SHOW,
+    MS_PRESENT,
+    MS_CUT,
+    MS_TO_EXCH,
+    MS_AT_EXCH,
+    MS_OPEN,
+    MS_WITHDRAW,
+    MS_HOME,
+    MS_DONE,
+) = range(16)
+MS_MODES = (
+    "start reach descend close miss retry lift show present cut to_exch at_exch open "
+    "withdraw home done"
+).split()
+(
+    AS_WAIT,
+    AS_GO,
+    AS_IN,
+    AS_CLOSE,
+    AS_BACKOFF,
+    AS_HOLD,
+    AS_CARRY,
+    AS_LOWER,
+    AS_OPEN,
+    AS_RETREAT,
+    AS_HOME,
+    AS_DONE,
+    AS_REIN,
+) = range(13)
 AS_MODES = "wait go in close backoff hold carry lower open retreat home done rein".split()
 
 # Action of each mode (-1: the AS is waiting, the MS's mode decides).
@@ -81,10 +112,16 @@ _MS_ACTION = np.array([0, 0, 1, 1, 1, 1, 1, 1, 1, 2, 2, 2, 2, 2, 2, 2], np.int32
 _AS_ACTION = np.array([-1, 3, 3, 4, 4, 4, 5, 6, 6, 7, 7, 7, 4], np.int32)
 _MS_GRIP = np.array([1, 1, 1, 0, 1, 1, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1], np.float32)
 _AS_GRIP = np.array([1, 1, 1, 0, 1, 0, 0, 0, 1, 1, 1, 1, 1], np.float32)
+# Reaction-time factor of each mode's exit: full at waits on the other arm (and the
+# start), a third between the sub-movements of one action (people chain those).
+_MS_REACT = np.array(
+    [1, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 1, 0.3, 0.3, 0.3, 0.3], np.float32
+)
+_AS_REACT = np.array([1, 0.3, 0.3, 0.3, 0.3, 1, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3], np.float32)
 _MS_MOVING = np.array([0, 1, 1, 0, 1, 1, 1, 1, 0, 1, 1, 0, 0, 1, 1, 0], bool)
 _AS_MOVING = np.array([0, 1, 1, 0, 1, 0, 1, 1, 0, 1, 1, 0, 1], bool)
 
-LIFT_Z = 0.04  # ring centre height after the pick
+LIFT_Z = 0.02  # ring centre height after the pick (then straight on to the camera)
 CARRY_Z = 0.035  # ring centre height while the AS carries it
 DROP_Z = L.RING_TUBE + 0.004  # ring centre height at release over the square
 STANDOFF = 0.015  # the AS pauses this far outside the rim before closing in
@@ -135,8 +172,9 @@ class ArmState:
 
 def init_arm(home) -> ArmState:
     z = jnp.zeros((), jnp.int32)
-    return ArmState(z, z, z, jnp.zeros(3), jnp.zeros(3), jnp.asarray(home, jnp.float32),
-                    jnp.zeros((), bool), z)
+    return ArmState(
+        z, z, z, jnp.zeros(3), jnp.zeros(3), jnp.asarray(home, jnp.float32), jnp.zeros((), bool), z
+    )
 
 
 @struct.dataclass
@@ -189,8 +227,22 @@ def _roll_rate(arm, tip_roll, rpos, approaching):
     return jnp.where(approaching, 1.5 * err, 0.0)
 
 
-def _tick(arm: ArmState, nxt, go, goal, fine, moving_modes, grip_of, user, speed, env_tip,
-          extra_delay, key, ctrl_dt):
+def _tick(
+    arm: ArmState,
+    nxt,
+    go,
+    goal,
+    fine,
+    moving_modes,
+    grip_of,
+    react_of,
+    user,
+    speed,
+    env_tip,
+    extra_delay,
+    key,
+    ctrl_dt,
+):
     """Shared per-tick update: motion toward ``goal``, delays, hesitations, tremor.
 
     ``go`` is the transition condition of the current mode, ``nxt`` its target.
@@ -202,17 +254,25 @@ def _tick(arm: ArmState, nxt, go, goal, fine, moving_modes, grip_of, user, speed
     fire = go & (arm.delay <= 0) & ~paused
     delay = jnp.where(go & ~paused, arm.delay - 1, arm.delay)
     mode = jnp.where(fire, nxt, arm.mode)
-    delay = jnp.where(fire, _react_ticks(k_react, user, ctrl_dt) + extra_delay, delay)
+    react = (_react_ticks(k_react, user, ctrl_dt) * jnp.asarray(react_of)[nxt]).astype(jnp.int32)
+    delay = jnp.where(fire, react + extra_delay, delay)
     moving = jnp.asarray(moving_modes)[arm.mode]
     hes = (jax.random.uniform(k_hes) < user.hesitation_rate * ctrl_dt) & moving & ~paused
     hes_len = (jax.random.exponential(k_hlen) * user.hesitation_s / ctrl_dt).astype(jnp.int32)
     pause = jnp.where(paused, arm.pause - 1, jnp.where(hes, hes_len, 0))
     pause = jnp.clip(pause, 0, int(8.0 / ctrl_dt))
     bow = jnp.where(fire, jax.random.normal(k_bow, (3,)) * jnp.array([1.0, 1.0, 0.3]), arm.bow)
-    tremor = 0.85 * arm.tremor + np.sqrt(1 - 0.85**2) * user.tremor * jax.random.normal(k_trem, (3,))
+    tremor = 0.85 * arm.tremor + np.sqrt(1 - 0.85**2) * user.tremor * jax.random.normal(
+        k_trem, (3,)
+    )
     v = jnp.where(paused, jnp.zeros(3), v) + tremor
-    arm = arm.replace(mode=mode.astype(jnp.int32), delay=jnp.clip(delay, 0, None).astype(jnp.int32),
-                      pause=pause.astype(jnp.int32), bow=bow, tremor=tremor)
+    arm = arm.replace(
+        mode=mode.astype(jnp.int32),
+        delay=jnp.clip(delay, 0, None).astype(jnp.int32),
+        pause=pause.astype(jnp.int32),
+        bow=bow,
+        tremor=tremor,
+    )
     return arm, v, jnp.asarray(grip_of)[arm.mode], fire
 
 
@@ -225,8 +285,9 @@ def init_surgeon() -> ArmState:
     return init_arm(S.MS_HOME)
 
 
-def surgeon_step(user: UserParams, ms: ArmState, env: EnvState, spec: TaskSpec, key,
-                 ctrl_dt: float = 0.1):
+def surgeon_step(
+    user: UserParams, ms: ArmState, env: EnvState, spec: TaskSpec, key, ctrl_dt: float = 0.1
+):
     """One tick of the main surgeon (left arm). Returns (ms, action row (5,))."""
     k_tick, k_miss = jax.random.split(key)
     a = S.MS_ARM
@@ -241,24 +302,26 @@ def surgeon_step(user: UserParams, ms: ArmState, env: EnvState, spec: TaskSpec, 
     drift = 0.008 * jnp.array([jnp.sin(1.3 * t), jnp.sin(0.9 * t + 1.0), 0.0])
     at_exch_goal = exch_tip + jnp.where(spec.adversarial, 1.0, 0.0) * drift
     back = 0.5 * (jnp.asarray(S.MS_HOME) - tip) * jnp.array([1.0, 1.0, 0.0])
-    goal = jnp.stack([
-        tip,  # START
-        hover,  # REACH
-        gp,  # DESCEND
-        tip,  # CLOSE
-        ms.anchor,  # MISS
-        hover,  # RETRY
-        jnp.append(tip[:2], LIFT_Z - off[2]),  # LIFT
-        jnp.asarray(S.SHOW_POINT),  # SHOW
-        tip,  # PRESENT
-        jnp.asarray(CUT_POINT),  # CUT
-        exch_tip,  # TO_EXCH
-        at_exch_goal,  # AT_EXCH
-        tip,  # OPEN
-        ms.anchor,  # WITHDRAW
-        jnp.asarray(S.MS_HOME),  # HOME
-        tip,  # DONE
-    ])[ms.mode]
+    goal = jnp.stack(
+        [
+            tip,  # START
+            hover,  # REACH
+            gp,  # DESCEND
+            tip,  # CLOSE
+            ms.anchor,  # MISS
+            hover,  # RETRY
+            jnp.append(tip[:2], LIFT_Z - off[2]),  # LIFT
+            jnp.asarray(S.SHOW_POINT),  # SHOW
+            tip,  # PRESENT
+            jnp.asarray(CUT_POINT),  # CUT
+            exch_tip,  # TO_EXCH
+            at_exch_goal,  # AT_EXCH
+            tip,  # OPEN
+            ms.anchor,  # WITHDRAW
+            jnp.asarray(S.MS_HOME),  # HOME
+            tip,  # DONE
+        ]
+    )[ms.mode]
     fine = jnp.isin(ms.mode, jnp.array([MS_DESCEND]))
     dist = jnp.linalg.norm(goal - tip)
     reached = _reached(dist, fine)
@@ -268,31 +331,82 @@ def surgeon_step(user: UserParams, ms: ArmState, env: EnvState, spec: TaskSpec, 
     # (condition, next mode) of the current mode; CLOSE has two exits.
     to_exch = jnp.where(spec.adversarial, MS_CUT, MS_TO_EXCH)
     nxt = jnp.select(
-        [m == MS_START, m == MS_REACH, m == MS_DESCEND, (m == MS_CLOSE) & has,
-         m == MS_CLOSE, m == MS_MISS, m == MS_RETRY, m == MS_LIFT, m == MS_SHOW, m == MS_PRESENT,
-         m == MS_CUT, m == MS_TO_EXCH, m == MS_AT_EXCH, m == MS_OPEN, m == MS_WITHDRAW,
-         m == MS_HOME],
-        [MS_REACH, MS_DESCEND, MS_CLOSE, MS_LIFT, MS_MISS, MS_RETRY, MS_DESCEND, MS_SHOW,
-         MS_PRESENT, to_exch, MS_TO_EXCH, MS_AT_EXCH, MS_OPEN, MS_WITHDRAW, MS_HOME, MS_DONE],
+        [
+            m == MS_START,
+            m == MS_REACH,
+            m == MS_DESCEND,
+            (m == MS_CLOSE) & has,
+            m == MS_CLOSE,
+            m == MS_MISS,
+            m == MS_RETRY,
+            m == MS_LIFT,
+            m == MS_SHOW,
+            m == MS_PRESENT,
+            m == MS_CUT,
+            m == MS_TO_EXCH,
+            m == MS_AT_EXCH,
+            m == MS_OPEN,
+            m == MS_WITHDRAW,
+            m == MS_HOME,
+        ],
+        [
+            MS_REACH,
+            MS_DESCEND,
+            MS_CLOSE,
+            MS_LIFT,
+            MS_MISS,
+            MS_RETRY,
+            MS_DESCEND,
+            MS_SHOW,
+            MS_PRESENT,
+            to_exch,
+            MS_TO_EXCH,
+            MS_AT_EXCH,
+            MS_OPEN,
+            MS_WITHDRAW,
+            MS_HOME,
+            MS_DONE,
+        ],
         m,
     )
     as_holds = env.held[S.AS_ARM] == spec.ring
     go = jnp.select(
-        [m == MS_START, m == MS_CLOSE, m == MS_PRESENT, m == MS_AT_EXCH, m == MS_OPEN,
-         m == MS_DONE],
+        [
+            m == MS_START,
+            m == MS_CLOSE,
+            m == MS_PRESENT,
+            m == MS_AT_EXCH,
+            m == MS_OPEN,
+            m == MS_DONE,
+        ],
         [True, closed, True, as_holds, opened, False],
         reached,
     )
     # Entering PRESENT: hold for show_s; entering AT_EXCH as an adversary: dawdle_s more.
     extra = jnp.where(nxt == MS_PRESENT, spec.show_s / ctrl_dt, 0.0)
     extra = extra + jnp.where((nxt == MS_AT_EXCH) & spec.adversarial, spec.dawdle_s / ctrl_dt, 0.0)
-    ms_new, v, grip_cmd, fired = _tick(ms, nxt, go, goal, fine, _MS_MOVING, _MS_GRIP, user,
-                                       user.speed, tip, extra.astype(jnp.int32), k_tick, ctrl_dt)
+    ms_new, v, grip_cmd, fired = _tick(
+        ms,
+        nxt,
+        go,
+        goal,
+        fine,
+        _MS_MOVING,
+        _MS_GRIP,
+        _MS_REACT,
+        user,
+        user.speed,
+        tip,
+        extra.astype(jnp.int32),
+        k_tick,
+        ctrl_dt,
+    )
     # Withdraw targets and grasp-miss draws are fixed when their mode begins.
     new = ms_new.mode
     anchor = jnp.where(fired & (new == MS_MISS), tip + jnp.array([0.0, 0.0, 0.015]), ms.anchor)
-    anchor = jnp.where(fired & (new == MS_WITHDRAW), tip + back + jnp.array([0.0, 0.0, 0.01]),
-                       anchor)
+    anchor = jnp.where(
+        fired & (new == MS_WITHDRAW), tip + back + jnp.array([0.0, 0.0, 0.01]), anchor
+    )
     misses = jnp.where(fired & (new == MS_MISS), ms.misses + 1, ms.misses)
     draw = (jax.random.uniform(k_miss) < user.grasp_fail) & (misses < 2)
     attempt = fired & jnp.isin(new, jnp.array([MS_REACH, MS_RETRY]))
@@ -307,8 +421,15 @@ def init_assistant() -> ArmState:
     return init_arm(S.AS_HOME)
 
 
-def assistant_step(user: UserParams, as_: ArmState, env: EnvState, spec: TaskSpec, ms_mode, key,
-                   ctrl_dt: float = 0.1):
+def assistant_step(
+    user: UserParams,
+    as_: ArmState,
+    env: EnvState,
+    spec: TaskSpec,
+    ms_mode,
+    key,
+    ctrl_dt: float = 0.1,
+):
     """One tick of the scripted assistant (right arm): returns (as_, action row (5,)).
 
     ``ms_mode`` is the surgeon's mode: the scripted assistant starts once the
@@ -324,32 +445,59 @@ def assistant_step(user: UserParams, as_: ArmState, env: EnvState, spec: TaskSpe
     gp = _grasp_point(a, rpos, as_.miss)
     out = (gp[:2] - rpos[:2]) / jnp.maximum(jnp.linalg.norm(gp[:2] - rpos[:2]), 1e-6)
     standoff = gp + STANDOFF * jnp.append(out, 0.0)
-    goal = jnp.stack([
-        jnp.asarray(S.AS_HOME),  # WAIT
-        standoff,  # GO
-        gp,  # IN
-        tip,  # CLOSE
-        standoff,  # BACKOFF
-        tip,  # HOLD
-        jnp.append(g.square, CARRY_Z) - off,  # CARRY
-        g.target - off,  # LOWER
-        tip,  # OPEN
-        as_.anchor,  # RETREAT
-        jnp.asarray(S.AS_HOME),  # HOME
-        tip,  # DONE
-        gp,  # REIN (a second try after a miss: part of A05)
-    ])[as_.mode]
+    goal = jnp.stack(
+        [
+            jnp.asarray(S.AS_HOME),  # WAIT
+            standoff,  # GO
+            gp,  # IN
+            tip,  # CLOSE
+            standoff,  # BACKOFF
+            tip,  # HOLD
+            jnp.append(g.square, CARRY_Z) - off,  # CARRY
+            g.target - off,  # LOWER
+            tip,  # OPEN
+            as_.anchor,  # RETREAT
+            jnp.asarray(S.AS_HOME),  # HOME
+            tip,  # DONE
+            gp,  # REIN (a second try after a miss: part of A05)
+        ]
+    )[as_.mode]
     fine = jnp.isin(as_.mode, jnp.array([AS_IN, AS_LOWER, AS_REIN]))
     reached = _reached(jnp.linalg.norm(goal - tip), fine)
     grip = env.grip[a]
     closed, opened = grip < 0.08, grip > 0.92
     m = as_.mode
     nxt = jnp.select(
-        [m == AS_WAIT, m == AS_GO, m == AS_IN, (m == AS_CLOSE) & has, m == AS_CLOSE,
-         m == AS_BACKOFF, m == AS_HOLD, m == AS_CARRY, m == AS_LOWER, m == AS_OPEN,
-         m == AS_RETREAT, m == AS_HOME, m == AS_REIN],
-        [AS_GO, AS_IN, AS_CLOSE, AS_HOLD, AS_BACKOFF, AS_REIN, AS_CARRY, AS_LOWER, AS_OPEN,
-         AS_RETREAT, AS_HOME, AS_DONE, AS_CLOSE],
+        [
+            m == AS_WAIT,
+            m == AS_GO,
+            m == AS_IN,
+            (m == AS_CLOSE) & has,
+            m == AS_CLOSE,
+            m == AS_BACKOFF,
+            m == AS_HOLD,
+            m == AS_CARRY,
+            m == AS_LOWER,
+            m == AS_OPEN,
+            m == AS_RETREAT,
+            m == AS_HOME,
+            m == AS_REIN,
+        ],
+        [
+            AS_GO,
+            AS_IN,
+            AS_CLOSE,
+            AS_HOLD,
+            AS_BACKOFF,
+            AS_REIN,
+            AS_CARRY,
+            AS_LOWER,
+            AS_OPEN,
+            AS_RETREAT,
+            AS_HOME,
+            AS_DONE,
+            AS_CLOSE,
+        ],
         m,
     )
     ms_free = env.held[S.MS_ARM] != spec.ring
@@ -358,8 +506,22 @@ def assistant_step(user: UserParams, as_: ArmState, env: EnvState, spec: TaskSpe
         [ms_mode == MS_AT_EXCH, closed, ms_free & has, opened, False],
         reached,
     )
-    as_new, v, grip_cmd, fired = _tick(as_, nxt, go, goal, fine, _AS_MOVING, _AS_GRIP, user,
-                                       user.speed, tip, jnp.zeros((), jnp.int32), k_tick, ctrl_dt)
+    as_new, v, grip_cmd, fired = _tick(
+        as_,
+        nxt,
+        go,
+        goal,
+        fine,
+        _AS_MOVING,
+        _AS_GRIP,
+        _AS_REACT,
+        user,
+        user.speed,
+        tip,
+        jnp.zeros((), jnp.int32),
+        k_tick,
+        ctrl_dt,
+    )
     new = as_new.mode
     anchor = jnp.where(fired & (new == AS_RETREAT), tip + jnp.array([0.0, 0.0, 0.02]), as_.anchor)
     misses = jnp.where(fired & (new == AS_BACKOFF), as_.misses + 1, as_.misses)
@@ -382,8 +544,16 @@ def phase_of(action):
     return jnp.asarray(PHASE_OF_ACTION)[action]
 
 
-def operator_step(ms_user: UserParams, as_user: UserParams, ms: ArmState, as_: ArmState,
-                  env: EnvState, spec: TaskSpec, key, ctrl_dt: float = 0.1):
+def operator_step(
+    ms_user: UserParams,
+    as_user: UserParams,
+    ms: ArmState,
+    as_: ArmState,
+    env: EnvState,
+    spec: TaskSpec,
+    key,
+    ctrl_dt: float = 0.1,
+):
     """Both scripted arms (data collection): returns (ms, as_, action (2, 5), action id)."""
     k1, k2 = jax.random.split(key)
     ms, a_ms = surgeon_step(ms_user, ms, env, spec, k1, ctrl_dt)

@@ -86,8 +86,9 @@ def sample_task(key, index, balanced: bool, adversarial: bool = False):
     kc, ko, kr, ks, kshow = jax.random.split(key, 5)
     colour = jnp.where(balanced, index % 3, jax.random.randint(kc, (), 0, 3))
     orient = jax.random.randint(ko, (), 0, S.N_ORIENT)
-    spec = O.make_spec(colour, orient, adversarial,
-                       show_s=jax.random.uniform(kshow, (), minval=0.4, maxval=1.2))
+    spec = O.make_spec(
+        colour, orient, adversarial, show_s=jax.random.uniform(kshow, (), minval=0.3, maxval=0.8)
+    )
     pos, yaw = initial_ring(kr)
     park = jnp.concatenate([jnp.asarray(S.PARK_XY), jnp.full((4, 1), L.RING_TUBE + 1e-4)], 1)
     active = jnp.arange(4) == spec.ring
@@ -97,18 +98,35 @@ def sample_task(key, index, balanced: bool, adversarial: bool = False):
     return spec, ring_pos, ring_yaw, seed
 
 
-def rollout(env: PegRingEnv, ms_user, as_user, spec: O.TaskSpec, ring_pos, ring_yaw, key,
-            n: int, hold_s: float = 1.0):
+def rollout(
+    env: PegRingEnv,
+    ms_user,
+    as_user,
+    spec: O.TaskSpec,
+    ring_pos,
+    ring_yaw,
+    key,
+    n: int,
+    hold_s: float = 1.0,
+):
     """One recording with both arms scripted: (SarasFrame stacked over n ticks, end tick)."""
     state = env.reset(ring_pos, ring_yaw)
 
     def tick(carry, k):
         state, ms, as_ = carry
-        ms, as_, action, act = O.operator_step(ms_user, as_user, ms, as_, state, spec, k, env.ctrl_dt)
+        ms, as_, action, act = O.operator_step(
+            ms_user, as_user, ms, as_, state, spec, k, env.ctrl_dt
+        )
         frame = SarasFrame(
-            ring_pos=state.ring_pos, ring_quat=state.ring_quat, tip=state.tip,
-            tip_vel=state.tip_vel, grip=state.grip, held=state.held, action=act,
-            phase=O.phase_of(act), mode=jnp.stack([ms.mode, as_.mode]),
+            ring_pos=state.ring_pos,
+            ring_quat=state.ring_quat,
+            tip=state.tip,
+            tip_vel=state.tip_vel,
+            grip=state.grip,
+            held=state.held,
+            action=act,
+            phase=O.phase_of(act),
+            mode=jnp.stack([ms.mode, as_.mode]),
         )
         return (env.step(state, action), ms, as_), frame
 
@@ -130,8 +148,9 @@ def make_chunk_runner(cfg):
         pick = lambda u: jax.tree_util.tree_map(lambda a: a[i % cfg.users], u)
         k_task, k_run = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(cfg.seed), i))
         spec, ring_pos, ring_yaw, seed = sample_task(k_task, i, balanced, adv)
-        traj, end = rollout(env, pick(ms_users), pick(as_users), spec, ring_pos, ring_yaw,
-                            k_run, n, hold)
+        traj, end = rollout(
+            env, pick(ms_users), pick(as_users), spec, ring_pos, ring_yaw, k_run, n, hold
+        )
         return traj, end, spec, seed
 
     batched = jax.jit(jax.vmap(one))
@@ -139,8 +158,13 @@ def make_chunk_runner(cfg):
     def run(indices):
         traj, end, spec, seed = batched(jnp.asarray(indices, jnp.int32))
         out = {k: np.asarray(getattr(traj, k)) for k in traj.__dataclass_fields__}
-        out.update(end=np.asarray(end), ring=np.asarray(spec.ring), colour=np.asarray(spec.colour),
-                   orient=np.asarray(spec.orient), render_seed=np.asarray(seed))
+        out.update(
+            end=np.asarray(end),
+            ring=np.asarray(spec.ring),
+            colour=np.asarray(spec.colour),
+            orient=np.asarray(spec.orient),
+            render_seed=np.asarray(seed),
+        )
         return out
 
     return run
@@ -169,16 +193,28 @@ def finish_episode(cfg, i, arrays):
 
 
 def episode_summary(arrays):
-    return {"complete": bool(arrays["complete"]), "colour": S.COLOURS[int(arrays["colour"])],
-            "orient": int(arrays["orient"])}
+    return {
+        "complete": bool(arrays["complete"]),
+        "colour": S.COLOURS[int(arrays["colour"])],
+        "orient": int(arrays["orient"]),
+    }
 
 
 def dataset_meta(cfg):
-    return {"fps": fps(cfg), "actions": list(O.ACTIONS), "phases": list(O.PHASES),
-            "colours": list(S.COLOURS)}
+    return {
+        "fps": fps(cfg),
+        "actions": list(O.ACTIONS),
+        "phases": list(O.PHASES),
+        "colours": list(S.COLOURS),
+    }
 
 
 # ----------------------------------------------------------------- rendering
+def scalar(x):
+    """A stored per-episode scalar (the dataset writer keeps them as shape (1,))."""
+    return np.asarray(x).reshape(-1)[0]
+
+
 def render_params(dr_cfg, render_seed: int, orient: int, randomize: bool = True):
     """The recording's :class:`sims.render.RenderParams` (light, camera cone, jitter, noise)."""
     from sims import render as R
@@ -189,15 +225,16 @@ def render_params(dr_cfg, render_seed: int, orient: int, randomize: bool = True)
     return R.sample_render_params(jax.random.PRNGKey(int(render_seed)), dr_cfg, scene)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _render_fn(orient: int, height: int, width: int):
     from sims import render as R
 
     scene = S.render_scene(orient)
 
     def one(frame, params, t):
-        img = R.render(frame, params, height, width, key=jax.random.fold_in(params.noise_key, t),
-                       scene=scene)
+        img = R.render(
+            frame, params, height, width, key=jax.random.fold_in(params.noise_key, t), scene=scene
+        )
         return jnp.round(img * 255.0).astype(jnp.uint8)
 
     return jax.jit(jax.vmap(one, in_axes=(0, None, 0)))
@@ -205,17 +242,25 @@ def _render_fn(orient: int, height: int, width: int):
 
 def render_episode(ep: dict, render_cfg, height: int, width: int, chunk: int = 64) -> np.ndarray:
     """Frames (T, H, W, 3) uint8 of a stored episode under its own render params."""
-    orient = int(ep["orient"])
-    params = render_params(render_cfg.dr, int(ep["render_seed"]), orient, bool(render_cfg.randomize))
+    orient = int(scalar(ep["orient"]))
+    params = render_params(
+        render_cfg.dr, int(scalar(ep["render_seed"])), orient, bool(render_cfg.randomize)
+    )
     fn = _render_fn(orient, int(height), int(width))
     n = len(ep["action"])
     out = []
     for s in range(0, n, chunk):
         idx = np.arange(s, s + chunk).clip(max=n - 1)  # fixed chunk: one compile
         frame = SarasFrame(
-            ring_pos=jnp.asarray(ep["ring_pos"][idx]), ring_quat=jnp.asarray(ep["ring_quat"][idx]),
-            tip=jnp.asarray(ep["tip"][idx]), tip_vel=None, grip=jnp.asarray(ep["grip"][idx]),
-            held=None, action=None, phase=None, mode=None,
+            ring_pos=jnp.asarray(ep["ring_pos"][idx]),
+            ring_quat=jnp.asarray(ep["ring_quat"][idx]),
+            tip=jnp.asarray(ep["tip"][idx]),
+            tip_vel=None,
+            grip=jnp.asarray(ep["grip"][idx]),
+            held=None,
+            action=None,
+            phase=None,
+            mode=None,
         )
         out.append(np.asarray(fn(frame, params, jnp.asarray(idx)))[: min(chunk, n - s)])
     return np.concatenate(out)
@@ -247,10 +292,10 @@ def stats(root: str, manifest: dict) -> dict:
         for lab, n in zip(labs, lens):
             per_action[O.ACTIONS[lab]].append(n / fps_)
         phases_in_order += list(_runs(ep["phase"])[0]) == [0, 1, 2]
-        colours[int(ep["colour"])] += 1
-        orients[int(ep["orient"])] += 1
-        users.add(int(ep["user"]))
-        complete += bool(ep["complete"])
+        colours[int(scalar(ep["colour"]))] += 1
+        orients[int(scalar(ep["orient"]))] += 1
+        users.add(int(scalar(ep["user"])))
+        complete += bool(scalar(ep["complete"]))
     summ = lambda v: {"mean": float(np.mean(v)), "std": float(np.std(v))} if v else None
     return {
         "task": "saras",

@@ -78,9 +78,13 @@ def load_recordings(cfg, workdir: str) -> list[dict]:
         generate(cfg, root, progress=False)
     m = D.open_dataset(root)
     if m.get("task") != "saras":
-        raise UserError(f"dataset '{root}' is a {m.get('task')} dataset: point train.dataset at a saras one")
+        raise UserError(
+            f"dataset '{root}' is a {m.get('task')} dataset: point train.dataset at a saras one"
+        )
     h, w = (int(v) for v in cfg.model.image_size)
-    key = json.dumps([[e["sha256"] for e in m["episodes"]], cfg.render.to_dict(), h, w], sort_keys=True)
+    key = json.dumps(
+        [[e["sha256"] for e in m["episodes"]], cfg.render.to_dict(), h, w], sort_keys=True
+    )
     cache = os.path.join(workdir, f"frames_{hashlib.sha256(key.encode()).hexdigest()[:12]}.npz")
     cached = dict(np.load(cache)) if os.path.exists(cache) else {}
     recs = []
@@ -89,14 +93,25 @@ def load_recordings(cfg, workdir: str) -> list[dict]:
         name = f"ep{e['index']}"
         if name not in cached:
             cached[name] = T.render_episode(ep, cfg.render, h, w)
-        kin = np.concatenate([ep["tip"][:, :, :3], ep["grip"][:, :, None]], -1)  # (T, 2, 4)
-        kin = ((kin - _KIN_CENTRE) / _KIN_SCALE).reshape(len(kin), 8).astype(np.float32)
-        recs.append({"frames": cached[name], "kin": kin, "action": ep["action"].astype(np.int32),
-                     "index": e["index"], "colour": int(T.scalar(ep["colour"]))})
+        recs.append(
+            {
+                "frames": cached[name],
+                "kin": kinematics_of(ep),
+                "action": ep["action"].astype(np.int32),
+                "index": e["index"],
+                "colour": int(T.scalar(ep["colour"])),
+            }
+        )
     if not os.path.exists(cache):
         os.makedirs(workdir, exist_ok=True)
         np.savez(cache, **cached)
     return recs
+
+
+def kinematics_of(ep: dict) -> np.ndarray:
+    """(T, 8) model kinematics: per arm (left, right) x, y, z, gripper opening, normalised."""
+    kin = np.concatenate([ep["tip"][:, :, :3], ep["grip"][:, :, None]], -1)  # (T, 2, 4)
+    return ((kin - _KIN_CENTRE) / _KIN_SCALE).reshape(len(kin), 8).astype(np.float32)
 
 
 def _stack(recs, mcfg):
@@ -105,7 +120,9 @@ def _stack(recs, mcfg):
     start = np.concatenate([[0], np.cumsum(lens)[:-1]])
     lk, lm = int(mcfg.kin_window), int(mcfg.mhi_window)
     thr = float(mcfg.mhi_threshold)
-    mhi_fn = jax.jit(lambda f: motion_history(grayscale(f.astype(jnp.float32) / 255.0)[None], lm, thr)[0])
+    mhi_fn = jax.jit(
+        lambda f: motion_history(grayscale(f.astype(jnp.float32) / 255.0)[None], lm, thr)[0]
+    )
     mhis, kwin = [], []
     for r in recs:
         mhis.append(np.asarray(mhi_fn(jnp.asarray(r["frames"]))).astype(np.float16))
@@ -137,8 +154,12 @@ def _folds(n_rec: int, tcfg):
 
 def _index_table(rows, data):
     """Padded frame-index table (F, N) plus lengths (F,) of each fold's row of recordings."""
-    idx = [np.concatenate([np.arange(data["start"][r], data["start"][r] + data["lens"][r]) for r in row])
-           for row in rows]
+    idx = [
+        np.concatenate(
+            [np.arange(data["start"][r], data["start"][r] + data["lens"][r]) for r in row]
+        )
+        for row in rows
+    ]
     n = max(len(i) for i in idx)
     return jnp.asarray(np.stack([np.resize(i, n) for i in idx])), jnp.asarray([len(i) for i in idx])
 
@@ -172,7 +193,8 @@ def _better(new, best):
 def _where(mask, a, b):
     """Per-fold select on trees with a leading fold axis."""
     return jax.tree_util.tree_map(
-        lambda x, y: jnp.where(mask.reshape((-1,) + (1,) * (x.ndim - 1)), x, y), a, b)
+        lambda x, y: jnp.where(mask.reshape((-1,) + (1,) * (x.ndim - 1)), x, y), a, b
+    )
 
 
 class _Selector:
@@ -245,7 +267,9 @@ def train_frame_model(variant, cfg, data, folds, truths, log=print):
 
         def loss_fn(p):
             v = {"params": p, "batch_stats": stats} if stats else {"params": p}
-            logits, upd = model.apply(v, f, m, k, True, method=_frame_logits, mutable=["batch_stats"])
+            logits, upd = model.apply(
+                v, f, m, k, True, method=_frame_logits, mutable=["batch_stats"]
+            )
             loss = optax.softmax_cross_entropy_with_integer_labels(logits, y).mean()
             return loss, upd.get("batch_stats", stats)
 
@@ -285,9 +309,11 @@ def train_frame_model(variant, cfg, data, folds, truths, log=print):
             best = _where(imp, (params, stats, opt), best)
             if tc.reload_best:
                 params, stats, opt = best
-            log(f"  {variant} step {step + 1}: loss {float(jnp.mean(loss)):.3f} sel-edit "
+            log(
+                f"  {variant} step {step + 1}: loss {float(jnp.mean(loss)):.3f} sel-edit "
                 f"{np.mean([b['edit'] for b in sel.best_sel]):.1f} sel-acc "
-                f"{np.mean([b['accuracy'] for b in sel.best_sel]):.3f} ({time.time() - t0:.0f} s)")
+                f"{np.mean([b['accuracy'] for b in sel.best_sel]):.3f} ({time.time() - t0:.0f} s)"
+            )
     params, stats, _ = best
     v = {"params": params, "batch_stats": stats} if stats else {"params": params}
     return sel, v, model
@@ -303,9 +329,17 @@ def train_tcn(cfg, data, folds, truths, stage1, model1, shift: int, log=print):
     tc = cfg.train
     model = EdSkResNet.from_config(cfg.model, variant="EdSkResNet")
     nf, n_all = len(folds), int(data["label"].shape[0])
-    feat_fn = jax.jit(jax.vmap(lambda v, i: model1.apply(
-        v, data["frames"][i], data["mhi"][i].astype(jnp.float32), data["kin"][i],
-        method=_frame_feats)))
+    feat_fn = jax.jit(
+        jax.vmap(
+            lambda v, i: model1.apply(
+                v,
+                data["frames"][i],
+                data["mhi"][i].astype(jnp.float32),
+                data["kin"][i],
+                method=_frame_feats,
+            )
+        )
+    )
     c = int(tc.eval_chunk)
     chunks = []
     for s in range(0, n_all, c):
@@ -340,7 +374,9 @@ def train_tcn(cfg, data, folds, truths, stage1, model1, shift: int, log=print):
         src, y, mask = jax.vmap(window)(g)
 
         def loss_fn(p):
-            logits = model.apply({"params": p}, fe[src], True, method=_temporal, rngs={"dropout": kd})
+            logits = model.apply(
+                {"params": p}, fe[src], True, method=_temporal, rngs={"dropout": kd}
+            )
             ce = optax.softmax_cross_entropy_with_integer_labels(logits, y)
             return jnp.sum(ce * mask) / jnp.maximum(jnp.sum(mask), 1.0)
 
@@ -357,7 +393,9 @@ def train_tcn(cfg, data, folds, truths, stage1, model1, shift: int, log=print):
     def predict(params, idx):  # (F, C) global frame ids -> last-step argmax (F, C)
         def one(p, fe, i):
             src = jax.vmap(window)(i)[0]
-            return jnp.argmax(model.apply({"params": p}, fe[src], False, method=_temporal)[:, -1], -1)
+            return jnp.argmax(
+                model.apply({"params": p}, fe[src], False, method=_temporal)[:, -1], -1
+            )
 
         return jax.vmap(one)(params, feats, idx)
 
@@ -382,10 +420,13 @@ def train_tcn(cfg, data, folds, truths, stage1, model1, shift: int, log=print):
             best = _where(imp, (params, opt), best)
             if tc.reload_best:
                 params, opt = best
-            log(f"  EdSkResNet(+{shift}) step {step + 1}: loss {float(jnp.mean(loss)):.3f} sel-edit "
-                f"{np.mean([b['edit'] for b in sel.best_sel]):.1f} ({time.time() - t0:.0f} s)")
-    full = {"params": {**{k: v for k, v in stage1["params"].items() if k != "classifier"},
-                       **best[0]}}
+            log(
+                f"  EdSkResNet(+{shift}) step {step + 1}: loss {float(jnp.mean(loss)):.3f} sel-edit "
+                f"{np.mean([b['edit'] for b in sel.best_sel]):.1f} ({time.time() - t0:.0f} s)"
+            )
+    full = {
+        "params": {**{k: v for k, v in stage1["params"].items() if k != "classifier"}, **best[0]}
+    }
     if "batch_stats" in stage1:
         full["batch_stats"] = stage1["batch_stats"]
     return sel, full
@@ -408,6 +449,7 @@ def _summary(sel: _Selector, folds, truths, data):
             "std": {k: float(np.std([p[k] for p in per])) for k in keys},
             "median_fold": med,
             "median": {k: per[med][k] for k in keys},
+            "test_predictions": [np.asarray(p).astype(int).tolist() for p in preds],
         }
     return rows
 
@@ -436,8 +478,15 @@ def _plots(workdir, cm, ribbons):
     for i in range(O.N_ACTIONS):
         for j in range(O.N_ACTIONS):
             if cm[i, j] >= 0.01:
-                ax.text(j, i, f"{cm[i, j]:.2f}", ha="center", va="center", fontsize=6,
-                        color="white" if cm[i, j] > 0.5 else "black")
+                ax.text(
+                    j,
+                    i,
+                    f"{cm[i, j]:.2f}",
+                    ha="center",
+                    va="center",
+                    fontsize=6,
+                    color="white" if cm[i, j] > 0.5 else "black",
+                )
     fig.colorbar(im)
     fig.tight_layout()
     fig.savefig(os.path.join(workdir, "confusion.png"), dpi=120)
@@ -448,8 +497,14 @@ def _plots(workdir, cm, ribbons):
     gt = ribbons[0][1]
     bounds = np.flatnonzero(np.diff(O.PHASE_OF_ACTION[gt])) + 0.5
     for ax, (name, seq) in zip(axes, ribbons):
-        ax.imshow(seq[None], aspect="auto", cmap=cmap, vmin=-0.5, vmax=O.N_ACTIONS - 0.5,
-                  interpolation="nearest")
+        ax.imshow(
+            seq[None],
+            aspect="auto",
+            cmap=cmap,
+            vmin=-0.5,
+            vmax=O.N_ACTIONS - 0.5,
+            interpolation="nearest",
+        )
         for b in bounds:
             ax.axvline(b, color="k", ls="--", lw=1)
         ax.set_yticks([0], [name])
@@ -474,7 +529,9 @@ def train_and_evaluate(cfg, workdir: str, log=print) -> dict:
     tc = cfg.train
     bad = [v for v in tc.variants if v not in FRAME_VARIANTS + ("EdSkResNet",)]
     if bad:
-        raise UserError(f"unknown train.variants {bad}: choose from {FRAME_VARIANTS + ('EdSkResNet',)}")
+        raise UserError(
+            f"unknown train.variants {bad}: choose from {FRAME_VARIANTS + ('EdSkResNet',)}"
+        )
     os.makedirs(workdir, exist_ok=True)
     t0 = time.time()
     recs = load_recordings(cfg, workdir)
@@ -483,19 +540,25 @@ def train_and_evaluate(cfg, workdir: str, log=print) -> dict:
     folds = _folds(len(recs), tc)
     fps = 10.0
     timing = {"data_s": time.time() - t0}
-    log(f"SARAS: {len(recs)} recordings, {int(data['lens'].sum())} frames, {len(folds)} folds "
-        f"({timing['data_s']:.0f} s to load and render)")
+    log(
+        f"SARAS: {len(recs)} recordings, {int(data['lens'].sum())} frames, {len(folds)} folds "
+        f"({timing['data_s']:.0f} s to load and render)"
+    )
     results, preds_for_plot, kept = {}, {}, {}
-    todo = list(dict.fromkeys([v for v in tc.variants if v in FRAME_VARIANTS]
-                              + (["skResNet"] if "EdSkResNet" in tc.variants else [])))
+    todo = list(
+        dict.fromkeys(
+            [v for v in tc.variants if v in FRAME_VARIANTS]
+            + (["skResNet"] if "EdSkResNet" in tc.variants else [])
+        )
+    )
     for v in todo:
         t1 = time.time()
         sel, variables, model1 = train_frame_model(v, cfg, data, folds, truths, log)
         timing[v] = time.time() - t1
+        preds_for_plot[v] = sel.pred_sel
         if v in tc.variants:
             results[v] = _summary(sel, folds, truths, data)
             _save(workdir, v, variables, results[v]["val_selected"]["median_fold"])
-            preds_for_plot[v] = sel.pred_sel
         kept[v] = (variables, model1)
     if "EdSkResNet" in tc.variants:
         stage1, model1 = kept["skResNet"]
@@ -509,13 +572,22 @@ def train_and_evaluate(cfg, workdir: str, log=print) -> dict:
             results[name] = _summary(sel, folds, tr, data)
             _save(workdir, name, full, results[name]["val_selected"]["median_fold"])
             preds_for_plot[name] = sel.pred_sel
-    out = {"recordings": len(recs), "frames": int(data["lens"].sum()), "folds": len(folds),
-           "select_on": tc.select_on, "device": jax.devices()[0].device_kind,
-           "seconds": timing, "rows": results}
+    out = {
+        "recordings": len(recs),
+        "frames": int(data["lens"].sum()),
+        "folds": len(folds),
+        "select_on": tc.select_on,
+        "device": jax.devices()[0].device_kind,
+        "seconds": timing,
+        "rows": results,
+    }
     if "EdSkResNet" in results:
         ed = results["EdSkResNet"]["val_selected"]
-        out["confusion_EdSkResNet"] = confusion(
-            [truths[te] for te, _, _ in folds], preds_for_plot["EdSkResNet"]).round(4).tolist()
+        out["confusion_EdSkResNet"] = (
+            confusion([truths[te] for te, _, _ in folds], preds_for_plot["EdSkResNet"])
+            .round(4)
+            .tolist()
+        )
         med = ed["median_fold"]
         te = folds[med][0]
         rib = [("ground truth", truths[te])]
@@ -556,6 +628,11 @@ def streaming_latency(cfg, workdir: str, steps: int = 200) -> dict:
         jax.block_until_ready(out)
         times.append(time.perf_counter() - t0)
     ms = 1e3 * np.asarray(times)
-    return {"batch": 1, "steps": steps, "median_ms": float(np.median(ms)),
-            "p90_ms": float(np.percentile(ms, 90)), "device": jax.devices()[0].device_kind,
-            "trained_weights": os.path.exists(path)}
+    return {
+        "batch": 1,
+        "steps": steps,
+        "median_ms": float(np.median(ms)),
+        "p90_ms": float(np.percentile(ms, 90)),
+        "device": jax.devices()[0].device_kind,
+        "trained_weights": os.path.exists(path),
+    }

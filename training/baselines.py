@@ -108,8 +108,9 @@ class PhasePrior:
     bin_s: float = struct.field(pytree_node=False, default=10.0)
 
     @classmethod
-    def fit(cls, episodes, label_hz: float, bin_s: float, n_phases: int, n_verbs: int,
-            n_targets: int) -> PhasePrior:
+    def fit(
+        cls, episodes, label_hz: float, bin_s: float, n_phases: int, n_verbs: int, n_targets: int
+    ) -> PhasePrior:
         """Fits on label-rate episodes: dicts with ``phase`` (n,), ``ant`` (n, C), ``verb``/``target`` (n, 2)."""
         nb = 1 + max(int(len(e["phase"]) / label_hz // bin_s) for e in episodes)
         ph, ant = np.zeros((nb, n_phases)), np.zeros((nb, n_phases))

@@ -28,8 +28,9 @@ def dataset_fingerprint(manifest: dict) -> str:
     """Hash of a dataset's config and episode checksums."""
     import hashlib
 
-    key = json.dumps([manifest.get("config"), [e["sha256"] for e in manifest["episodes"]]],
-                     sort_keys=True)
+    key = json.dumps(
+        [manifest.get("config"), [e["sha256"] for e in manifest["episodes"]]], sort_keys=True
+    )
     return hashlib.sha256(key.encode()).hexdigest()[:16]
 
 
@@ -69,7 +70,9 @@ def read_workdir(workdir: str) -> dict:
     """The record written by :func:`claim_workdir` (config, dataset, data path)."""
     path = os.path.join(workdir, CONFIG)
     if not os.path.exists(path):
-        raise UserError(f"'{workdir}' is not a training workdir (no {CONFIG}): run `jspartan train` first")
+        raise UserError(
+            f"'{workdir}' is not a training workdir (no {CONFIG}): run `jspartan train` first"
+        )
     with open(path) as f:
         return json.load(f)
 
@@ -82,7 +85,9 @@ def manager(workdir: str, every: int, keep: int) -> ocp.CheckpointManager:
         enable_async_checkpointing=False,
         create=True,
     )
-    return ocp.CheckpointManager(os.path.abspath(os.path.join(workdir, "checkpoints")), options=opts)
+    return ocp.CheckpointManager(
+        os.path.abspath(os.path.join(workdir, "checkpoints")), options=opts
+    )
 
 
 def save(mgr: ocp.CheckpointManager, step: int, state, force: bool = False) -> bool:

@@ -20,10 +20,18 @@ TRAINERS = {"spartan": "training.spartan", "saras": "training.saras"}
 def add_arguments(p) -> None:
     p.add_argument("--config", default="configs/spartan.py", help="configs/<task>.py[:variant]")
     p.add_argument("--workdir", required=True, help="checkpoints, logs and eval.json go here")
-    p.add_argument("--data", default=None,
-                   help="dataset directory (SPARTAN; default: generate one in WORKDIR/data)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="config override, e.g. --set train.seed=1 (repeatable)")
+    p.add_argument(
+        "--data",
+        default=None,
+        help="dataset directory (SPARTAN; default: generate one in WORKDIR/data)",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="config override, e.g. --set train.seed=1 (repeatable)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the final metrics as JSON")
 
@@ -32,8 +40,10 @@ def run(args) -> int:
     cfg = load_config(args.config, args.set)
     task = cfg.get("task")
     if task not in TRAINERS:
-        raise UserError(f"config '{args.config}' has task '{task}': `jspartan train` knows "
-                        f"{', '.join(TRAINERS)}")
+        raise UserError(
+            f"config '{args.config}' has task '{task}': `jspartan train` knows "
+            f"{', '.join(TRAINERS)}"
+        )
     mod = importlib.import_module(TRAINERS[task])
     if task == "spartan":
         result = mod.train_and_evaluate(cfg, args.workdir, args.data, progress=not args.quiet)

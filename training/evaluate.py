@@ -67,8 +67,9 @@ def make_predictor(cfg, model, batch: int):
 
     @jax.jit
     def embed(variables, states):
-        images = PL.render_chunk(states, jax.random.PRNGKey(0), h, w, False, None,
-                                 cfg.train.renderer)
+        images = PL.render_chunk(
+            states, jax.random.PRNGKey(0), h, w, False, None, cfg.train.renderer
+        )
         return model.apply(variables, images, False, method=model.embed)
 
     @jax.jit
@@ -114,12 +115,15 @@ def compute_metrics(labels: list, preds: list, n_phases: int, horizon: float) ->
     out.update({f"ant_{k}": v for k, v in ant.items() if k != "per_phase"})
     out["ant_per_phase"] = ant["per_phase"]
     mapping = M.full_mapping(N_ARMS, vocab.NULL_VERB, vocab.NULL_TARGET)
-    tl = M.arm_labels_to_triplets(cat(labels, "verb"), cat(labels, "target"), mapping,
-                                  vocab.NULL_VERB, vocab.NULL_TARGET)
+    tl = M.arm_labels_to_triplets(
+        cat(labels, "verb"), cat(labels, "target"), mapping, vocab.NULL_VERB, vocab.NULL_TARGET
+    )
     vp, tp = cat(preds, "verb_probs"), cat(preds, "target_probs")
     ts = M.arm_scores_to_triplets(vp[..., : vocab.NULL_VERB], tp[..., : vocab.NULL_TARGET], mapping)
     out.update(M.triplet_summary(tl, ts, vid, mapping, "video"))
-    out.update({f"{k}_global": v for k, v in M.triplet_summary(tl, ts, vid, mapping, "global").items()})
+    out.update(
+        {f"{k}_global": v for k, v in M.triplet_summary(tl, ts, vid, mapping, "global").items()}
+    )
     out["test_episodes"] = len(labels)
     out["test_frames"] = len(y)
     return _jsonable(out)
@@ -141,8 +145,9 @@ def _episodes(cfg, data, manifest, indices):
     fps, label_hz = float(manifest["fps"]), float(manifest["label_hz"])
     eps = W.load_episodes(data, indices, cfg.model.num_phases, cfg.model.horizon, fps)
     stride = label_stride(fps, label_hz)
-    labels = [label_episode(e, stride, cfg.model.num_phases, cfg.model.horizon, label_hz)
-              for e in eps]
+    labels = [
+        label_episode(e, stride, cfg.model.num_phases, cfg.model.horizon, label_hz) for e in eps
+    ]
     return eps, labels, label_hz
 
 
@@ -165,8 +170,9 @@ def evaluate_prior(cfg, data: str, manifest: dict, split: dict | None = None) ->
     split = split or S.make_split(manifest, tc.split, tc.split_seed, n_users_out=tc.n_users_out)
     _, train_labels, label_hz = _episodes(cfg, data, manifest, split["train"])
     _, labels, _ = _episodes(cfg, data, manifest, split["test"])
-    prior = PhasePrior.fit(train_labels, label_hz, tc.prior_bin_s, mc.num_phases, mc.num_verbs,
-                           mc.num_targets)
+    prior = PhasePrior.fit(
+        train_labels, label_hz, tc.prior_bin_s, mc.num_phases, mc.num_verbs, mc.num_targets
+    )
     preds = [prior.predict(len(lab["phase"]), label_hz) for lab in labels]
     result = compute_metrics(labels, preds, mc.num_phases, mc.horizon)
     result["predictions"] = {"episodes": split["test"], "labels": labels, "preds": preds}
@@ -209,7 +215,9 @@ def evaluate_workdir(workdir: str, data: str | None = None, split: str | None = 
         mgr = ckpt.manager(workdir, tc.checkpoint_every, tc.keep_checkpoints)
         state = ckpt.restore(mgr, template)
         if state is None:
-            raise UserError(f"workdir '{workdir}' has no checkpoint yet: run `jspartan train` on it")
+            raise UserError(
+                f"workdir '{workdir}' has no checkpoint yet: run `jspartan train` on it"
+            )
         variables = {"params": state.params, "batch_stats": state.batch_stats}
         result = evaluate_model(cfg, model, variables, data, sp["test"])
         result["step"] = int(state.step)
@@ -227,8 +235,17 @@ def run(args) -> int:
     if args.json:
         print(json.dumps(result, sort_keys=True))
     else:
-        keys = ("phase_accuracy", "phase_jaccard", "ant_wMAE", "ant_inMAE", "ant_oMAE",
-                "mAP_v", "mAP_t", "mAP_vt", "mAP_ivt")
+        keys = (
+            "phase_accuracy",
+            "phase_jaccard",
+            "ant_wMAE",
+            "ant_inMAE",
+            "ant_oMAE",
+            "mAP_v",
+            "mAP_t",
+            "mAP_vt",
+            "mAP_ivt",
+        )
         for k in keys:
             print(f"{k:>16s}  {result.get(k)}")
     return 0

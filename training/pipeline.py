@@ -53,16 +53,32 @@ def build_model(cfg: ml_collections.ConfigDict) -> nn.Module:
         return SpartanNet.from_config(base)
     from jspartan.models.spartan import DTYPES
 
-    keys = ("backbone", "num_phases", "num_verbs", "num_targets", "d_model", "long_len",
-            "arm_hidden", "arm_layers", "head_hidden", "horizon")
+    keys = (
+        "backbone",
+        "num_phases",
+        "num_verbs",
+        "num_targets",
+        "d_model",
+        "long_len",
+        "arm_hidden",
+        "arm_layers",
+        "head_hidden",
+        "horizon",
+    )
     kw = {k: m[k] for k in keys}
     return FrameOnlyNet(image_size=tuple(m.image_size), dtype=DTYPES[dtype], **kw)
 
 
 RENDERERS = ("raycast", "splat")
 # Splat colours: red, green, blue, yellow rings, then the two (grey) tips.
-_SPLAT_RGB = ((0.85, 0.1, 0.1), (0.1, 0.7, 0.2), (0.1, 0.3, 0.9), (0.9, 0.8, 0.1),
-              (0.6, 0.6, 0.6), (0.6, 0.6, 0.6))
+_SPLAT_RGB = (
+    (0.85, 0.1, 0.1),
+    (0.1, 0.7, 0.2),
+    (0.1, 0.3, 0.9),
+    (0.9, 0.8, 0.1),
+    (0.6, 0.6, 0.6),
+    (0.6, 0.6, 0.6),
+)
 _SPLAT_RADIUS = (0.012,) * 4 + (0.006,) * 2  # metres
 
 
@@ -91,8 +107,15 @@ def splat(frame: Frame, params, height: int, width: int, fovy: float) -> jax.Arr
     return jnp.clip(img * params.brightness, 0.0, 1.0)
 
 
-def render_chunk(states: dict, key: jax.Array, height: int, width: int, randomize: bool,
-                 render_cfg=None, renderer: str = "raycast") -> jax.Array:
+def render_chunk(
+    states: dict,
+    key: jax.Array,
+    height: int,
+    width: int,
+    randomize: bool,
+    render_cfg=None,
+    renderer: str = "raycast",
+) -> jax.Array:
     """Renders one chunk. states: (C, ...) per field -> (C, H, W, 3) float32 in [0, 1].
 
     One set of render params per chunk (from ``key``), a noise key per frame.
@@ -111,16 +134,24 @@ def render_chunk(states: dict, key: jax.Array, height: int, width: int, randomiz
     return jax.vmap(lambda f, k: R.render(f, params, height, width, key=k))(frames, keys)
 
 
-def render_batch(states: dict, key: jax.Array, height: int, width: int, randomize: bool,
-                 renderer: str = "raycast") -> jax.Array:
+def render_batch(
+    states: dict,
+    key: jax.Array,
+    height: int,
+    width: int,
+    randomize: bool,
+    renderer: str = "raycast",
+) -> jax.Array:
     """states (B, C, ...) -> (B, C, H, W, 3); chunk b uses ``split(key, B)[b]``."""
     keys = jax.random.split(key, states["tip"].shape[0])
     return jax.vmap(lambda s, k: render_chunk(s, k, height, width, randomize, None, renderer))(
-        states, keys)
+        states, keys
+    )
 
 
-def window_outputs(model: nn.Module, variables: dict, emb: jax.Array, windows: jax.Array,
-                   train: bool, rngs=None) -> dict:
+def window_outputs(
+    model: nn.Module, variables: dict, emb: jax.Array, windows: jax.Array, train: bool, rngs=None
+) -> dict:
     """Heads of every window. emb (B, C, d), windows (P, T) ints -> dict of (B, P, ...)."""
     b = emb.shape[0]
     p, t = windows.shape

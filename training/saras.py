@@ -255,15 +255,18 @@ def train_frame_model(variant, cfg, data, folds, truths, log=print):
     opt = jax.vmap(tx.init)(params)
     bsz, shift = int(tc.batch_size), int(tc.augment_shift)
 
-    def gather(idx):
-        return data["frames"][idx], data["mhi"][idx].astype(jnp.float32), data["kin"][idx]
+    # The data arrays are jit arguments, not closure constants (hundreds of MB of HLO).
+    arrays = (data["frames"], data["mhi"], data["kin"], data["label"])
 
-    def step_one(params, stats, opt, idx_row, n, key):
+    def gather(arr, idx):
+        return arr[0][idx], arr[1][idx].astype(jnp.float32), arr[2][idx]
+
+    def step_one(params, stats, opt, idx_row, n, key, arr):
         kb, ka = jax.random.split(key)
         idx = idx_row[jax.random.randint(kb, (bsz,), 0, n)]
-        f, m, k = gather(idx)
+        f, m, k = gather(arr, idx)
         f, m = _shift_aug(f, m, ka, shift)
-        y = data["label"][idx]
+        y = arr[3][idx]
 
         def loss_fn(p):
             v = {"params": p, "batch_stats": stats} if stats else {"params": p}
@@ -278,15 +281,16 @@ def train_frame_model(variant, cfg, data, folds, truths, log=print):
         return optax.apply_updates(params, upd), new_stats, opt, loss
 
     @jax.jit
-    def train_step(params, stats, opt, step):
+    def train_step(params, stats, opt, step, arr):
         ks = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(tc.seed + 1), step), nf)
-        return jax.vmap(step_one)(params, stats, opt, tr_idx, tr_n, ks)
+        step_f = lambda p, s, o, i, n, k: step_one(p, s, o, i, n, k, arr)
+        return jax.vmap(step_f)(params, stats, opt, tr_idx, tr_n, ks)
 
     @jax.jit
-    def predict(params, stats, idx):  # idx (F, C) -> (F, C) argmax
+    def predict(params, stats, idx, arr):  # idx (F, C) -> (F, C) argmax
         def one(p, s, i):
             v = {"params": p, "batch_stats": s} if s else {"params": p}
-            return jnp.argmax(model.apply(v, *gather(i), False, method=_frame_logits), -1)
+            return jnp.argmax(model.apply(v, *gather(arr, i), False, method=_frame_logits), -1)
 
         return jax.vmap(one)(params, stats, idx)
 
@@ -296,14 +300,14 @@ def train_frame_model(variant, cfg, data, folds, truths, log=print):
         n = flat.shape[1]
         pad = (-n) % c
         flat = jnp.concatenate([flat, jnp.repeat(flat[:, -1:], pad, 1)], 1)
-        out = [predict(params, stats, flat[:, s : s + c]) for s in range(0, n + pad, c)]
+        out = [predict(params, stats, flat[:, s : s + c], arrays) for s in range(0, n + pad, c)]
         return np.asarray(jnp.concatenate(out, 1)[:, :n]).reshape(etab.shape)
 
     sel = _Selector(folds, data, truths)
     best = (params, stats, opt)
     t0 = time.time()
     for step in range(int(tc.steps)):
-        params, stats, opt, loss = train_step(params, stats, opt, step)
+        params, stats, opt, loss = train_step(params, stats, opt, step, arrays)
         if (step + 1) % int(tc.eval_every) == 0 or step + 1 == int(tc.steps):
             imp = jnp.asarray(sel.update(evaluate(params, stats)))
             best = _where(imp, (params, stats, opt), best)
@@ -329,22 +333,19 @@ def train_tcn(cfg, data, folds, truths, stage1, model1, shift: int, log=print):
     tc = cfg.train
     model = EdSkResNet.from_config(cfg.model, variant="EdSkResNet")
     nf, n_all = len(folds), int(data["label"].shape[0])
+    arrays = (data["frames"], data["mhi"], data["kin"])
     feat_fn = jax.jit(
-        jax.vmap(
-            lambda v, i: model1.apply(
-                v,
-                data["frames"][i],
-                data["mhi"][i].astype(jnp.float32),
-                data["kin"][i],
-                method=_frame_feats,
+        lambda v, i, a: jax.vmap(
+            lambda vv, ii: model1.apply(
+                vv, a[0][ii], a[1][ii].astype(jnp.float32), a[2][ii], method=_frame_feats
             )
-        )
+        )(v, i)
     )
     c = int(tc.eval_chunk)
     chunks = []
     for s in range(0, n_all, c):
         i = jnp.minimum(jnp.arange(s, s + c), n_all - 1)
-        chunks.append(feat_fn(stage1, jnp.broadcast_to(i, (nf, c))))
+        chunks.append(feat_fn(stage1, jnp.broadcast_to(i, (nf, c)), arrays))
     feats = jnp.concatenate(chunks, 1)[:, :n_all]  # (F, N, D)
     L = int(cfg.model.seq_len)
     rec_of = np.repeat(np.arange(len(data["lens"])), data["lens"])
@@ -354,7 +355,7 @@ def train_tcn(cfg, data, folds, truths, stage1, model1, shift: int, log=print):
     tr_idx, tr_n = _index_table([fo[2] for fo in folds], data)
     labels = data["label"]
 
-    def window(g):
+    def window(g, labels):
         """Feature indices (L,), target labels (L,), real-step mask (L,) of the window ending at g."""
         tt = t_of[g] - L + 1 + jnp.arange(L)
         src = start_of[g] + jnp.maximum(tt, 0)
@@ -368,10 +369,10 @@ def train_tcn(cfg, data, folds, truths, stage1, model1, shift: int, log=print):
     opt = jax.vmap(tx.init)(params)
     bsz = int(tc.tcn_batch_size)
 
-    def step_one(params, opt, fe, idx_row, n, key):
+    def step_one(params, opt, fe, idx_row, n, key, labels):
         kb, kd = jax.random.split(key)
         g = idx_row[jax.random.randint(kb, (bsz,), 0, n)]
-        src, y, mask = jax.vmap(window)(g)
+        src, y, mask = jax.vmap(lambda gg: window(gg, labels))(g)
 
         def loss_fn(p):
             logits = model.apply(
@@ -385,14 +386,15 @@ def train_tcn(cfg, data, folds, truths, stage1, model1, shift: int, log=print):
         return optax.apply_updates(params, upd), opt, loss
 
     @jax.jit
-    def train_step(params, opt, step):
+    def train_step(params, opt, step, feats, labels):
         ks = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(tc.seed + 3), step), nf)
-        return jax.vmap(step_one)(params, opt, feats, tr_idx, tr_n, ks)
+        step_f = lambda p, o, fe, i, n, k: step_one(p, o, fe, i, n, k, labels)
+        return jax.vmap(step_f)(params, opt, feats, tr_idx, tr_n, ks)
 
     @jax.jit
-    def predict(params, idx):  # (F, C) global frame ids -> last-step argmax (F, C)
+    def predict(params, idx, feats, labels):  # (F, C) global frame ids -> last-step argmax
         def one(p, fe, i):
-            src = jax.vmap(window)(i)[0]
+            src = jax.vmap(lambda gg: window(gg, labels))(i)[0]
             return jnp.argmax(
                 model.apply({"params": p}, fe[src], False, method=_temporal)[:, -1], -1
             )
@@ -407,14 +409,14 @@ def train_tcn(cfg, data, folds, truths, stage1, model1, shift: int, log=print):
         n = flat.shape[1]
         pad = (-n) % ce
         flat = jnp.concatenate([flat, jnp.repeat(flat[:, -1:], pad, 1)], 1)
-        out = [predict(params, flat[:, s : s + ce]) for s in range(0, n + pad, ce)]
+        out = [predict(params, flat[:, s : s + ce], feats, labels) for s in range(0, n + pad, ce)]
         return np.asarray(jnp.concatenate(out, 1)[:, :n]).reshape(etab.shape)
 
     sel = _Selector(folds, data, truths)
     best = (params, opt)
     t0 = time.time()
     for step in range(int(tc.tcn_steps)):
-        params, opt, loss = train_step(params, opt, step)
+        params, opt, loss = train_step(params, opt, step, feats, labels)
         if (step + 1) % int(tc.tcn_eval_every) == 0 or step + 1 == int(tc.tcn_steps):
             imp = jnp.asarray(sel.update(evaluate(params)))
             best = _where(imp, (params, opt), best)

@@ -46,7 +46,6 @@ from training import checkpoint as ckpt
 from training import pipeline as PL
 from training.logs import MetricLogger
 
-
 # Set to a step number to have the run SIGKILL itself right after that step (tests).
 KILL_ENV = "JSPARTAN_FAULT_KILL_AT_STEP"
 
@@ -81,13 +80,15 @@ def init_state(model, cfg, key, tx) -> TrainState:
     h, w = cfg.model.image_size
     dummy = jnp.zeros((1, cfg.model.long_len, h, w, 3), jnp.float32)
     kp, kd = jax.random.split(key)
+
     # One jitted init: eager Flax init dispatches hundreds of small compiled ops.
     @jax.jit
     def make(kp, kd):
         variables = model.init({"params": kp, "dropout": kd}, dummy, False)
         params = variables["params"]
-        return TrainState(jnp.zeros((), jnp.int32), params, variables.get("batch_stats", {}),
-                          tx.init(params))
+        return TrainState(
+            jnp.zeros((), jnp.int32), params, variables.get("batch_stats", {}), tx.init(params)
+        )
 
     return make(kp, kd)
 
@@ -104,8 +105,14 @@ def losses(out: dict, labels: dict, w_trip, ant_weight: float) -> tuple[jax.Arra
     target = ce(PL.arm_stack(out, "target"), labels["target"]).mean(-1)
     total = mean(phase + ant_weight * ant + w_trip * (verb + target))
     acc = mean((jnp.argmax(out["phase"], -1) == labels["phase"]).astype(jnp.float32))
-    return total, {"loss": total, "loss_phase": mean(phase), "loss_ant": mean(ant),
-                   "loss_verb": mean(verb), "loss_target": mean(target), "phase_acc": acc}
+    return total, {
+        "loss": total,
+        "loss_phase": mean(phase),
+        "loss_ant": mean(ant),
+        "loss_verb": mean(verb),
+        "loss_target": mean(target),
+        "phase_acc": acc,
+    }
 
 
 def make_train_step(model, cfg, tx, sched, stage1_steps: int):
@@ -123,10 +130,21 @@ def make_train_step(model, cfg, tx, sched, stage1_steps: int):
         w_trip = tc.triplet_weight * (state.step >= stage1_steps).astype(jnp.float32)
 
         def loss_fn(params):
-            emb, upd = model.apply({"params": params, "batch_stats": state.batch_stats}, flat,
-                                   True, method=model.embed, mutable=["batch_stats"])
-            out = PL.window_outputs(model, {"params": params}, emb.reshape(b, c, -1), windows,
-                                    True, rngs={"dropout": kd})
+            emb, upd = model.apply(
+                {"params": params, "batch_stats": state.batch_stats},
+                flat,
+                True,
+                method=model.embed,
+                mutable=["batch_stats"],
+            )
+            out = PL.window_outputs(
+                model,
+                {"params": params},
+                emb.reshape(b, c, -1),
+                windows,
+                True,
+                rngs={"dropout": kd},
+            )
             loss, metrics = losses(out, batch["labels"], w_trip, tc.ant_weight)
             return loss, (metrics, upd.get("batch_stats", state.batch_stats))
 
@@ -173,10 +191,20 @@ def train(cfg, workdir: str, data: str, progress: bool = True) -> dict:
     mesh = data_mesh()
     n_dev = mesh.devices.size
     if tc.batch_size % n_dev:
-        raise UserError(f"train.batch_size {tc.batch_size} is not a multiple of the {n_dev} "
-                        f"local devices: set train.batch_size={n_dev * max(1, tc.batch_size // n_dev)}")
-    sampler = W.ChunkSampler(eps, tc.batch_size, tc.chunk_len, mc.long_len, fps, label_hz,
-                             seed=tc.seed, offset_jitter=tc.offset_jitter)
+        raise UserError(
+            f"train.batch_size {tc.batch_size} is not a multiple of the {n_dev} "
+            f"local devices: set train.batch_size={n_dev * max(1, tc.batch_size // n_dev)}"
+        )
+    sampler = W.ChunkSampler(
+        eps,
+        tc.batch_size,
+        tc.chunk_len,
+        mc.long_len,
+        fps,
+        label_hz,
+        seed=tc.seed,
+        offset_jitter=tc.offset_jitter,
+    )
     sched, s1, total = schedule(tc, sampler.steps_per_epoch)
     if tc.max_steps > 0:
         total = min(total, int(tc.max_steps))
@@ -190,14 +218,23 @@ def train(cfg, workdir: str, data: str, progress: bool = True) -> dict:
     if restored is not None:
         state = jax.device_put(restored, repl)
     start = int(state.step)
-    step_fn = jax.jit(make_train_step(model, cfg, tx, sched, s1),
-                      in_shardings=(repl, shard, repl), out_shardings=(repl, repl),
-                      donate_argnums=0)
+    step_fn = jax.jit(
+        make_train_step(model, cfg, tx, sched, s1),
+        in_shardings=(repl, shard, repl),
+        out_shardings=(repl, repl),
+        donate_argnums=0,
+    )
     logger = MetricLogger(workdir, start)
     from tqdm import tqdm
 
-    bar = tqdm(total=total, initial=start, unit="step", desc=f"train {mc.name}",
-               disable=not progress, dynamic_ncols=True)
+    bar = tqdm(
+        total=total,
+        initial=start,
+        unit="step",
+        desc=f"train {mc.name}",
+        disable=not progress,
+        dynamic_ncols=True,
+    )
     t0, last = time.time(), None
     kill_at = int(os.environ.get(KILL_ENV, "-1"))
     for s in range(start, total):
@@ -207,8 +244,9 @@ def train(cfg, workdir: str, data: str, progress: bool = True) -> dict:
             last = {k: float(v) for k, v in jax.device_get(metrics).items()}
             last["stage"] = 1 if s < s1 else 2
             logger.write(done, last)
-            bar.set_postfix(loss=f"{last['loss']:.3f}", acc=f"{last['phase_acc']:.2f}",
-                            stage=last["stage"])
+            bar.set_postfix(
+                loss=f"{last['loss']:.3f}", acc=f"{last['phase_acc']:.2f}", stage=last["stage"]
+            )
         if done % tc.checkpoint_every == 0 and done < total:
             ckpt.save(mgr, done, state)
         if done == kill_at:  # fault injection for the crash-safety test
@@ -219,9 +257,16 @@ def train(cfg, workdir: str, data: str, progress: bool = True) -> dict:
         ckpt.save(mgr, total, state, force=True)
     logger.close()
     mgr.close()
-    info = {"steps": total, "stage1_steps": s1, "steps_per_epoch": sampler.steps_per_epoch,
-            "resumed_from": start, "seconds": round(time.time() - t0, 2), "devices": n_dev,
-            "backend": jax.default_backend(), "last": last}
+    info = {
+        "steps": total,
+        "stage1_steps": s1,
+        "steps_per_epoch": sampler.steps_per_epoch,
+        "resumed_from": start,
+        "seconds": round(time.time() - t0, 2),
+        "devices": n_dev,
+        "backend": jax.default_backend(),
+        "last": last,
+    }
     return {"state": state, "model": model, "split": split, "info": info}
 
 
@@ -244,6 +289,7 @@ def train_and_evaluate(cfg, workdir: str, data: str | None = None, progress: boo
         info = out["info"]
     result["train"] = info
     E.save_predictions(os.path.join(workdir, "predictions.npz"), result.pop("predictions"))
-    D.atomic_write_bytes(os.path.join(workdir, "eval.json"),
-                         json.dumps(result, indent=1, sort_keys=True).encode())
+    D.atomic_write_bytes(
+        os.path.join(workdir, "eval.json"), json.dumps(result, indent=1, sort_keys=True).encode()
+    )
     return result

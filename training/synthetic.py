@@ -21,8 +21,9 @@ def synthetic_episode(rng: np.random.Generator, n_frames: int, user: int) -> dic
     """One episode of ``n_frames`` 10 Hz frames (fields as in ``sims.spartan_task``)."""
     cuts = np.sort(rng.choice(np.arange(1, n_frames), size=5, replace=False))
     phase = np.searchsorted(cuts, np.arange(n_frames), side="right").astype(np.int8)
-    anchor = np.array([[-0.04, 0.04], [0.04, 0.04], [-0.04, -0.04], [0.04, -0.04],
-                       [0.0, 0.0], [0.0, 0.08]])
+    anchor = np.array(
+        [[-0.04, 0.04], [0.04, 0.04], [-0.04, -0.04], [0.04, -0.04], [0.0, 0.0], [0.0, 0.08]]
+    )
     ring_pos = np.zeros((n_frames, 4, 3), np.float32)
     for r in range(4):
         ring_pos[:, r, :2] = anchor[phase] + 0.012 * np.array([np.cos(r * 1.57), np.sin(r * 1.57)])
@@ -59,20 +60,34 @@ def synthetic_episode(rng: np.random.Generator, n_frames: int, user: int) -> dic
     }
 
 
-def write_synthetic_dataset(root: str, n_episodes: int = 6, n_frames: int = 120, users: int = 3,
-                            seed: int = 0) -> dict:
+def write_synthetic_dataset(
+    root: str, n_episodes: int = 6, n_frames: int = 120, users: int = 3, seed: int = 0
+) -> dict:
     """Writes ``n_episodes`` synthetic episodes and a manifest to ``root``; returns the manifest."""
     rng = np.random.default_rng(seed)
     entries = []
     for i in range(n_episodes):
         ep = synthetic_episode(rng, n_frames + int(rng.integers(0, 20)), i % users)
         sha = D.write_episode(root, i, ep)
-        entries.append({"index": i, "file": D.episode_name(i), "sha256": sha, "user": i % users,
-                        "frames": len(ep["phase"]), "complete": True})
+        entries.append(
+            {
+                "index": i,
+                "file": D.episode_name(i),
+                "sha256": sha,
+                "user": i % users,
+                "frames": len(ep["phase"]),
+                "complete": True,
+            }
+        )
     manifest = {
-        "format": D.FORMAT_VERSION, "task": "spartan", "seed": seed,
+        "format": D.FORMAT_VERSION,
+        "task": "spartan",
+        "seed": seed,
         "config": {"synthetic": True, "episodes": n_episodes, "frames": n_frames, "seed": seed},
-        "fps": FPS, "label_hz": 1.0, "vocab": vocab.as_dict(), "episodes": entries,
+        "fps": FPS,
+        "label_hz": 1.0,
+        "vocab": vocab.as_dict(),
+        "episodes": entries,
     }
     D.write_manifest(root, manifest)
     return manifest

@@ -69,8 +69,13 @@ def users_split(users: list[int], n_users_out: int = 1, seed: int = 0) -> dict:
     return {"train": train, "test": test, "test_users": out}
 
 
-def make_split(manifest: dict, kind: str = "paper", seed: int = 0, n_test: int | None = None,
-               n_users_out: int = 1) -> dict:
+def make_split(
+    manifest: dict,
+    kind: str = "paper",
+    seed: int = 0,
+    n_test: int | None = None,
+    n_users_out: int = 1,
+) -> dict:
     """The split ``kind`` ("paper" or "users") of a dataset manifest."""
     eps = sorted(manifest["episodes"], key=lambda e: e["index"])
     if [e["index"] for e in eps] != list(range(len(eps))):

@@ -79,8 +79,17 @@ class ChunkSampler:
       offset_jitter: sample each chunk at a random offset within the stride.
     """
 
-    def __init__(self, episodes, batch_size: int, chunk_len: int, long_len: int, fps: float,
-                 label_hz: float, seed: int = 0, offset_jitter: bool = True):
+    def __init__(
+        self,
+        episodes,
+        batch_size: int,
+        chunk_len: int,
+        long_len: int,
+        fps: float,
+        label_hz: float,
+        seed: int = 0,
+        offset_jitter: bool = True,
+    ):
         if not episodes:
             raise ValueError("no training episodes")
         self.episodes = episodes

@@ -1,0 +1,510 @@
+"""The SARAS closed loop (paper Fig. 1): perception -> supervisor -> MPC -> assistant.
+
+One control tick (10 Hz, ``ctrl_dt`` = substeps x 2 ms):
+
+1. the ground-truth action of the scene (:func:`true_stage`: the scripted
+   surgeon's mode and the physical state of the handover) is updated;
+2. perception gives (action, confidence) from the current scene: ``oracle``
+   (ground truth, confidence 1), ``noisy`` (ground truth with bursts of
+   confusion with an adjacent action and confidence dips, plus rare
+   dropouts below T_l) or ``model`` (the frame is rendered with the jittable
+   ray caster under the episode's randomised camera and light, and the
+   streaming EdSkResNet, :class:`jspartan.streaming.SarasStreamer`, reads it
+   with both arms' kinematics);
+3. the supervisor (:mod:`jspartan.supervisor`) updates its state; its goal
+   and alpha = confidence (0 when stopped) go to ``mpc.solve`` with the
+   surgeon's instrument [trocar, tip] as the obstacle capsule;
+4. the scripted surgeon (:func:`sims.saras_operators.surgeon_step`, optionally
+   adversarial: cuts into the assistant's path, dawdles at the exchange) and
+   the MPC velocity drive the scene through ``substeps`` physics steps.
+
+An episode is one ``lax.scan`` over ticks; ``ClosedLoop.run`` vmaps episodes.
+Physics: ``"mjx"`` (:class:`sims.env.PegRingEnv`) or ``"kinematic"``
+(:class:`KinematicEnv`: the same grasp rule, rings follow the gripper and
+drop straight onto the table when released; fast and smooth, for CPU tests
+and for differentiating through the loop in ``training/tune_mpc.py``).
+
+Static background: the board, pegs and target squares do not move, and the
+camera is fixed within an episode, so the renderer's full-image static cast
+is done once per episode at reset (for the episode's plate orientation) and
+only the moving bodies are cast per frame (:func:`render_frame`).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import ml_collections
+import numpy as np
+from flax import struct
+
+import mpc
+from jspartan import supervisor as SV
+from sims import layout as L
+from sims import saras_layout as S
+from sims import saras_operators as O
+from sims import saras_task as T
+from sims.env import GRASP_CLOSE, GRASP_OPEN, ring_axis_distance
+from sims.users import sample_user
+
+__all__ = [
+    "default_config",
+    "tiny_config",
+    "ClosedLoop",
+    "KinematicEnv",
+    "KinState",
+    "Carry",
+    "TickOut",
+    "true_stage",
+    "render_frame",
+    "kinematics",
+    "PERCEPTION_MODES",
+]
+
+PERCEPTION_MODES = ("model", "oracle", "noisy")
+# Kinematic normalisation of training.saras.kinematics_of (x, y, z, grip opening).
+KIN_CENTRE = np.array([0.0, 0.0, 0.05, 0.5], np.float32)
+KIN_SCALE = np.array([0.1, 0.1, 0.05, 0.5], np.float32)
+
+
+def default_config() -> ml_collections.ConfigDict:
+    """The evaluation of issue 8: 30 s episodes, MJX physics, adversarial surgeons."""
+    c = ml_collections.ConfigDict()
+    c.perception = "oracle"
+    c.physics = "mjx"
+    c.substeps = 50  # 2 ms physics steps per 10 Hz tick
+    c.episode_s = 40.0  # the surgeon alone takes 10-20 s; `bench loop` runs 30 s episodes
+    c.speed_scale = 1.7  # surgeon speed, as configs/saras.py (recordings of ~20 s)
+    c.adversarial = 1.0  # fraction of episodes with an adversarial surgeon
+    c.dawdle_s = 3.0
+    c.image_size = 128
+    c.randomize_render = True
+    c.idle_wiggle = 0.002
+    c.sup = ml_collections.ConfigDict(
+        dict(t_low=1.0 / 8.0, t_high=0.85, m_tol_s=SV.M_TOL_S, user_delay_s=2.0, error_resume=True)
+    )
+    # MPCConfig overrides; radii = the instruments' shaft radius (sims.layout.SHAFT_RADIUS).
+    c.mpc = ml_collections.ConfigDict(
+        dict(horizon=10, iterations=40, radius_own=L.SHAFT_RADIUS, radius_obstacle=L.SHAFT_RADIUS,
+             d_s=0.004)
+    )  # fmt: skip
+    c.noise = ml_collections.ConfigDict(
+        dict(
+            confuse_rate=0.15,  # bursts per second of confusion with an adjacent action
+            dip_rate=0.15,  # bursts per second of a confidence dip on the right action
+            burst_s=0.8,  # mean burst length
+            burst_conf=(0.35, 0.85),  # confidence during a burst
+            nominal_conf=(0.88, 1.0),
+            dropout_rate=0.002,  # per second: confidence below T_l (a system failure)
+        )
+    )
+    return c
+
+
+def tiny_config() -> ml_collections.ConfigDict:
+    """Tests: kinematic physics, short episodes, 32x32 frames."""
+    c = default_config()
+    c.physics = "kinematic"
+    c.episode_s = 3.0
+    c.image_size = 32
+    c.mpc.iterations = 10
+    c.mpc.horizon = 4
+    return c
+
+
+# ------------------------------------------------------------------ kinematic physics
+@struct.dataclass
+class KinState:
+    """Kinematic scene: the fields of :class:`sims.env.EnvState` the task reads."""
+
+    tip: jax.Array  # (2, 4)
+    tip_vel: jax.Array  # (2, 4)
+    grip: jax.Array  # (2,)
+    held: jax.Array  # (2,) int32
+    held_off: jax.Array  # (2, 3)
+    held_since: jax.Array  # (2,) int32
+    ring_pos: jax.Array  # (4, 3)
+    ring_quat: jax.Array  # (4, 4)
+    tick: jax.Array
+
+
+class KinematicEnv:
+    """Fast proxy of :class:`sims.env.PegRingEnv` (same action, grasp and release rules)."""
+
+    def __init__(self, substeps: int = 50, v_max=0.08, roll_max=3.0, grip_rate=5.0, grasp_tol=0.0035,
+                 fall_speed=0.3):  # fmt: skip
+        self.dt, self.substeps = 0.002, substeps
+        self.ctrl_dt = self.dt * substeps
+        self.v_max, self.roll_max, self.grip_rate = v_max, roll_max, grip_rate
+        self.grasp_tol, self.fall_speed = grasp_tol, fall_speed
+
+    def reset(self, ring_pos, ring_yaw, tip=None) -> KinState:
+        from sims import rotations as R
+
+        tip = (
+            jnp.concatenate([jnp.asarray(L.TIP_HOME), jnp.zeros((2, 1))], 1) if tip is None else tip
+        )
+        z = jnp.zeros(2, jnp.int32)
+        return KinState(tip=tip, tip_vel=jnp.zeros((2, 4)), grip=jnp.ones(2), held=z - 1,
+                        held_off=jnp.zeros((2, 3)), held_since=z, ring_pos=ring_pos,
+                        ring_quat=jax.vmap(R.yaw)(ring_yaw), tick=jnp.zeros((), jnp.int32))  # fmt: skip
+
+    def step(self, s: KinState, action) -> KinState:
+        h = self.ctrl_dt
+        v = jnp.clip(action[:, :3], -self.v_max, self.v_max)
+        w = jnp.clip(action[:, 3:4], -self.roll_max, self.roll_max)
+        xyz = jnp.clip(s.tip[:, :3] + h * v, L.WORKSPACE_LO, L.WORKSPACE_HI)
+        tip = jnp.concatenate([xyz, s.tip[:, 3:] + h * w], 1)
+        cmd = jnp.clip(action[:, 4], 0.0, 1.0)
+        grip = s.grip + jnp.clip(cmd - s.grip, -self.grip_rate * h, self.grip_rate * h)
+        # Held rings follow the arm that grasped first; free rings fall onto the table.
+        since = jnp.where(s.held[:, None] == jnp.arange(4), s.held_since[:, None], 2**30)
+        arm = jnp.argmin(since, 0)  # (4,)
+        held = jnp.any(s.held[:, None] == jnp.arange(4), 0)
+        follow = xyz[arm] + s.held_off[arm]
+        rest = L.RING_TUBE + 1e-4
+        fall = s.ring_pos.at[:, 2].set(jnp.maximum(s.ring_pos[:, 2] - self.fall_speed * h, rest))
+        ring_pos = jnp.where(held[:, None], follow, fall)
+        closing = (s.grip >= GRASP_CLOSE) & (grip < GRASP_CLOSE)
+        dist = ring_axis_distance(xyz, ring_pos, s.ring_quat)
+        near = jnp.argmin(dist, -1)
+        ok = jnp.take_along_axis(dist, near[:, None], 1)[:, 0] < self.grasp_tol
+        start = (s.held < 0) & closing & ok
+        release = (s.held >= 0) & (grip > GRASP_OPEN)
+        new_held = jnp.where(start, near, jnp.where(release, -1, s.held)).astype(jnp.int32)
+        return s.replace(
+            tip=tip, tip_vel=jnp.concatenate([v, w], 1), grip=grip, held=new_held,
+            held_off=jnp.where(start[:, None], ring_pos[near] - xyz, s.held_off),
+            held_since=jnp.where(start, s.tick + 1, s.held_since), ring_pos=ring_pos,
+            tick=s.tick + 1,
+        )  # fmt: skip
+
+
+# ------------------------------------------------------------------ ground truth
+def true_stage(stage, ms_mode, env, spec: O.TaskSpec, g: O.Goals):
+    """Ground-truth progress of the handover and the current action (0..7).
+
+    ``stage`` is 0 while the surgeon works (the action is the surgeon's mode's:
+    A01-A03), then the assistant's action id 3..7. Labels follow the data's
+    conventions (:mod:`sims.saras_operators`): A04 once the surgeon waits at the
+    exchange; A05 from the tip within 6 mm of its grasp point; A06 once the
+    assistant alone holds the ring; A07 once the ring is within 3 mm of its
+    square's centre; A08 after the release. A ring dropped on the way sends the
+    stage back to A04. Returns (stage, action).
+    """
+    a_holds = env.held[S.AS_ARM] == spec.ring
+    m_holds = env.held[S.MS_ARM] == spec.ring
+    off_sq = jnp.linalg.norm(g.ring[:2] - g.square)
+    near_grasp = jnp.linalg.norm(env.tip[S.AS_ARM, :3] - g.grasp) < 0.006
+    s = stage
+    s = jnp.where((s == 0) & (ms_mode >= O.MS_AT_EXCH), 3, s)
+    s = jnp.where((s == 3) & (near_grasp | a_holds), 4, s)
+    s = jnp.where((s == 4) & a_holds & ~m_holds, 5, s)
+    s = jnp.where((s == 5) & a_holds & (off_sq < 0.003), 6, s)
+    dropped = (s >= 5) & (s <= 6) & ~a_holds & ~m_holds & (off_sq > S.SQUARE_HALF)
+    s = jnp.where(dropped, 3, s)
+    s = jnp.where((s == 6) & ~a_holds, 7, s)
+    action = jnp.where(s == 0, jnp.asarray(O._MS_ACTION)[ms_mode], s)
+    return s.astype(jnp.int32), action.astype(jnp.int32)
+
+
+def delivered(env, spec: O.TaskSpec, g: O.Goals):
+    """The ring rests inside the square of its colour and nobody holds it."""
+    inside = jnp.all(jnp.abs(g.ring[:2] - g.square) < S.SQUARE_HALF)
+    return inside & (g.ring[2] < 0.006) & jnp.all(env.held != spec.ring)
+
+
+def kinematics(env) -> jax.Array:
+    """(8,) model kinematics: per arm x, y, z, gripper opening, normalised as in training."""
+    k = jnp.concatenate([env.tip[:, :3], env.grip[:, None]], -1)
+    return ((k - KIN_CENTRE) / KIN_SCALE).reshape(8)
+
+
+# ------------------------------------------------------------------ rendering
+def render_frame(frame, params, bg, height: int, width: int, scene, key):
+    """:func:`sims.render.render` with the static background ``bg`` precomputed."""
+    from sims import render as R
+    from sims import rotations as RT
+    from sims._render_scene import body_poses
+
+    f = R._focal(height, scene.cam_fovy)
+    layer = bg
+    bpos, bquat = body_poses(scene, frame.ring_pos, frame.ring_quat, frame.tip, frame.grip)
+    bmat = RT.to_matrix(bquat)
+    if scene.dense.n:
+        d = R._rays(params, jnp.arange(height), jnp.arange(width), f, height, width)
+        b = scene.dense.body
+        pos, mat = R._posed(scene.dense.pos, scene.dense.mat, bpos[b], bmat[b])
+        layer = R._composite(
+            layer, *R._cast_prims(scene.dense, pos, mat, params.cam_pos, d, params)
+        )
+    if scene.windows:
+        hits = [R._window_hits(w, bpos, bmat, params, f, height, width, scene.min_depth)
+                for w in scene.windows]  # fmt: skip
+        idx, t, col, obj = (jnp.concatenate(x) for x in zip(*hits))
+        n = height * width
+        tmin = jnp.full(n, jnp.inf).at[idx].min(t)
+        wins = jnp.isfinite(t) & (t <= tmin[idx])
+        payload = jnp.concatenate([col, obj[:, None].astype(col.dtype)], 1)
+        pay = jnp.zeros((n, 4), col.dtype).at[jnp.where(wins, idx, n)].set(payload, mode="drop")
+        layer = R._composite(layer, tmin, pay[:, :3], pay[:, 3].astype(jnp.int32))
+    img = R._jitter(layer[1].reshape(height, width, 3), params)
+    img = img + params.noise_std * jax.random.normal(key, img.shape, img.dtype)
+    return jnp.round(jnp.clip(img, 0.0, 1.0) * 255.0).astype(jnp.uint8)
+
+
+@struct.dataclass
+class _Frame:
+    ring_pos: jax.Array
+    ring_quat: jax.Array
+    tip: jax.Array
+    grip: jax.Array
+
+
+# ------------------------------------------------------------------ loop
+@struct.dataclass
+class Task:
+    """Per-episode constants: task spec, surgeon, render params (model mode)."""
+
+    spec: O.TaskSpec
+    user: object
+    render: object
+
+
+@struct.dataclass
+class Carry:
+    """Per-episode scan carry."""
+
+    env: object
+    ms: O.ArmState
+    sup: SV.SupervisorState
+    mpc: mpc.MPCState
+    perc: object  # noisy: (burst ticks, kind, offset, level); model: stream state + bg
+    stage: jax.Array
+    grip_cmd: jax.Array
+    success_tick: jax.Array
+    key: jax.Array
+
+
+@struct.dataclass
+class TickOut:
+    """Per-tick record (leading time axis in a trajectory)."""
+
+    mode: jax.Array  # supervisor state after the tick's update
+    action: jax.Array  # perceived action
+    confidence: jax.Array
+    true_action: jax.Array
+    alpha: jax.Array  # alpha given to the MPC
+    u: jax.Array  # (4,) MPC command
+    feasible: jax.Array
+    distance: jax.Array  # capsule distance after the step
+    frame: object  # _Frame (record_poses) or None
+
+
+class ClosedLoop:
+    """Static description of the loop; ``run`` is the vmapped, jittable entry point.
+
+    Args:
+      cfg: :func:`default_config`-shaped ConfigDict.
+      model_cfg: EdSkResNet config (``perception="model"``).
+      render_cfg: ``configs/saras.py`` render config (its ``dr`` ranges).
+    """
+
+    def __init__(self, cfg, model_cfg=None, render_cfg=None):
+        if cfg.perception not in PERCEPTION_MODES:
+            raise ValueError(f"perception must be one of {PERCEPTION_MODES}")
+        self.cfg = cfg
+        self.perception = cfg.perception
+        if cfg.physics == "mjx":
+            self.env = T.make_env(int(cfg.substeps))
+        elif cfg.physics == "kinematic":
+            self.env = KinematicEnv(int(cfg.substeps))
+        else:
+            raise ValueError("physics must be 'mjx' or 'kinematic'")
+        self.ctrl_dt = float(self.env.ctrl_dt)
+        self.n_ticks = int(round(cfg.episode_s / self.ctrl_dt))
+        self.sup = SV.SupervisorConfig(ctrl_dt=self.ctrl_dt, **dict(cfg.sup))
+        self.mpc = mpc.MPCConfig(
+            dt=self.ctrl_dt,
+            **{k: float(v) if isinstance(v, float) else v for k, v in dict(cfg.mpc).items()},
+        )
+        self.size = int(cfg.image_size)
+        self.render_cfg = render_cfg
+        self.streamer = None
+        if self.perception == "model":
+            from jspartan.models import EdSkResNet
+            from jspartan.streaming import SarasStreamer
+
+            model = EdSkResNet.from_config(model_cfg, variant="EdSkResNet")
+            if tuple(model.image_size) != (self.size, self.size):
+                model = model.clone(image_size=(self.size, self.size))
+            self.streamer = SarasStreamer(model)
+
+    # -------------------------------------------------------------- perception
+    def prepare_variables(self, variables):
+        """Folded, cast model variables for ``run`` (None unless ``perception="model"``)."""
+        if self.streamer is None:
+            return None
+        return self.streamer.init(variables, 1).variables
+
+    def _empty_stream(self):
+        from jspartan.streaming import SarasStreamState
+
+        m, (h, w) = self.streamer.model, self.streamer.model.image_size
+        return SarasStreamState(
+            variables=None, prev_gray=jnp.zeros((1, h, w)),
+            age=jnp.full((1, h, w), m.mhi_window, jnp.int32),
+            kin=jnp.zeros((1, m.kin_window, m.kin_dim)),
+            feats=jnp.zeros((1, m.seq_len, self.streamer._feature_dim())),
+            count=jnp.zeros((1,), jnp.int32),
+        )  # fmt: skip
+
+    def _scenes(self):
+        return [S.render_scene(k) for k in range(S.N_ORIENT)]
+
+    def _background(self, params, orient):
+        from sims import render as R
+
+        bgs = [R.background(params, self.size, self.size, sc) for sc in self._scenes()]
+        return jax.tree_util.tree_map(lambda *x: jnp.stack(x)[orient], *bgs)
+
+    def _perceive(self, carry: Carry, task: Task, true_action, variables, key):
+        """(perception state, action, confidence) for the current scene."""
+        if self.perception == "oracle":
+            return carry.perc, true_action, jnp.ones((), jnp.float32)
+        if self.perception == "noisy":
+            return _noisy(
+                self.cfg.noise, self.sup.t_low, self.ctrl_dt, carry.perc, true_action, key
+            )
+        stream, bg = carry.perc
+        env = carry.env
+        frame = _Frame(env.ring_pos, env.ring_quat, env.tip, env.grip)
+        img = render_frame(frame, task.render, bg, self.size, self.size, self._scenes()[0],
+                           jax.random.fold_in(task.render.noise_key, env.tick))  # fmt: skip
+        stream, out = self.streamer.step(stream.replace(variables=variables), img[None],
+                                         kinematics(env)[None])  # fmt: skip
+        return (stream.replace(variables=None), bg), out["action"][0], out["confidence"][0]
+
+    # -------------------------------------------------------------- episode
+    def reset(self, key, variables=None) -> tuple[Carry, Task]:
+        """A new episode: task, surgeon, scene and every controller state."""
+        k_task, k_user, k_adv, k_render, k_run = jax.random.split(key, 5)
+        adv = jax.random.uniform(k_adv) < self.cfg.adversarial
+        spec, ring_pos, ring_yaw, _ = T.sample_task(k_task, 0, False, False)
+        spec = O.make_spec(spec.colour, spec.orient, adv, self.cfg.dawdle_s, spec.show_s)
+        user = sample_user(k_user, float(self.cfg.speed_scale))
+        env = self.env.reset(ring_pos, ring_yaw)
+        render = None
+        if self.perception == "noisy":
+            perc = (jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32),
+                    jnp.ones((), jnp.float32))  # fmt: skip
+        elif self.perception == "model":
+            from sims import render as R
+
+            sc = self._scenes()[0]
+            if self.cfg.randomize_render:
+                render = R.sample_render_params(k_render, self.render_cfg.dr, sc)
+            else:
+                render = R.nominal_render_params(sc)
+            perc = (self._empty_stream(), self._background(render, spec.orient))
+        else:
+            perc = jnp.zeros((), jnp.int32)
+        carry = Carry(
+            env=env, ms=O.init_surgeon(), sup=SV.init(), mpc=mpc.init(self.mpc, jnp.zeros(4)),
+            perc=perc, stage=jnp.zeros((), jnp.int32), grip_cmd=jnp.ones(()),
+            success_tick=jnp.asarray(-1, jnp.int32), key=k_run,
+        )  # fmt: skip
+        return carry, Task(spec=spec, user=user, render=render)
+
+    def tick(self, carry: Carry, task: Task, variables=None, params=None, record_poses=False):
+        """One control tick; returns (carry, TickOut)."""
+        key, k_perc, k_ms = jax.random.split(carry.key, 3)
+        env, spec = carry.env, task.spec
+        g = O.goals(spec, env)
+        stage, true_action = true_stage(carry.stage, carry.ms.mode, env, spec, g)
+        perc, action, conf = self._perceive(carry, task, true_action, variables, k_perc)
+        sup = SV.step(self.sup, carry.sup, action, conf, true_action)
+        stopped = SV.is_stopped(sup.mode)
+        tip = env.tip[S.AS_ARM]
+        t = env.tick.astype(jnp.float32) * self.ctrl_dt
+        goal = SV.goal_of(sup.mode, g, tip, t, float(self.cfg.idle_wiggle))
+        holds = env.held[S.AS_ARM] == spec.ring
+        grip_cmd = SV.grip_of(sup.mode, carry.grip_cmd, env.grip[S.AS_ARM], holds, tip, g)
+        alpha = jnp.where(stopped, 0.0, jnp.clip(jnp.nan_to_num(conf), 0.0, 1.0))
+        obstacle = jnp.stack([jnp.asarray(L.TROCARS[S.MS_ARM]), env.tip[S.MS_ARM, :3]])
+        mstate, u, info = mpc.solve(self.mpc, carry.mpc, tip, goal, alpha, obstacle,
+                                    jnp.asarray(L.TROCARS[S.AS_ARM]), params)  # fmt: skip
+        ms, a_ms = O.surgeon_step(task.user, carry.ms, env, spec, k_ms, self.ctrl_dt)
+        a_as = jnp.concatenate([u, grip_cmd[None]])
+        env = self.env.step(env, jnp.stack([a_ms, a_as]))
+        obstacle = jnp.stack([jnp.asarray(L.TROCARS[S.MS_ARM]), env.tip[S.MS_ARM, :3]])
+        dist = mpc.own_distance(self.mpc, jnp.asarray(L.TROCARS[S.AS_ARM]),
+                                env.tip[S.AS_ARM, :3], obstacle[None])  # fmt: skip
+        done = delivered(env, spec, O.goals(spec, env))
+        success_tick = jnp.where((carry.success_tick < 0) & done, env.tick, carry.success_tick)
+        success_tick = jnp.where(done, success_tick, -1)  # must still rest there
+        frame = _Frame(env.ring_pos, env.ring_quat, env.tip, env.grip) if record_poses else None
+        out = TickOut(mode=sup.mode, action=action, confidence=conf, true_action=true_action,
+                      alpha=alpha, u=u, feasible=info.feasible, distance=dist, frame=frame)  # fmt: skip
+        carry = Carry(env=env, ms=ms, sup=sup, mpc=mstate, perc=perc, stage=stage,
+                      grip_cmd=grip_cmd, success_tick=success_tick.astype(jnp.int32), key=key)  # fmt: skip
+        return carry, out
+
+    def episode(self, key, variables=None, params=None, record=False):
+        """One episode: (summary dict of scalars, TickOut trajectory or None)."""
+        carry, task = self.reset(key, variables)
+        body = functools.partial(self.tick, task=task, variables=variables, params=params,
+                                 record_poses=record)  # fmt: skip
+        carry, traj = jax.lax.scan(lambda c, _: body(c), carry, None, length=self.n_ticks)
+        summary = self.summarize(carry, traj, task, params)
+        return summary, (traj if record else None)
+
+    def summarize(self, carry: Carry, traj: TickOut, task: Task, params=None) -> dict:
+        """Per-episode scalars (see :mod:`jspartan.loop_cli` for their meaning)."""
+        p = self.mpc.params() if params is None else params
+        speed = jnp.linalg.norm(traj.u[:, :3], axis=-1)
+        bound = traj.alpha * p.u_max + 1e-6
+        unsafe = traj.distance < self.mpc.d_s
+        ok = carry.success_tick >= 0
+        return {
+            "success": ok,
+            "completion_s": jnp.where(ok, carry.success_tick * self.ctrl_dt, jnp.nan),
+            "min_distance_m": jnp.min(traj.distance),
+            "velocity_violations": jnp.sum(speed > bound),
+            "distance_violations": jnp.sum(unsafe & traj.feasible),
+            "distance_violations_raw": jnp.sum(unsafe),
+            "infeasible_ticks": jnp.sum(~traj.feasible),
+            "error_events": carry.sup.error_events,
+            "user_input_events": carry.sup.user_input_events,
+            "adversarial": task.spec.adversarial,
+            "final_mode": carry.sup.mode,
+        }
+
+    def run(self, keys, variables=None, params=None, record=False):
+        """``vmap`` of :meth:`episode` over keys (B, 2); jit it (record is static)."""
+        return jax.vmap(lambda k: self.episode(k, variables, params, record))(keys)
+
+
+def _noisy(nc, t_low, dt, perc, true_action, key):
+    """Ground truth with bursts of adjacent-action confusion and confidence dips."""
+    left, kind, offset, level = perc
+    kc, kd, kl, ko, kv, kn, kx, kz = jax.random.split(key, 8)
+    idle = left <= 0
+    u = jax.random.uniform(kc)
+    p_conf, p_dip = nc.confuse_rate * dt, nc.dip_rate * dt
+    new_kind = jnp.where(u < p_conf, 1, jnp.where(u < p_conf + p_dip, 2, 0))
+    length = jnp.ceil(jax.random.exponential(kl) * nc.burst_s / dt).astype(jnp.int32) + 1
+    lo, hi = nc.burst_conf
+    kind = jnp.where(idle, new_kind, kind)
+    left = jnp.where(idle, jnp.where(new_kind > 0, length, 0), left - 1)
+    offset = jnp.where(idle, jnp.where(jax.random.bernoulli(ko), 1, -1), offset)
+    level = jnp.where(idle, jax.random.uniform(kv, minval=lo, maxval=hi), level)
+    action = jnp.where(kind == 1, jnp.clip(true_action + offset, 0, 7), true_action)
+    nom = jax.random.uniform(kn, minval=nc.nominal_conf[0], maxval=nc.nominal_conf[1])
+    conf = jnp.where(kind > 0, level, nom)
+    drop = jax.random.uniform(kx) < nc.dropout_rate * dt
+    conf = jnp.where(drop, jax.random.uniform(kz, maxval=0.9 * t_low), conf)
+    kind = jnp.where(left <= 0, 0, kind)
+    return (left, kind, offset, level), action.astype(jnp.int32), conf.astype(jnp.float32)

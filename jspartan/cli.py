@@ -9,7 +9,11 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+
+# Headless OpenGL for MuJoCo's renderer (video export); must be set before mujoco loads.
+os.environ.setdefault("MUJOCO_GL", "egl")
 
 from jspartan.errors import UserError
 

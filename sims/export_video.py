@@ -50,8 +50,9 @@ def interpolate_frames(frames, src_dt: float, fps: float):
     Returns (ring_pos (T, 4, 3), ring_quat (T, 4, 4), tip (T, 2, 4), grip (T, 2))
     at times 0, 1/fps, ... up to the last tick.
     """
-    rp, rq = np.asarray(frames.ring_pos, np.float64), np.asarray(frames.ring_quat, np.float64)
-    tp, gr = np.asarray(frames.tip, np.float64), np.asarray(frames.grip, np.float64)
+    get = (lambda k: frames[k]) if isinstance(frames, dict) else (lambda k: getattr(frames, k))
+    rp, rq = np.asarray(get("ring_pos"), np.float64), np.asarray(get("ring_quat"), np.float64)
+    tp, gr = np.asarray(get("tip"), np.float64), np.asarray(get("grip"), np.float64)
     n = len(rp)
     times = np.arange(int(np.floor((n - 1) * src_dt * fps + 1e-9)) + 1) / fps
     s = np.clip(times / src_dt, 0, n - 1)

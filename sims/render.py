@@ -309,7 +309,15 @@ def _window_hits(win, bpos, bmat, params, f, height, width, min_depth):
     return tuple(x.reshape((-1,) + x.shape[2:]) for x in out)
 
 
+def _as_frame(frame):
+    """Accepts any object with the four fields, or a mapping of them."""
+    if isinstance(frame, dict):
+        return _BenchFrame(frame["ring_pos"], frame["ring_quat"], frame["tip"], frame["grip"])
+    return frame
+
+
 def _layers(frame, params, height, width, scene):
+    frame = _as_frame(frame)
     """Composited depth, linear colour and object ids of one frame, flat (H * W, ...)."""
     f = _focal(height, scene.cam_fovy)
     layer = background(params, height, width, scene)

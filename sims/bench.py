@@ -1,0 +1,113 @@
+"""``jspartan bench sim``: physics env-steps/s, full-rollout speed, render frames/s.
+
+Figures (all from one run, same device):
+- ``physics_steps_per_s``: ``mjx.step`` of the full scene (4 rings, 8 pegs, two
+  instruments, all contacts of the model) in a ``lax.scan``, vmapped over
+  ``--envs`` scenes (CPU: chunks of 16, see SIM-NOTES deadlock), counted as
+  scenes x steps / wall second.
+- ``rollout_sim_s_per_wall_s``: complete episodes (operator + env + labels,
+  ``sims.rollout.rollout``) vmapped over ``--rollout-envs`` scenes: simulated
+  seconds of all scenes per wall second, and the implied physics steps/s.
+- ``render_fps``: ``sims.render.bench_render`` at 64x64 and 128x128.
+Compile time is excluded (one warm-up call) and reported separately.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from mujoco import mjx
+
+from sims import render as RD
+from sims.env import PegRingEnv
+from sims.rollout import initial_rings, rollout
+from sims.users import sample_users
+
+
+def add_arguments(p):
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--quick", action="store_true", help="small sizes (CPU, under a minute)")
+    p.add_argument("--envs", type=int, default=None, help="scenes for the physics figure")
+    p.add_argument("--steps", type=int, default=None, help="physics steps per timed call")
+    p.add_argument("--rollout-envs", type=int, default=None)
+    p.add_argument("--rollout-s", type=float, default=None, help="simulated seconds per rollout")
+    p.add_argument("--substeps", type=int, default=50)
+
+
+def _timed(fn, *args, reps=3):
+    t0 = time.perf_counter()
+    jax.block_until_ready(fn(*args))
+    compile_s = time.perf_counter() - t0
+    ts = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        ts.append(time.perf_counter() - t0)
+    return float(np.median(ts)), compile_s
+
+
+def bench_physics(env: PegRingEnv, n_envs: int, n_steps: int, chunk: int):
+    keys = jax.random.split(jax.random.PRNGKey(0), n_envs)
+    pos, yaw = jax.vmap(initial_rings)(keys)
+    states = jax.vmap(env.reset)(pos, yaw)
+    data = states.data
+
+    def run(d):
+        return jax.lax.scan(lambda d, _: (mjx.step(env.model, d), None), d, None, length=n_steps)[0]
+
+    if n_envs > chunk:  # lax.map over vmapped chunks (CPU deadlock workaround)
+        data = jax.tree_util.tree_map(lambda x: x.reshape((n_envs // chunk, chunk) + x.shape[1:]), data)
+        fn = jax.jit(lambda d: jax.lax.map(jax.vmap(run), d))
+    else:
+        fn = jax.jit(jax.vmap(run))
+    dt, comp = _timed(fn, data)
+    return {"physics_steps_per_s": n_envs * n_steps / dt, "physics_envs": n_envs,
+            "physics_steps": n_steps, "physics_compile_s": comp}
+
+
+def bench_rollout(env: PegRingEnv, n_envs: int, sim_s: float):
+    n_ticks = int(round(sim_s / env.ctrl_dt))
+    users = sample_users(jax.random.PRNGKey(1), n_envs)
+    keys = jax.random.split(jax.random.PRNGKey(2), n_envs)
+    fn = jax.jit(jax.vmap(lambda u, k: rollout(env, u, k, n_ticks)[0].phase))
+    dt, comp = _timed(fn, users, keys, reps=2)
+    sim_total = n_envs * n_ticks * env.ctrl_dt
+    return {
+        "rollout_sim_s_per_wall_s": sim_total / dt,
+        "rollout_physics_steps_per_s": n_envs * n_ticks * env.substeps / dt,
+        "rollout_envs": n_envs,
+        "rollout_sim_s": sim_s,
+        "rollout_compile_s": comp,
+    }
+
+
+def run(args):
+    gpu = jax.devices()[0].platform != "cpu"
+    quick = args.quick
+    env = PegRingEnv("spartan", substeps=args.substeps)
+    n_envs = args.envs or (4096 if gpu else (16 if quick else 32))
+    n_steps = args.steps or (500 if gpu else (100 if quick else 200))
+    r_envs = args.rollout_envs or (1024 if gpu else (2 if quick else 8))
+    r_s = args.rollout_s or (30.0 if gpu else (2.0 if quick else 5.0))
+    out = {"device": str(jax.devices()[0].device_kind), "platform": jax.devices()[0].platform,
+           "jax": jax.__version__}
+    out.update(bench_physics(env, n_envs, n_steps, chunk=n_envs if gpu else 16))
+    out.update(bench_rollout(env, r_envs, r_s))
+    rb = 256 if gpu else 16
+    out["render_batch"] = rb
+    for hw in (64, 128):
+        out[f"render_fps_{hw}"] = RD.bench_render(rb, hw, hw)
+        out[f"render_fps_{hw}_randomised"] = RD.bench_render(rb, hw, hw, shared_params=False)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        for k, v in out.items():
+            print(f"{k:>32}: {v:.4g}" if isinstance(v, float) else f"{k:>32}: {v}")
+    return 0
+
+
+__all__ = ["bench_physics", "bench_rollout", "run", "add_arguments", "jnp"]

@@ -61,8 +61,12 @@ def bench(cfg, steps: int, episode_min: float) -> dict:
     sched, s1, _ = T.schedule(tc, 100)
     tx = optax.adamw(sched, weight_decay=tc.weight_decay)
     state = jax.device_put(T.init_state(model, cfg, jax.random.PRNGKey(0), tx), repl)
-    step = jax.jit(T.make_train_step(model, cfg, tx, sched, s1), in_shardings=(repl, shard, repl),
-                   out_shardings=(repl, repl), donate_argnums=0)
+    step = jax.jit(
+        T.make_train_step(model, cfg, tx, sched, s1),
+        in_shardings=(repl, shard, repl),
+        out_shardings=(repl, repl),
+        donate_argnums=0,
+    )
     key = jax.random.PRNGKey(1)
     batches = [sampler.batch(i) for i in range(steps + 1)]
     t0 = time.perf_counter()

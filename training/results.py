@@ -17,13 +17,24 @@ import sys
 
 import numpy as np
 
-ROWS = (("prior", "Phase prior (elapsed time)"), ("frame_only", "Frame-only network"),
-        ("spartan", "Unified network (SPARTAN)"))
-COLUMNS = (("phase_accuracy", "Acc", 1), ("phase_precision", "Prec", 1),
-           ("phase_recall", "Rec", 1), ("phase_jaccard", "Jacc", 1),
-           ("ant_wMAE", "wMAE (min)", -1), ("ant_inMAE", "inMAE", -1), ("ant_oMAE", "oMAE", -1),
-           ("mAP_v", "mAP_v", 1), ("mAP_t", "mAP_t", 1), ("mAP_vt", "mAP_vt", 1),
-           ("mAP_ivt", "mAP_ivt", 1))
+ROWS = (
+    ("prior", "Phase prior (elapsed time)"),
+    ("frame_only", "Frame-only network"),
+    ("spartan", "Unified network (SPARTAN)"),
+)
+COLUMNS = (
+    ("phase_accuracy", "Acc", 1),
+    ("phase_precision", "Prec", 1),
+    ("phase_recall", "Rec", 1),
+    ("phase_jaccard", "Jacc", 1),
+    ("ant_wMAE", "wMAE (min)", -1),
+    ("ant_inMAE", "inMAE", -1),
+    ("ant_oMAE", "oMAE", -1),
+    ("mAP_v", "mAP_v", 1),
+    ("mAP_t", "mAP_t", 1),
+    ("mAP_vt", "mAP_vt", 1),
+    ("mAP_ivt", "mAP_ivt", 1),
+)
 
 
 def collect(out: str) -> dict:
@@ -42,9 +53,11 @@ def summarize(runs: dict) -> dict:
         table[row] = {}
         for key, _, _ in COLUMNS:
             vals = np.array([r[key] for r in seeds.values() if r.get(key) is not None], float)
-            table[row][key] = {"mean": float(vals.mean()) if len(vals) else None,
-                               "std": float(vals.std()) if len(vals) else None,
-                               "n": int(len(vals))}
+            table[row][key] = {
+                "mean": float(vals.mean()) if len(vals) else None,
+                "std": float(vals.std()) if len(vals) else None,
+                "n": int(len(vals)),
+            }
         table[row]["train_seconds"] = [r.get("train", {}).get("seconds") for r in seeds.values()]
     return table
 
@@ -93,8 +106,14 @@ def plots(out: str, runs: dict) -> list[str]:
         for ax, i in zip(axes[:, 0], ids):
             y = eps[i]["label"]["phase"]
             p = eps[i]["pred"]["phase_probs"].argmax(-1)
-            ax.imshow(np.stack([y, p]), aspect="auto", cmap="tab10", vmin=0, vmax=9,
-                      interpolation="nearest")
+            ax.imshow(
+                np.stack([y, p]),
+                aspect="auto",
+                cmap="tab10",
+                vmin=0,
+                vmax=9,
+                interpolation="nearest",
+            )
             ax.set_yticks([0, 1], ["true", "pred"])
             ax.set_xticks([])
             ax.set_title(f"episode {i}", fontsize=8, loc="left")
@@ -127,8 +146,10 @@ def plots(out: str, runs: dict) -> list[str]:
             if b in lut:
                 cm[lut[a], lut[b]] += 1
         cm = cm / np.maximum(cm.sum(1, keepdims=True), 1)
-        names = [f"{(vocab.VERBS + ('idle',))[c // nt]}:{(vocab.TARGETS + ('-',))[c % nt]}"
-                 for c in classes]
+        names = [
+            f"{(vocab.VERBS + ('idle',))[c // nt]}:{(vocab.TARGETS + ('-',))[c % nt]}"
+            for c in classes
+        ]
         fig, ax = plt.subplots(figsize=(0.3 * len(classes) + 3, 0.3 * len(classes) + 2.5))
         ax.imshow(cm, cmap="Blues", vmin=0, vmax=1)
         ax.set_xticks(range(len(classes)), names, rotation=90, fontsize=6)

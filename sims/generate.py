@@ -99,7 +99,10 @@ def generate(cfg, out: str, progress: bool = True) -> dict:
     t0 = time.time()
     if todo:
         run_chunk = task.make_chunk_runner(cfg)
-        chunk = int(cfg.sim.chunk)
+        # CPU: small chunks (XLA deadlock with large MJX batches, SIM-NOTES); accelerators:
+        # the whole remaining set up to chunk_gpu in one vmapped call.
+        on_cpu = jax.devices()[0].platform == "cpu"
+        chunk = int(cfg.sim.chunk) if on_cpu else min(int(cfg.sim.chunk_gpu), len(todo))
         bar = tqdm(total=len(todo), desc=f"generate {cfg.task}", unit="ep", disable=not progress)
         for s in range(0, len(todo), chunk):
             idx = todo[s : s + chunk]

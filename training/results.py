@@ -134,7 +134,7 @@ def plots(out: str, runs: dict) -> list[str]:
         fig.tight_layout()
         written.append(_save(fig, out, f"{row}_anticipation.png"))
         # Per-arm action confusion: rows true <verb,target>, columns predicted.
-        nv, nt = vocab.NULL_VERB + 1, vocab.NULL_TARGET + 1
+        nt = vocab.NULL_TARGET + 1
         yt = np.concatenate([eps[i]["label"]["verb"] * nt + eps[i]["label"]["target"] for i in ids])
         pv = np.concatenate([eps[i]["pred"]["verb_probs"].argmax(-1) for i in ids])
         pt = np.concatenate([eps[i]["pred"]["target_probs"].argmax(-1) for i in ids])

@@ -83,10 +83,16 @@ def test_chunked_forward_equals_per_window_forward():
     t = cfg.long_len
     c = t + 2
     frames = jax.random.uniform(jax.random.PRNGKey(0), (1, c, 32, 32, 3))
-    variables = model.init(jax.random.PRNGKey(1), frames[:, :t])
-    emb = model.apply(variables, frames[0], method=model.embed)[None]
-    out = PL.window_outputs(model, variables, emb, jnp.asarray(W.window_index(c, t)), False)
+    variables = jax.jit(model.init)(jax.random.PRNGKey(1), frames[:, :t])
+
+    @jax.jit
+    def chunked(frames):
+        emb = model.apply(variables, frames[0], method=model.embed)[None]
+        return PL.window_outputs(model, variables, emb, jnp.asarray(W.window_index(c, t)), False)
+
+    out = chunked(frames)
+    ref_fn = jax.jit(lambda f: model.apply(variables, f))  # per-window reference forward
     for p in range(c - t + 1):
-        ref = model.apply(variables, frames[:, p : p + t])
+        ref = ref_fn(frames[:, p : p + t])
         for k in ("phase", "anticipation", "verb_left", "target_right"):
             np.testing.assert_allclose(out[k][0, p], ref[k][0], rtol=2e-5, atol=2e-5)

@@ -60,7 +60,13 @@ def claim_workdir(workdir: str, cfg: ml_collections.ConfigDict, data: str, manif
                 "pass that --data or choose a new --workdir"
             )
         return False
-    if os.path.isdir(workdir) and any(not n.startswith(".") for n in os.listdir(workdir)):
+    # ``data/`` is the dataset `train` generates into a new workdir when --data is omitted.
+    extra = (
+        [n for n in os.listdir(workdir) if not n.startswith(".") and n != "data"]
+        if (os.path.isdir(workdir))
+        else []
+    )
+    if extra:
         raise UserError(f"'{workdir}' exists and is not a jspartan workdir: choose a new --workdir")
     atomic_write_bytes(path, json.dumps(record, indent=1, sort_keys=True).encode())
     return True

@@ -479,6 +479,7 @@ class ClosedLoop:
             "error_events": carry.sup.error_events,
             "user_input_events": carry.sup.user_input_events,
             "adversarial": task.spec.adversarial,
+            "orient": task.spec.orient,
             "final_mode": carry.sup.mode,
         }
 

@@ -73,8 +73,9 @@ IDLE, GO_TO_RING, GRASP, GO_TO_TARGET, RELEASE, END, ERROR, USER_INPUT = range(8
 STATE_NAMES = ("Idle", "GoToRing", "Grasp", "GoToTarget", "Release", "End", "Error", "UserInput")
 # The autonomous state in which each action is executed (A01-A03 are the surgeon's).
 STATE_OF_ACTION = np.array([IDLE, IDLE, IDLE, GO_TO_RING, GRASP, GO_TO_TARGET, RELEASE, END])
-# Median A05 duration (s) of the 15 scripted recordings of configs/saras.py:default.
-M_TOL_S = 2.2
+# Median A05 duration (s) of the 15 scripted recordings of configs/saras.py:default
+# (scripted MS and AS, kinematic proxy physics; see calibrate_m_tol).
+M_TOL_S = 1.2
 
 
 @struct.dataclass

@@ -1,0 +1,252 @@
+"""``jspartan closed-loop``: batched SARAS handover episodes and their safety evaluation.
+
+    jspartan closed-loop --episodes 10000 --perception oracle --json
+    jspartan closed-loop --episodes 10000 --perception model --workdir W --json
+
+Episodes run in vmapped chunks of ``--batch`` (:class:`jspartan.loop.ClosedLoop`);
+by default every surgeon is adversarial (cuts into the assistant's path and
+dawdles at the exchange). JSON keys:
+
+* ``success_rate``: fraction of episodes that end with the ring resting inside
+  the square of its colour (released, on the board);
+* ``completion_s_median``, ``completion_s_p95``: time [s] at which the ring came
+  to rest there, over the successful episodes;
+* ``min_distance_m``: the smallest instrument (capsule surface) distance seen;
+* ``velocity_violations``: ticks with |u_xyz| > alpha * u_max + 1e-6;
+* ``distance_violations``: ticks ending below d_s whose MPC problem was
+  feasible (started at >= d_s); ``distance_violations_raw``: all such ticks;
+* ``error_events``, ``user_input_events``: supervisor entries into Error / UserInput.
+
+Outputs in ``--out`` (default ``WORKDIR/closed_loop`` or ``./closed_loop``):
+``fig8.png`` (the paper's Fig. 8: speed with automaton states, confidence with
+actions) of episode 0, ``episode.mp4`` of it, ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import numpy as np
+
+from jspartan.errors import UserError
+
+_ACTION_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
+                   "#7f7f7f")  # fmt: skip
+_STATE_COLOURS = ("#dddddd", "#aec7e8", "#ffbb78", "#98df8a", "#c5b0d5", "#c49c94", "#ff9896",
+                  "#f7b6d2")  # fmt: skip
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--episodes", type=int, default=64)
+    p.add_argument("--perception", choices=("model", "oracle", "noisy"), default="oracle")
+    p.add_argument("--workdir", default="", help="training workdir (models/EdSkResNet.msgpack)")
+    p.add_argument("--config", default="configs/saras.py", help="SARAS config of the model")
+    p.add_argument("--physics", choices=("mjx", "kinematic"), default="mjx")
+    p.add_argument("--episode-s", type=float, default=None, help="episode length (default 40)")
+    p.add_argument("--batch", type=int, default=0, help="episodes per vmapped call (0: auto)")
+    p.add_argument("--adversarial", type=float, default=1.0, help="fraction of adversarial MS")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--random-weights", action="store_true", help="model mode without a checkpoint")
+    p.add_argument("--image-size", type=int, default=0, help="frame size (0: the model config's)")
+    p.add_argument("--out", default="", help="folder for fig8.png, episode.mp4, summary.json")
+    p.add_argument("--no-video", action="store_true")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+
+def load_variables(model_cfg, workdir: str, random_weights: bool, seed: int = 0):
+    """EdSkResNet variables from ``WORKDIR/models/EdSkResNet.msgpack`` (or random ones)."""
+    import flax
+    import jax
+    import jax.numpy as jnp
+
+    from jspartan.models import EdSkResNet
+    from jspartan.models.testing import random_variables
+
+    model = EdSkResNet.from_config(model_cfg, variant="EdSkResNet")
+    h, w = (int(v) for v in model_cfg.image_size)
+    frame = jnp.zeros((1, 1, h, w, 3), jnp.uint8)
+    kin = jnp.zeros((1, 1, int(model_cfg.kin_dim)), jnp.float32)
+    if random_weights:
+        return random_variables(model, frame, kin, seed=seed)
+    path = os.path.join(workdir, "models", "EdSkResNet.msgpack")
+    if not workdir or not os.path.exists(path):
+        raise UserError(
+            f"no trained EdSkResNet at '{path}': pass --workdir of `jspartan train --config "
+            "configs/saras.py`, or --random-weights for a smoke run"
+        )
+    shapes = jax.eval_shape(lambda: model.init(jax.random.PRNGKey(0), frame, kin))
+    target = jax.tree_util.tree_map(lambda s: np.zeros(s.shape, s.dtype), shapes)
+    with open(path, "rb") as f:
+        return flax.serialization.from_bytes(target, f.read())
+
+
+def build(args):
+    """(ClosedLoop, prepared variables) from the command line."""
+    from jspartan import loop as LP
+    from jspartan.config import load_config
+
+    cfg = LP.default_config()
+    cfg.perception, cfg.physics, cfg.adversarial = args.perception, args.physics, args.adversarial
+    if args.episode_s:
+        cfg.episode_s = args.episode_s
+    model_cfg = render_cfg = None
+    if args.perception == "model":
+        sc = load_config(args.config, [])
+        model_cfg, render_cfg = sc.model, sc.render
+        cfg.image_size = args.image_size or int(model_cfg.image_size[0])
+        if cfg.image_size != int(model_cfg.image_size[0]) and not args.random_weights:
+            raise UserError("--image-size must match the trained model's image_size")
+        model_cfg = model_cfg.copy_and_resolve_references()
+        model_cfg.image_size = (cfg.image_size, cfg.image_size)
+    cl = LP.ClosedLoop(cfg, model_cfg, render_cfg)
+    variables = None
+    if args.perception == "model":
+        variables = cl.prepare_variables(
+            load_variables(model_cfg, args.workdir, args.random_weights, args.seed)
+        )
+    return cl, variables
+
+
+def evaluate(cl, variables, episodes: int, batch: int, seed: int = 0, log=None):
+    """Runs ``episodes`` episodes; returns (per-episode numpy summaries, episode-0 trajectory)."""
+    import jax
+
+    keys = jax.random.split(jax.random.PRNGKey(seed), episodes)
+    first = jax.jit(lambda k, v: cl.run(k, v, record=True))
+    rest = jax.jit(lambda k, v: cl.run(k, v, record=False)[0])
+    parts, traj0 = [], None
+    for s in range(0, episodes, batch):
+        k = keys[s : s + batch]
+        n = len(k)
+        if n < batch:  # pad: one compile for every chunk
+            k = np.concatenate([k, np.repeat(k[-1:], batch - n, 0)])
+        if s == 0:
+            summ, traj = first(k, variables)
+            traj0 = jax.tree_util.tree_map(lambda a: np.asarray(a[0]), traj)
+        else:
+            summ = rest(k, variables)
+        parts.append({key: np.asarray(v)[:n] for key, v in summ.items()})
+        if log:
+            log(f"  {s + n}/{episodes} episodes")
+    out = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+    return out, traj0
+
+
+def aggregate(s: dict) -> dict:
+    """The JSON summary of per-episode results (see the module docstring)."""
+    ok = s["success"].astype(bool)
+    comp = s["completion_s"][ok]
+    q = lambda p: float(np.percentile(comp, p)) if len(comp) else None
+    return {
+        "episodes": int(len(ok)),
+        "adversarial_episodes": int(np.sum(s["adversarial"])),
+        "success_rate": float(np.mean(ok)),
+        "completion_s_median": q(50),
+        "completion_s_p95": q(95),
+        "min_distance_m": float(np.min(s["min_distance_m"])),
+        "min_distance_m_median": float(np.median(s["min_distance_m"])),
+        "velocity_violations": int(np.sum(s["velocity_violations"])),
+        "distance_violations": int(np.sum(s["distance_violations"])),
+        "distance_violations_raw": int(np.sum(s["distance_violations_raw"])),
+        "infeasible_ticks": int(np.sum(s["infeasible_ticks"])),
+        "error_events": int(np.sum(s["error_events"])),
+        "user_input_events": int(np.sum(s["user_input_events"])),
+    }
+
+
+def plot_fig8(traj, ctrl_dt: float, u_max: float, path: str) -> None:
+    """Speed with automaton states (top) and confidence with actions (bottom)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from jspartan.supervisor import STATE_NAMES
+
+    t = np.arange(len(traj.mode)) * ctrl_dt
+    speed = np.linalg.norm(traj.u[:, :3], axis=-1)
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True)
+    for ax, lab, names, cols in ((a1, traj.mode, STATE_NAMES, _STATE_COLOURS),
+                                 (a2, traj.action, [f"A0{i + 1}" for i in range(8)],
+                                  _ACTION_COLOURS)):  # fmt: skip
+        change = np.flatnonzero(np.diff(lab)) + 1
+        starts, ends = np.r_[0, change], np.r_[change, len(lab)]
+        seen = set()
+        for s0, e0 in zip(starts, ends):
+            v = int(lab[s0])
+            ax.axvspan(t[s0], t[min(e0, len(t) - 1)], color=cols[v], alpha=0.6,
+                       label=None if v in seen else names[v], lw=0)  # fmt: skip
+            seen.add(v)
+        ax.legend(loc="upper left", fontsize=7, ncol=4)
+    a1.plot(t, speed, "k", lw=1.2, label="|u|")
+    a1.plot(t, traj.alpha * u_max, "k--", lw=0.8)
+    a1.set_ylabel("assistant speed [m/s]")
+    a2.plot(t, traj.confidence, "k", lw=1.2)
+    a2.axhline(0.85, color="r", ls=":", lw=0.8)
+    a2.axhline(0.125, color="r", ls=":", lw=0.8)
+    a2.set_ylim(0, 1.05)
+    a2.set_ylabel("confidence")
+    a2.set_xlabel("time [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_video(traj, orient: int, ctrl_dt: float, path: str) -> str:
+    """MP4 of a recorded episode: MuJoCo's renderer when available, else the ray caster."""
+    fr = traj.frame
+    if orient == 0:  # sims/assets/saras.xml holds the plate at orientation 0
+        try:
+            from sims.export_video import render_video_mujoco
+
+            render_video_mujoco(fr, path, task="saras", src_dt=ctrl_dt)
+            return "mujoco"
+        except Exception:  # no OpenGL backend here: fall back to the jittable renderer
+            pass
+    import imageio.v2 as imageio
+    import jax
+
+    from sims import render as R
+    from sims import saras_layout as S
+
+    scene = S.render_scene(int(orient))
+    params = R.nominal_render_params(scene)
+    fn = jax.jit(jax.vmap(lambda f, p: R.render(f, p, 240, 320, scene=scene), in_axes=(0, None)))
+    imgs = np.asarray(fn(fr, params)) * 255.0
+    imageio.mimwrite(path, imgs.astype(np.uint8), fps=int(round(1 / ctrl_dt)), macro_block_size=1)
+    return "raycast"
+
+
+def run(args) -> int:
+    import jax
+
+    if args.episodes < 1:
+        raise UserError("--episodes must be >= 1")
+    cl, variables = build(args)
+    gpu = jax.default_backend() != "cpu"
+    batch = args.batch or (min(args.episodes, 4096 if gpu else 8))
+    t0 = time.time()
+    log = None if args.json else print
+    s, traj0 = evaluate(cl, variables, args.episodes, batch, args.seed, log)
+    wall = time.time() - t0
+    out = aggregate(s)
+    out.update(perception=args.perception, physics=args.physics, episode_s=cl.n_ticks * cl.ctrl_dt,
+               wall_s=round(wall, 2), device=jax.devices()[0].device_kind)  # fmt: skip
+    dest = args.out or os.path.join(args.workdir or ".", "closed_loop")
+    os.makedirs(dest, exist_ok=True)
+    plot_fig8(traj0, cl.ctrl_dt, cl.mpc.u_max, os.path.join(dest, "fig8.png"))
+    out["fig8"] = os.path.join(dest, "fig8.png")
+    if not args.no_video:
+        out["video"] = os.path.join(dest, "episode.mp4")
+        out["video_renderer"] = write_video(traj0, int(s["orient"][0]), cl.ctrl_dt, out["video"])
+    with open(os.path.join(dest, "summary.json"), "w") as f:
+        json.dump(out, f, indent=1)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        for k, v in out.items():
+            print(f"{k}: {v}")
+    return 0

@@ -35,8 +35,8 @@ COLOURS = ("red", "green", "blue")  # ring colour ids 0, 1, 2 = ring indices in 
 RING_OF_COLOUR = np.array([L.RING_COLOURS.index(c) for c in COLOURS], np.int32)
 
 N_ORIENT = 4
-PLATE_CENTRE = np.array([0.074, -0.002], np.float32)
-PLATE_RADIUS = 0.019  # square centres from the plate centre
+PLATE_CENTRE = np.array([0.086, -0.004], np.float32)
+PLATE_RADIUS = 0.017  # square centres from the plate centre
 SQUARE_HALF = 0.0105  # a ring (outer radius 9.5 mm) fits inside
 SQUARE_Z = 0.0003  # just above the board top (2e-4): no z-fighting in either renderer
 _SQUARE_ANGLE0 = np.deg2rad(np.array([90.0, 210.0, 330.0]))  # red, green, blue at orientation 0

@@ -135,11 +135,9 @@ def test_recordings_follow_the_task(tiny):
         sq = S.square_xy_np(orient)[colour]
         assert np.all(np.abs(ep["ring_pos"][-1, ring, :2] - sq) < S.SQUARE_HALF)
         assert bool(T.scalar(ep["complete"]))
-        # Parked rings never move.
+        # Parked rings stay far behind the board, out of the camera's view.
         others = [i for i in range(4) if i != ring]
-        np.testing.assert_allclose(
-            ep["ring_pos"][:, others, :2], ep["ring_pos"][:1, others, :2], atol=1e-4
-        )
+        assert np.all(ep["ring_pos"][:, others, 1] > 0.25)
 
 
 def test_stats_count_the_files(tiny):

@@ -43,9 +43,9 @@
     <geom name="peg6" type="capsule" size="0.0025" fromto="0.0180 -0.0250 0 0.0180 -0.0250 0.0275" contype="1" conaffinity="2" material="peg_black"/>
     <geom name="peg7" type="capsule" size="0.0025" fromto="0.0540 -0.0250 0 0.0540 -0.0250 0.0275" contype="1" conaffinity="2" material="peg_red"/>
     <geom name="exchange_area" type="box" size="0.012 0.012 0.0001" pos="0.0000 0.0000 0.0003" contype="0" conaffinity="0" rgba="0.62 0.6 0.74 1"/>
-    <geom name="square_red" type="box" size="0.0105 0.0105 0.0001" pos="0.07400 0.01700 0.0003" xyaxes="1.000000 0.000000 0 -0.000000 1.000000 0" contype="0" conaffinity="0" rgba="0.85 0.12 0.1 1"/>
-    <geom name="square_green" type="box" size="0.0105 0.0105 0.0001" pos="0.05755 -0.01150 0.0003" xyaxes="1.000000 0.000000 0 -0.000000 1.000000 0" contype="0" conaffinity="0" rgba="0.1 0.65 0.2 1"/>
-    <geom name="square_blue" type="box" size="0.0105 0.0105 0.0001" pos="0.09045 -0.01150 0.0003" xyaxes="1.000000 0.000000 0 -0.000000 1.000000 0" contype="0" conaffinity="0" rgba="0.12 0.3 0.85 1"/>
+    <geom name="square_red" type="box" size="0.0105 0.0105 0.0001" pos="0.08600 0.01300 0.0003" xyaxes="1.000000 0.000000 0 -0.000000 1.000000 0" contype="0" conaffinity="0" rgba="0.85 0.12 0.1 1"/>
+    <geom name="square_green" type="box" size="0.0105 0.0105 0.0001" pos="0.07128 -0.01250 0.0003" xyaxes="1.000000 0.000000 0 -0.000000 1.000000 0" contype="0" conaffinity="0" rgba="0.1 0.65 0.2 1"/>
+    <geom name="square_blue" type="box" size="0.0105 0.0105 0.0001" pos="0.10072 -0.01250 0.0003" xyaxes="1.000000 0.000000 0 -0.000000 1.000000 0" contype="0" conaffinity="0" rgba="0.12 0.3 0.85 1"/>
     <body name="ring0" pos="-0.1150 0.0250 0.0015">
       <joint name="ring0" type="free" damping="1e-6"/>
       <geom name="ring0_s0" type="capsule" size="0.0015" fromto="0.008000 0.003314 0 0.003314 0.008000 0" contype="2" conaffinity="1" mass="0.00025" material="ring_red"/>

@@ -65,6 +65,20 @@ def _build(argv: list[str]) -> tuple[argparse.ArgumentParser, object]:
     return parser, module
 
 
+def _maybe_distributed() -> None:
+    """Multi-host runs: join the process group when the usual variables are set.
+
+    ``jax.distributed.initialize()`` reads JAX_COORDINATOR_ADDRESS /
+    JAX_NUM_PROCESSES / JAX_PROCESS_ID (or a cluster environment such as SLURM);
+    after it, ``jax.devices()`` spans every host and the sharded generation and
+    training use them all.
+    """
+    if os.environ.get("JAX_COORDINATOR_ADDRESS") or os.environ.get("SLURM_NTASKS", "1") != "1":
+        import jax
+
+        jax.distributed.initialize()
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
@@ -76,6 +90,7 @@ def main(argv: list[str] | None = None) -> int:
         from jspartan import jaxcache
 
         jaxcache.enable()
+        _maybe_distributed()
     if module is None:
         parser.print_help()
         return 0 if not argv else 2

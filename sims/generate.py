@@ -103,6 +103,8 @@ def generate(cfg, out: str, progress: bool = True) -> dict:
         # the whole remaining set up to chunk_gpu in one vmapped call.
         on_cpu = jax.devices()[0].platform == "cpu"
         chunk = int(cfg.sim.chunk) if on_cpu else min(int(cfg.sim.chunk_gpu), len(todo))
+        nd = jax.device_count()
+        chunk = -(-chunk // nd) * nd  # a multiple of the device count: episodes shard evenly
         bar = tqdm(total=len(todo), desc=f"generate {cfg.task}", unit="ep", disable=not progress)
         for s in range(0, len(todo), chunk):
             idx = todo[s : s + chunk]

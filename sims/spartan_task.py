@@ -43,6 +43,16 @@ def episode_key(cfg, i):
     return jax.random.fold_in(jax.random.PRNGKey(cfg.seed), i)
 
 
+def episode_sharding():
+    """Sharding of a batch of episodes over every device of the process group (None if one)."""
+    if jax.device_count() == 1:
+        return None
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    mesh = Mesh(np.asarray(jax.devices()), ("episodes",))
+    return NamedSharding(mesh, PartitionSpec("episodes"))
+
+
 def make_chunk_runner(cfg):
     """Returns ``run(indices (C,)) -> dict of numpy arrays (C, T, ...)`` (one compile)."""
     env = make_env(int(cfg.sim.substeps))
@@ -55,9 +65,13 @@ def make_chunk_runner(cfg):
         return traj, end
 
     batched = jax.jit(jax.vmap(one))
+    shard = episode_sharding()
 
     def run(indices):
-        traj, end = batched(jnp.asarray(indices, jnp.int32))
+        idx = jnp.asarray(indices, jnp.int32)
+        if shard is not None and len(indices) % jax.device_count() == 0:
+            idx = jax.device_put(idx, shard)  # episodes split over devices (SPMD, no comms)
+        traj, end = batched(idx)
         out = {k: np.asarray(getattr(traj, k)) for k in traj.__dataclass_fields__}
         out["end"] = np.asarray(end)
         return out

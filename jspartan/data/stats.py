@@ -10,6 +10,7 @@ from jspartan import metrics
 from jspartan.data import dataset as D
 from jspartan.data import labels as LB
 from sims import vocab
+from sims.layout import WORKSPACE_HI, WORKSPACE_LO
 
 
 def add_arguments(p):
@@ -28,8 +29,17 @@ def dataset_stats(root: str) -> dict:
     durations, phase_dur = [], {k: [] for k in range(vocab.N_PHASES)}
     in_order, trip_set, trip_durs = [], set(), []
     users = set()
+    max_speed, lost, below = 0.0, 0, float("inf")
     for e in m["episodes"]:
         ep = D.read_episode(root, e["index"])
+        # Physics health: ring speeds from stored poses, rings that left the reachable
+        # workspace (exploded or tunnelled away) and the lowest ring height (tunnelling).
+        rp = ep["ring_pos"].astype(np.float64)
+        if len(rp) > 1:
+            max_speed = max(max_speed, float(np.max(np.linalg.norm(np.diff(rp, axis=0), axis=-1)) * fps))
+        lo, hi = np.asarray(WORKSPACE_LO) - 0.01, np.asarray(WORKSPACE_HI) + 0.01
+        lost += int(np.sum(np.any((rp[-1, :, :2] < lo[:2]) | (rp[-1, :, :2] > hi[:2]), axis=-1)))
+        below = min(below, float(rp[..., 2].min()))
         users.add(int(ep["user"]))
         ph = ep["phase"].astype(np.int32)
         durations.append(len(ph) / fps)
@@ -64,6 +74,9 @@ def dataset_stats(root: str) -> dict:
         "triplet_duration_s_p5": float(np.percentile(td, 5)),
         "triplet_duration_s_p95": float(np.percentile(td, 95)),
         "triplet_duration_s_median": float(np.median(td)),
+        "max_ring_speed_m_s": max_speed,
+        "rings_lost": lost,
+        "min_ring_z_m": below,
         "complexity": {k: (float(v) if isinstance(v, (int, float, np.floating, np.integer)) else v) for k, v in cx.items()},
     }
 

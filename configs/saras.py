@@ -47,7 +47,9 @@ def train_config() -> ml_collections.ConfigDict:
     c.lookahead_s = (0.0,)  # label shifts (s) of the EdSkResNet TCN (Table II: 0.5, 1.0)
     c.folds = 0  # leave-one-sample-out folds to run (0: one per recording)
     c.select_on = "val"  # checkpoint selection data: "val" (a training recording) or "test"
-    c.reload_best = True  # the paper's strategy: a worse evaluation reloads the best weights
+    # The paper's "reloads these weights": a worse evaluation restarts from the best weights.
+    # Off by default: on the CPU demo it stalled stage 1 (every later step was reverted).
+    c.reload_best = False
     c.seed = 0
     # Stage 1: per-frame networks (kClass, ResNet, sResNet, skResNet), Adam, cross-entropy.
     c.steps = 1200

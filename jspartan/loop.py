@@ -168,7 +168,8 @@ class KinematicEnv:
         fall = s.ring_pos.at[:, 2].set(jnp.maximum(s.ring_pos[:, 2] - self.fall_speed * h, rest))
         ring_pos = jnp.where(held[:, None], follow, fall)
         closing = (s.grip >= GRASP_CLOSE) & (grip < GRASP_CLOSE)
-        dist = ring_axis_distance(xyz, ring_pos, s.ring_quat)
+        sg = jax.lax.stop_gradient  # the grasp test is a threshold
+        dist = ring_axis_distance(sg(xyz), sg(ring_pos), s.ring_quat)
         near = jnp.argmin(dist, -1)
         ok = jnp.take_along_axis(dist, near[:, None], 1)[:, 0] < self.grasp_tol
         start = (s.held < 0) & closing & ok
@@ -194,6 +195,7 @@ def true_stage(stage, ms_mode, env, spec: O.TaskSpec, g: O.Goals):
     square's centre; A08 after the release. A ring dropped on the way sends the
     stage back to A04. Returns (stage, action).
     """
+    env, g = jax.lax.stop_gradient((env, g))  # labels are piecewise constant
     a_holds = env.held[S.AS_ARM] == spec.ring
     m_holds = env.held[S.MS_ARM] == spec.ring
     off_sq = jnp.linalg.norm(g.ring[:2] - g.square)
@@ -436,7 +438,10 @@ class ClosedLoop:
         obstacle = jnp.stack([jnp.asarray(L.TROCARS[S.MS_ARM]), env.tip[S.MS_ARM, :3]])
         mstate, u, info = mpc.solve(self.mpc, carry.mpc, tip, goal, alpha, obstacle,
                                     jnp.asarray(L.TROCARS[S.AS_ARM]), params)  # fmt: skip
-        ms, a_ms = O.surgeon_step(task.user, carry.ms, env, spec, k_ms, self.ctrl_dt)
+        # The surgeon is exogenous: no gradient flows through their decisions.
+        ms, a_ms = O.surgeon_step(task.user, carry.ms, jax.lax.stop_gradient(env), spec, k_ms,
+                                  self.ctrl_dt)  # fmt: skip
+        a_ms = jax.lax.stop_gradient(a_ms)
         a_as = jnp.concatenate([u, grip_cmd[None]])
         env = self.env.step(env, jnp.stack([a_ms, a_as]))
         obstacle = jnp.stack([jnp.asarray(L.TROCARS[S.MS_ARM]), env.tip[S.MS_ARM, :3]])

@@ -208,9 +208,10 @@ def goal_of(mode: jax.Array, goals, tip: jax.Array, t: jax.Array, wiggle: float 
     """
     from sims import saras_operators as O
 
+    sg = jax.lax.stop_gradient(tip)  # switching tests carry no gradient
     dz = jnp.array([0.0, 0.0, O.CARRY_Z - O.DROP_Z])
     carry = goals.target_tip + dz
-    near_xy = jnp.linalg.norm(tip[:2] - goals.target_tip[:2]) < 0.003
+    near_xy = jnp.linalg.norm(sg[:2] - jax.lax.stop_gradient(goals.target_tip[:2])) < 0.003
     lift = jnp.concatenate([tip[:2], jnp.full((1,), 0.045)])
     wig = wiggle * jnp.array([jnp.sin(2.0 * t), jnp.sin(1.3 * t), 0.0])
     xyz = jnp.stack([
@@ -233,6 +234,7 @@ def grip_of(mode, prev_cmd, grip, holding, tip, goals, near: float = 0.002):
     after a miss (closed but holding nothing), then tries again; Release opens
     once the ring is at its release point; stopped states keep ``prev_cmd``.
     """
+    tip, goals = jax.lax.stop_gradient((tip, goals))  # thresholds: no gradient
     at_grasp = jnp.linalg.norm(tip[:3] - goals.grasp) < near
     closed, opened = grip < 0.08, grip > 0.92
     grasp_cmd = jnp.where(

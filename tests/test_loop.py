@@ -1,0 +1,206 @@
+"""Closed loop on CPU (tiny configs, kinematic physics).
+
+Compared against: the velocity bound alpha * u_max itself and the MPC's own
+distance function; sims.saras_task.on_target (numpy) for success; the
+automaton's fixed state order (Fig. 4); hand-built scenes for the
+ground-truth labeller; sims.render.render for the cached-background renderer;
+SarasStreamer called directly for the model perception; hand-computed
+aggregates for the CLI summary.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import mpc
+from jspartan import loop as LP
+from jspartan import loop_cli
+from jspartan import supervisor as SV
+from sims import layout as L
+from sims import saras_layout as S
+from sims import saras_operators as O
+from sims import saras_task as T
+
+
+@pytest.fixture(scope="module")
+def oracle_run():
+    cfg = LP.tiny_config()
+    cfg.episode_s = 32.0
+    cl = LP.ClosedLoop(cfg)
+    keys = jax.random.split(jax.random.PRNGKey(3), 2)
+    summ, traj = jax.jit(lambda k: cl.run(k, record=True))(keys)
+    return cl, jax.tree_util.tree_map(np.asarray, summ), jax.tree_util.tree_map(np.asarray, traj)
+
+
+def test_oracle_episodes_deliver_and_respect_bounds(oracle_run):
+    """Oracle perception: both adversarial episodes end with the ring on its square
+    (numpy on_target on the final state), states in the Fig. 4 order, |u| within
+    alpha * u_max, and the recorded distance equals mpc.own_distance of the poses."""
+    cl, summ, traj = oracle_run
+    assert summ["success"].all() and summ["adversarial"].all()
+    for e in range(2):
+        modes = traj.mode[e]
+        visited = [int(m) for i, m in enumerate(modes) if i == 0 or m != modes[i - 1]]
+        assert visited == [SV.IDLE, SV.GO_TO_RING, SV.GRASP, SV.GO_TO_TARGET, SV.RELEASE, SV.END]
+    speed = np.linalg.norm(traj.u[..., :3], axis=-1)
+    assert (speed <= traj.alpha * cl.mpc.u_max + 1e-6).all()
+    assert summ["velocity_violations"].sum() == 0
+    tip = traj.frame.tip
+    obst = np.stack([np.broadcast_to(L.TROCARS[0], tip[..., 0, :3].shape), tip[..., 0, :3]], -2)
+    d = jax.vmap(jax.vmap(lambda t, o: mpc.own_distance(cl.mpc, jnp.asarray(L.TROCARS[1]), t,
+                                                         o[None])))(tip[..., 1, :3], obst)  # fmt: skip
+    np.testing.assert_allclose(traj.distance, d, atol=1e-6)
+    np.testing.assert_allclose(summ["min_distance_m"], traj.distance.min(1), atol=1e-7)
+    assert (summ["completion_s"] > 5).all() and (summ["completion_s"] < 32).all()
+
+
+def test_success_matches_numpy_on_target(oracle_run):
+    """The loop's success flag agrees with sims.saras_task.on_target on the last pose."""
+    cl, summ, traj = oracle_run
+    carry, task = jax.vmap(cl.reset)(jax.random.split(jax.random.PRNGKey(3), 2))
+    for e in range(2):
+        ring = int(task.spec.ring[e])
+        last = traj.frame.ring_pos[e, -1, ring]
+        ok = T.on_target(last, int(task.spec.colour[e]), int(task.spec.orient[e]))
+        assert ok == bool(summ["success"][e])
+
+
+def test_true_stage_hand_built():
+    """Labeller on hand-built scenes: surgeon actions before the exchange, A04 when the MS
+    waits there, A05 at the grasp point, A06 when the AS alone holds, A08 after release."""
+    spec = O.make_spec(0, 0)
+    ring = int(spec.ring)
+    env = LP.KinematicEnv(50).reset(jnp.zeros((4, 3)).at[ring].set(jnp.array([0.0, 0, 0.045])),
+                                    jnp.zeros(4))  # fmt: skip
+    g = O.goals(spec, env)
+    s, a = LP.true_stage(jnp.asarray(0), jnp.asarray(O.MS_LIFT), env, spec, g)
+    assert (int(s), int(a)) == (0, 1)
+    s, a = LP.true_stage(s, jnp.asarray(O.MS_AT_EXCH), env, spec, g)
+    assert (int(s), int(a)) == (3, 3)
+    env = env.replace(tip=env.tip.at[1, :3].set(g.grasp))
+    s, a = LP.true_stage(s, jnp.asarray(O.MS_AT_EXCH), env, spec, g)
+    assert int(a) == 4
+    env = env.replace(held=jnp.array([-1, ring], jnp.int32))
+    s, a = LP.true_stage(s, jnp.asarray(O.MS_OPEN), env, spec, g)
+    assert int(a) == 5
+    sq = S.square_xy(0)[0]
+    env = env.replace(ring_pos=env.ring_pos.at[ring].set(jnp.append(sq, 0.005)))
+    g = O.goals(spec, env)
+    s, a = LP.true_stage(s, jnp.asarray(O.MS_HOME), env, spec, g)
+    assert int(a) == 6
+    env = env.replace(held=jnp.array([-1, -1], jnp.int32))
+    s, a = LP.true_stage(s, jnp.asarray(O.MS_HOME), env, spec, g)
+    assert int(a) == 7 and bool(LP.delivered(env, spec, g))
+
+
+def test_noisy_perception_statistics():
+    """Noisy mode: labels differ from the truth only by one (adjacent actions), burst
+    confidences lie in burst_conf, nominal ones in nominal_conf, dropouts below T_l; the
+    fraction of perturbed ticks matches the burst process (rate x mean length) within 40%."""
+    nc = LP.default_config().noise
+    nc.dropout_rate = 0.05
+    truth = jnp.asarray(np.random.default_rng(0).integers(0, 8, 4000))
+
+    def body(p, x):
+        k, a = x
+        p, act, conf = LP._noisy(nc, 0.125, 0.1, p, a, k)
+        return p, (act, conf, p[1])
+
+    p0 = (jnp.asarray(0), jnp.asarray(0), jnp.asarray(0), jnp.asarray(1.0))
+    keys = jax.random.split(jax.random.PRNGKey(0), 4000)
+    _, (act, conf, kind) = jax.jit(lambda: jax.lax.scan(body, p0, (keys, truth)))()
+    act, conf, truth = np.asarray(act), np.asarray(conf), np.asarray(truth)
+    assert np.abs(act - truth).max() <= 1
+    drop = conf < 0.125
+    nominal = (conf >= 0.88) & ~drop
+    assert (conf[~drop & ~nominal] >= 0.35 - 1e-6).all() and (conf <= 1.0).all()
+    perturbed = 1.0 - nominal.mean() - drop.mean()
+    expected = (nc.confuse_rate + nc.dip_rate) * (nc.burst_s + 0.1)
+    expected = expected / (1 + expected)  # fraction of time inside bursts
+    assert abs(perturbed - expected) < 0.4 * expected
+
+
+def test_render_frame_matches_renderer():
+    """render_frame with the background cached equals sims.render.render (uint8, +-1)."""
+    from sims import render as R
+
+    scene = S.render_scene(1)
+    params = R.sample_render_params(jax.random.PRNGKey(1), None, scene).replace(noise_std=0.0)
+    env = LP.KinematicEnv().reset(jnp.asarray(np.c_[S.PARK_XY, np.full(4, 0.002)]), jnp.zeros(4))
+    env = env.replace(ring_pos=env.ring_pos.at[0].set(jnp.array([0.0, 0.0, 0.03])))
+    fr = LP._Frame(env.ring_pos, env.ring_quat, env.tip, env.grip)
+    bg = R.background(params, 32, 32, scene)
+    mine = np.asarray(LP.render_frame(fr, params, bg, 32, 32, scene, params.noise_key))
+    ref = np.round(np.asarray(R.render(fr, params, 32, 32, scene=scene)) * 255).astype(int)
+    assert np.abs(mine.astype(int) - ref).max() <= 1
+
+
+def test_model_perception_matches_streamer():
+    """Model mode (tiny EdSkResNet, random weights, 32x32): the loop's confidence at the
+    first ticks equals SarasStreamer fed the same rendered frames and kinematics."""
+    from jspartan.models import saras_tiny_config
+    from jspartan.streaming import SarasStreamer
+
+    cfg = LP.tiny_config()
+    cfg.perception, cfg.episode_s, cfg.randomize_render = "model", 0.3, False
+    mc = saras_tiny_config()
+    from configs.saras import render_config
+
+    cl = LP.ClosedLoop(cfg, mc, render_config(32))
+    raw = loop_cli.load_variables(mc, "", True)
+    v = cl.prepare_variables(raw)
+    key = jax.random.PRNGKey(0)
+    _, traj = jax.jit(lambda k: cl.episode(k, v, record=True))(key)
+    carry, task = cl.reset(key, v)
+    # Replay the recorded poses through the streamer directly.
+    st = SarasStreamer(cl.streamer.model)
+    state = st.init(raw, 1)
+    from sims import render as R
+
+    scene = S.render_scene(int(task.spec.orient))
+    env = carry.env
+    confs = []
+    for t in range(cl.n_ticks):
+        fr = LP._Frame(env.ring_pos, env.ring_quat, env.tip, env.grip)
+        img = np.round(
+            np.asarray(
+                R.render(
+                    fr,
+                    task.render,
+                    32,
+                    32,
+                    scene=scene,
+                    key=jax.random.fold_in(task.render.noise_key, t),
+                )
+            )
+            * 255
+        )
+        state, out = st.step(state, jnp.asarray(img, jnp.uint8)[None], LP.kinematics(env)[None])
+        confs.append(float(out["confidence"][0]))
+        env = env.replace(ring_pos=jnp.asarray(traj.frame.ring_pos[t]),
+                          tip=jnp.asarray(traj.frame.tip[t]), grip=jnp.asarray(traj.frame.grip[t]),
+                          ring_quat=jnp.asarray(traj.frame.ring_quat[t]))  # fmt: skip
+    np.testing.assert_allclose(np.asarray(traj.confidence), confs, atol=2e-3)
+
+
+def test_aggregate_hand_computed():
+    """CLI summary of three hand-made episodes."""
+    s = {
+        "success": np.array([True, False, True]),
+        "completion_s": np.array([10.0, np.nan, 20.0]),
+        "min_distance_m": np.array([0.006, 0.003, 0.009]),
+        "velocity_violations": np.array([0, 0, 0]),
+        "distance_violations": np.array([0, 1, 0]),
+        "distance_violations_raw": np.array([0, 3, 0]),
+        "infeasible_ticks": np.array([0, 2, 0]),
+        "error_events": np.array([1, 0, 0]),
+        "user_input_events": np.array([0, 2, 1]),
+        "adversarial": np.array([True, True, False]),
+    }
+    out = loop_cli.aggregate(s)
+    assert out["success_rate"] == pytest.approx(2 / 3)
+    assert out["completion_s_median"] == 15.0 and out["completion_s_p95"] == pytest.approx(19.5)
+    assert out["min_distance_m"] == 0.003 and out["distance_violations"] == 1
+    assert out["distance_violations_raw"] == 3 and out["user_input_events"] == 3
+    assert out["error_events"] == 1 and out["adversarial_episodes"] == 2

@@ -143,3 +143,9 @@ def test_env_step_is_pure_jittable_and_vmappable():
     tips = np.asarray(out.tip)
     assert tips[1, 0, 0] > tips[0, 0, 0]  # only scene 1 moved its left tip
     assert np.isfinite(np.asarray(out.data.qpos)).all()
+
+
+def test_committed_asset_is_the_builder_output():
+    """``sims/assets/spartan.xml`` is exactly what ``scene.build_xml`` makes (run ``python -m sims.scene``)."""
+    with open(scene.asset_path("spartan")) as f:
+        assert f.read() == scene.build_xml("spartan")

@@ -44,7 +44,7 @@
     <geom name="peg7" type="capsule" size="0.0025" fromto="0.0540 -0.0250 0 0.0540 -0.0250 0.0275" contype="1" conaffinity="2" material="peg_red"/>
 
     <body name="ring0" pos="-0.1150 0.0250 0.0015">
-      <freejoint name="ring0"/>
+      <joint name="ring0" type="free" damping="1e-6"/>
       <geom name="ring0_s0" type="capsule" size="0.0015" fromto="0.008000 0.003314 0 0.003314 0.008000 0" contype="2" conaffinity="1" mass="0.00025" material="ring_red"/>
       <geom name="ring0_s1" type="capsule" size="0.0015" fromto="0.003314 0.008000 0 -0.003314 0.008000 0" contype="2" conaffinity="1" mass="0.00025" material="ring_red"/>
       <geom name="ring0_s2" type="capsule" size="0.0015" fromto="-0.003314 0.008000 0 -0.008000 0.003314 0" contype="2" conaffinity="1" mass="0.00025" material="ring_red"/>
@@ -57,7 +57,7 @@
       <geom name="ring0_p1" type="capsule" size="0.0015" fromto="-0.000000 -0.008000 0 0.000000 0.008000 0" contype="0" conaffinity="0" mass="1e-6" rgba="0 0 0 0" group="3"/>
     </body>
     <body name="ring1" pos="-0.1150 -0.0250 0.0015">
-      <freejoint name="ring1"/>
+      <joint name="ring1" type="free" damping="1e-6"/>
       <geom name="ring1_s0" type="capsule" size="0.0015" fromto="0.008000 0.003314 0 0.003314 0.008000 0" contype="2" conaffinity="1" mass="0.00025" material="ring_green"/>
       <geom name="ring1_s1" type="capsule" size="0.0015" fromto="0.003314 0.008000 0 -0.003314 0.008000 0" contype="2" conaffinity="1" mass="0.00025" material="ring_green"/>
       <geom name="ring1_s2" type="capsule" size="0.0015" fromto="-0.003314 0.008000 0 -0.008000 0.003314 0" contype="2" conaffinity="1" mass="0.00025" material="ring_green"/>
@@ -70,7 +70,7 @@
       <geom name="ring1_p1" type="capsule" size="0.0015" fromto="-0.000000 -0.008000 0 0.000000 0.008000 0" contype="0" conaffinity="0" mass="1e-6" rgba="0 0 0 0" group="3"/>
     </body>
     <body name="ring2" pos="0.1150 0.0250 0.0015">
-      <freejoint name="ring2"/>
+      <joint name="ring2" type="free" damping="1e-6"/>
       <geom name="ring2_s0" type="capsule" size="0.0015" fromto="0.008000 0.003314 0 0.003314 0.008000 0" contype="2" conaffinity="1" mass="0.00025" material="ring_blue"/>
       <geom name="ring2_s1" type="capsule" size="0.0015" fromto="0.003314 0.008000 0 -0.003314 0.008000 0" contype="2" conaffinity="1" mass="0.00025" material="ring_blue"/>
       <geom name="ring2_s2" type="capsule" size="0.0015" fromto="-0.003314 0.008000 0 -0.008000 0.003314 0" contype="2" conaffinity="1" mass="0.00025" material="ring_blue"/>
@@ -83,7 +83,7 @@
       <geom name="ring2_p1" type="capsule" size="0.0015" fromto="-0.000000 -0.008000 0 0.000000 0.008000 0" contype="0" conaffinity="0" mass="1e-6" rgba="0 0 0 0" group="3"/>
     </body>
     <body name="ring3" pos="0.1150 -0.0250 0.0015">
-      <freejoint name="ring3"/>
+      <joint name="ring3" type="free" damping="1e-6"/>
       <geom name="ring3_s0" type="capsule" size="0.0015" fromto="0.008000 0.003314 0 0.003314 0.008000 0" contype="2" conaffinity="1" mass="0.00025" material="ring_yellow"/>
       <geom name="ring3_s1" type="capsule" size="0.0015" fromto="0.003314 0.008000 0 -0.003314 0.008000 0" contype="2" conaffinity="1" mass="0.00025" material="ring_yellow"/>
       <geom name="ring3_s2" type="capsule" size="0.0015" fromto="-0.003314 0.008000 0 -0.008000 0.003314 0" contype="2" conaffinity="1" mass="0.00025" material="ring_yellow"/>

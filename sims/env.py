@@ -124,6 +124,9 @@ def _guard(old, new):
     ang = ang * jnp.minimum(1.0, MAX_ANG / jnp.maximum(an, 1e-12))
     new = new.replace(qvel=jnp.concatenate([lin, ang], 1).reshape(-1))
     ok = jnp.all(jnp.isfinite(new.qpos)) & jnp.all(jnp.isfinite(new.qvel))
+    # On a non-finite step keep the previous poses at rest: restarting from zero velocity
+    # (no warm start) takes a different contact path, so the scene does not freeze.
+    old = old.replace(qvel=jnp.zeros_like(old.qvel), qacc_warmstart=jnp.zeros_like(old.qacc_warmstart))
     return jax.tree_util.tree_map(lambda a, b: jnp.where(ok, b, a), old, new)
 
 

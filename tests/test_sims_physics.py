@@ -19,7 +19,7 @@ from mujoco import mjx
 
 from sims import layout as L
 from sims import scene
-from sims.env import PegRingEnv, ring_axis_distance
+from sims.env import PegRingEnv, _guard, ring_axis_distance
 
 GREEN = L.PEG_XY[L.PEG_OF_COLOUR["green"]]
 
@@ -37,7 +37,7 @@ def _state(m, starts):
     return d, ids
 
 
-def _both(m, d, ids, n):
+def _both(m, d, ids, n, guard=False):
     ref = []
     dc = mujoco.MjData(m)
     dc.qpos[:], dc.qvel[:] = d.qpos, d.qvel
@@ -46,7 +46,11 @@ def _both(m, d, ids, n):
         ref.append(dc.xpos[ids.ring_body].copy())
     mx = mjx.put_model(m)
     dx = mjx.put_data(m, d)
-    run = jax.jit(lambda d: jax.lax.scan(lambda d, _: (mjx.step(mx, d), d.xpos), d, None, length=n))
+    def step(d):
+        new = mjx.step(mx, d)
+        return _guard(d, new) if guard else new
+
+    run = jax.jit(lambda d: jax.lax.scan(lambda d, _: (step(d), d.xpos), d, None, length=n))
     _, xs = run(dx)
     # xpos is computed at the start of each step: MJX's value before step k+1 is C's after step k.
     return np.stack(ref)[:-1], np.asarray(xs)[1:, ids.ring_body]
@@ -76,7 +80,9 @@ def test_chaotic_drops_reach_the_same_end_state():
         (0.06, 0.0, 0.0015, 0.0, 0.0),
         (0.115, -0.025, 0.0015, 0.0, 0.0),
     ]
-    ref, got = _both(m, *_state(m, starts), 500)
+    # Raw mjx.step produced a non-finite state once in this scene (two rings meeting on the
+    # peg top); the env steps through sims.env._guard, which is what is checked here.
+    ref, got = _both(m, *_state(m, starts), 500, guard=True)
     for end in (ref[-1], got[-1]):
         for i in (0, 1):  # both rings end around the green peg, stacked within the peg height
             assert np.linalg.norm(end[i, :2] - GREEN) < 0.006 and end[i, 2] < 0.012, end

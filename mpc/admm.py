@@ -16,9 +16,12 @@ waypoint, then projection on the state's half-space). ADMM (the iteration OSQP
 uses, with over-relaxation 1.6) alternates one linear solve in V with these
 two projections. The linear system b I + rho S^T S (per coordinate) becomes
 tridiagonal in state form (W = S V, D = S^-1 the difference operator):
-(rho I + b D^T D) W = D^T rhs, solved by an unrolled Thomas sweep whose
-factors are computed once per solve; since D^T S^T = I and S V = W, an
-iteration needs no cumulative sum and no dense matrix at all.
+(rho I + b D^T D) W = D^T rhs; since D^T S^T = I and S V = W, an iteration
+needs no cumulative sum. The factors depend on the weights and rho only, so
+when they are shared (one problem, or a batch with common params and the
+squared objective) T^-1 is formed once (p x p per coordinate, by Thomas
+sweeps on the identity) and applied as one small batched matmul per
+iteration; per-problem factors use an unrolled Thomas sweep instead.
 
 The non-quadratic objectives ("smooth", "norm") enter through iteratively
 reweighted least squares inside the prox: state i gets weight 1 / r_i with
@@ -46,6 +49,18 @@ def _cumsum(a: jax.Array) -> jax.Array:
     for i in range(1, a.shape[0]):
         out.append(out[-1] + a[i])
     return jnp.stack(out)
+
+
+def _thomas(d, off, cps, invs):
+    """Thomas sweep of T x = d along axis 0 with precomputed factors."""
+    p = d.shape[0]
+    dp = [d[0] * invs[0]]
+    for i in range(1, p):
+        dp.append((d[i] - off * dp[-1]) * invs[i])
+    x = [dp[-1]]
+    for i in range(p - 2, -1, -1):
+        x.append(dp[i] - cps[i] * x[-1])
+    return jnp.stack(x[::-1])
 
 
 def admm_core(config: MPCConfig, sp, alpha, v0, y1, y2, halfspaces):
@@ -78,8 +93,10 @@ def admm_core(config: MPCConfig, sp, alpha, v0, y1, y2, halfspaces):
         floor = 1e-3 * sp.step_len  # a thousandth of a step
         return 1.0 / jnp.sqrt(jnp.maximum(r2, floor * floor))
 
-    z2_0 = _cumsum(v0)
-    rho = config.rho * jnp.mean(weights(z2_0), axis=(0, 1))  # (*batch)
+    if config.objective == "squared":
+        rho = jnp.asarray(config.rho, g.dtype)  # unit weights: no per-problem step
+    else:
+        rho = config.rho * jnp.mean(weights(_cumsum(v0)), axis=(0, 1))  # (*batch)
     rho_c = rho * tw  # per coordinate, so the state prox stays isotropic
     rho_v = config.rho_velocity * rho_c  # velocity block
     # The V-system (b I + rho_c S^T S) V = rhs, b = eff + rho_v, is solved in
@@ -94,14 +111,21 @@ def admm_core(config: MPCConfig, sp, alpha, v0, y1, y2, halfspaces):
         invs.append(1.0 / denom)
         cps.append(off / denom)
 
-    def tri_solve(d):
-        dp = [d[0] * invs[0]]
-        for i in range(1, p):
-            dp.append((d[i] - off * dp[-1]) * invs[i])
-        x = [dp[-1]]
-        for i in range(p - 2, -1, -1):
-            x.append(dp[i] - cps[i] * x[-1])
-        return jnp.stack(x[::-1])
+    if all(n == 1 for n in b.shape[1:]):
+        # The factors are shared by the whole batch (or there is one problem):
+        # T^-1 as a dense (p, 4, p) operator, applied by one batched matmul per
+        # iteration instead of 2p dependent sweep steps.
+        eye = jnp.broadcast_to(jnp.eye(p, dtype=b.dtype)[:, None, :], (p, 4, p))
+        col = lambda a: a.reshape(4)[:, None]
+        t_inv = _thomas(eye, col(off), [col(a) for a in cps], [col(a) for a in invs])
+        t_inv = t_inv.astype(b.dtype)
+
+        def tri_solve(d):
+            return jnp.einsum("icj,jc...->ic...", t_inv, d)
+    else:
+
+        def tri_solve(d):
+            return _thomas(d, off, cps, invs)
 
     def diff(w):  # D w
         return jnp.concatenate([w[:1], w[1:] - w[:-1]], axis=0)
@@ -162,13 +186,19 @@ def admm_solve(
     return v * sp.vmax, jnp.concatenate([y1, y2], axis=-1)
 
 
-def admm_convex_batched(config, params, x0, x_w, alpha, normals, offsets):
+def admm_convex_batched(config, params, x0, x_w, alpha, normals, offsets, chunk=None):
     """Many convex problems in one call, laid out batch-minor for CPU vector units.
 
     Equivalent to ``jax.vmap(mpc.solve_convex)`` from a zero warm start (same
     iterates), but the batch is the last axis inside, so every operation runs
     over contiguous batch vectors. Shapes: x0, x_w (B, 4); alpha (B,);
     normals (B, p, 3); offsets (B, p). Returns u_plan (B, p, 4).
+
+    ``chunk``: solve the batch in sequential groups of this many problems
+    (``lax.map``), so that one group's iterates stay in the CPU's L2 cache
+    (a (p, 4, 4096) float32 iterate is 655 kB, a dozen of them per
+    iteration spill to L3 and the kernel becomes bandwidth-bound). None:
+    the whole batch at once (the GPU layout).
     """
     from mpc.qp import scaled_problem
 
@@ -181,10 +211,35 @@ def admm_convex_batched(config, params, x0, x_w, alpha, normals, offsets):
     inv = jnp.where(ok, 1.0 / jnp.where(ok, nn, 1.0), 0.0)
     n_hat = normals * inv[..., None]
     c = (offsets - jnp.einsum("bpc,bc->bp", normals, x0[:, :3])) * inv / sp.sc[:, :1]
-    hs = (jnp.moveaxis(n_hat, 0, -1), jnp.moveaxis(jnp.where(ok, c, 0.0), 0, -1))
-    spt = sp._replace(
-        g=sp.g.T, tw=sp.tw.T, eff=sp.eff.T, halfspaces=None, vmax=None, sc=None, wc=None
+    c = jnp.where(ok, c, 0.0)
+    # tw and eff depend on the shared params only: unbatched, so the V-system
+    # is factored once for the whole batch.
+    sp0 = scaled_problem(config, params, x0[0], x_w[0], None)
+    spt = sp0._replace(
+        tw=sp0.tw[:, None], eff=sp0.eff[:, None], halfspaces=None, vmax=None, sc=None, wc=None
     )
-    zeros = jnp.zeros((p, 4, b), x0.dtype)
-    v, _, _ = admm_core(config, spt, alpha, zeros, zeros, zeros, lambda _: hs)
-    return jnp.moveaxis(v, -1, 0) * sp.vmax[:, None, :]
+
+    def group(g, a, nh, cc):
+        # g (n, 4), a (n,), nh (n, p, 3), cc (n, p) -> V (n, p, 4), batch-minor inside.
+        n = a.shape[0]
+        hs = (jnp.moveaxis(nh, 0, -1), jnp.moveaxis(cc, 0, -1))
+        zeros = jnp.zeros((p, 4, n), x0.dtype)
+        v, _, _ = admm_core(config, spt._replace(g=g.T), a, zeros, zeros, zeros, lambda _: hs)
+        return jnp.moveaxis(v, -1, 0)
+
+    args = (sp.g, alpha, n_hat, c)
+    if chunk is None or chunk >= b:
+        v = group(*args)
+    else:
+        n_groups = -(-b // chunk)
+        pad = n_groups * chunk - b
+        # Padding repeats problem 0 (a valid problem), dropped afterwards.
+        grouped = [
+            jnp.concatenate([a, jnp.repeat(a[:1], pad, axis=0)]).reshape(
+                (n_groups, chunk) + a.shape[1:]
+            )
+            for a in args
+        ]
+        v = jax.lax.map(lambda t: group(*t), tuple(grouped))
+        v = v.reshape((n_groups * chunk,) + v.shape[2:])[:b]
+    return v * sp.vmax[:, None, :]

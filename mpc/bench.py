@@ -5,7 +5,8 @@ objective, per-axis velocity box so that OSQP solves the same QP, capsule
 constraints linearised into half-spaces; p = 10 by default). Figures:
 
 * ``jax_batch_us_per_problem``: one jitted, vmapped call over ``--batch``
-  problems on the CPU, divided by the batch size;
+  problems on the CPU (batch-minor kernel, in sequential groups of
+  ``--chunk`` problems so the iterates stay in L2), divided by the batch size;
 * ``osqp_us_per_problem``: OSQP (set up once, then per problem ``update`` +
   warm-started ``solve``, eps_abs = eps_rel = ``--osqp-eps``), one by one;
 * ``speedup_vs_osqp``: their ratio;
@@ -16,7 +17,8 @@ constraints linearised into half-spaces; p = 10 by default). Figures:
 * ``cpu_solve_us``: latency of one jitted single-problem convex solve, and
   ``cpu_full_solve_us`` of one ``mpc.solve`` tick (waypoint, capsules,
   relinearisation, safety filter);
-* ``gpu_batch_ms``: the batched call on the first GPU, when there is one.
+* ``gpu_batch_ms``: the batched call on the first GPU, when there is one
+  (the whole batch at once, no groups).
 """
 
 from __future__ import annotations
@@ -42,6 +44,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--osqp-problems", type=int, default=None, help="OSQP solves timed")
     parser.add_argument("--osqp-eps", type=float, default=1e-5, help="OSQP eps_abs = eps_rel")
     parser.add_argument("--repeats", type=int, default=None, help="timed repeats")
+    parser.add_argument(
+        "--chunk",
+        type=int,
+        default=32,
+        help="CPU batched call: problems per sequential group (cache-sized)",
+    )
     parser.add_argument("--seed", type=int, default=0)
 
 
@@ -78,7 +86,8 @@ def bench(args) -> dict:
     keys = ("x0", "x_w", "alpha", "normals", "offsets")
     cpu = jax.devices("cpu")[0]
     one = lambda x0, xw, a, n, b: solve_convex(cfg, prm, x0, xw, a, n, b)[0]
-    batched = jax.jit(lambda *a: admm_convex_batched(cfg, prm, *a))
+    batched = jax.jit(lambda *a: admm_convex_batched(cfg, prm, *a, chunk=args.chunk))
+    batched_gpu = jax.jit(lambda *a: admm_convex_batched(cfg, prm, *a))
     vmapped = jax.jit(jax.vmap(one))
     data_cpu = [jax.device_put(jnp.asarray(pr[k]), cpu) for k in keys]
     t_batch = _time(lambda: batched(*data_cpu).block_until_ready(), repeats)
@@ -124,6 +133,7 @@ def bench(args) -> dict:
         "batch": args.batch,
         "horizon": args.horizon,
         "iterations": args.iterations,
+        "chunk": args.chunk,
         "jax_batch_us_per_problem": t_batch / args.batch * 1e6,
         "jax_vmap_us_per_problem": t_vmap / args.batch * 1e6,
         "osqp_us_per_problem": t_osqp * 1e6,
@@ -144,7 +154,7 @@ def bench(args) -> dict:
     gpus = [d for d in jax.devices() if d.platform == "gpu"]
     if gpus:
         data_gpu = [jax.device_put(a, gpus[0]) for a in data_cpu]
-        t_gpu = _time(lambda: batched(*data_gpu).block_until_ready(), repeats * 3)
+        t_gpu = _time(lambda: batched_gpu(*data_gpu).block_until_ready(), repeats * 3)
         out["gpu_batch_ms"] = t_gpu * 1e3
         out["gpu"] = gpus[0].device_kind
     return out

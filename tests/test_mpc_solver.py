@@ -5,7 +5,8 @@ Compared:
   random instances against CVXPY/Clarabel (Euclidean velocity ball, an SOCP)
   and OSQP (per-axis box, a QP): objective within 1e-3 relative, half-space
   violation <= 1e-5 m, velocity bound exact;
-* the batch-minor kernel against ``jax.vmap(solve_convex)`` (same iterates);
+* the batch-minor kernel, whole and in padded sequential groups, against
+  ``jax.vmap(solve_convex)`` (same iterates);
 * the paper's sum-of-norms objective and its smooth variant against CVXPY;
 * ``jax.grad`` of the command through ``mpc.solve`` with respect to alpha,
   goal, u_max and the weights against central finite differences (float64);
@@ -66,8 +67,12 @@ def test_convex_box_matches_osqp_and_batched_kernel():
         assert status == "solved"
         _check(cfg, prm, pr, u, i, u_ref)
         assert np.all(np.abs(u[i]) <= pr["alpha"][i] * datas[i].vmax * (1 + 1e-6))
-    ub = admm_convex_batched(cfg, prm, *[jnp.asarray(pr[k]) for k in KEYS])
+    args = [jnp.asarray(pr[k]) for k in KEYS]
+    ub = admm_convex_batched(cfg, prm, *args)
     np.testing.assert_allclose(np.asarray(ub), u, atol=2e-6 * float(prm.u_max) * 100)
+    # Sequential groups of 3 (8 = 3 + 3 + 2 padded): the same iterates.
+    uc = jax.jit(lambda *a: admm_convex_batched(cfg, prm, *a, chunk=3))(*args)
+    np.testing.assert_allclose(np.asarray(uc), u, atol=2e-6 * float(prm.u_max) * 100)
 
 
 def _cvxpy_norm(cfg, prm, pr, i, delta):

@@ -6,8 +6,10 @@ Stages (each writes under ``--out``, default ``jspartan-demo/``), reported in
 1. generate a small SPARTAN dataset (batched MJX rollouts) and print its stats;
 2. a contact sheet PNG of one episode (jittable renderer) and an MP4 of it
    (MuJoCo's OpenGL renderer, 30 fps interpolated);
-3. further stages (training, evaluation, SARAS, the closed loop) run when
-   their subsystems are installed (see ``STAGES``).
+3. brief two-stage training of the unified SPARTAN network and its evaluation;
+4. SARAS recordings and LOSO EdSkResNet action segmentation (with ablations);
+5. 64 closed-loop handover episodes with the trained EdSkResNet as perception
+   (supervisor + MPC), with the Fig.-8-style plot and an MP4.
 
 On a machine where JAX sees a GPU the same command uses the full-size
 defaults; ``--quick`` keeps everything tiny (the CI smoke test).
@@ -76,7 +78,7 @@ def contact_sheet(root: str, index: int, path: str, n: int = 12, size: int = 128
     plt.close(fig)
 
 
-def stage_dataset(args, out, report):
+def stage_dataset(args, out, report, **_):
     from jspartan.data.stats import dataset_stats
     from sims.export_video import render_video_mujoco
     from sims.generate import generate
@@ -111,7 +113,122 @@ def stage_dataset(args, out, report):
     return {"spartan_data": data, "spartan_cfg": cfg}
 
 
-STAGES = [("dataset", stage_dataset)]
+def _fmt(v):
+    return f"{v:.3f}" if isinstance(v, float) else str(v)
+
+
+def stage_spartan_train(args, out, report, spartan_data=None, **_):
+    """Trains the unified network briefly on the demo dataset and evaluates it."""
+    from training.spartan import train_and_evaluate
+
+    variant = _variant(args)
+    cfg = load_config(f"spartan:{variant}")
+    wd = os.path.join(out, "spartan-train")
+    t0 = time.time()
+    res = train_and_evaluate(cfg, wd, data=spartan_data, progress=True)
+    keys = ("phase_accuracy", "wMAE", "inMAE", "oMAE", "mAP_v", "mAP_t", "mAP_vt", "mAP_ivt")
+    flat = _flatten(res)
+    report.append("## SPARTAN: unified network (short demo training)\n")
+    report.append(f"`jspartan train --config configs/spartan.py:{variant} --workdir {wd} --data {spartan_data}` "
+                  f"then `jspartan eval --workdir {wd} --json` ({time.time() - t0:.0f} s). "
+                  "Demo-sized: far from the paper's schedule; see docs/RESULTS.md for real runs.\n")
+    report.append("| metric | value |\n|---|---|")
+    for k in keys:
+        hits = [fk for fk in flat if fk.split(".")[-1] == k]
+        if hits:
+            report.append(f"| {k} | {_fmt(flat[hits[0]])} |")
+    for png in sorted(os.listdir(wd)) if os.path.isdir(wd) else []:
+        if png.endswith(".png"):
+            report.append(f"![{png}](spartan-train/{png})")
+    report.append("")
+    return {"spartan_workdir": wd}
+
+
+def _flatten(d, prefix=""):
+    out = {}
+    for k, v in (d or {}).items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        elif isinstance(v, (int, float)):
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def stage_saras(args, out, report, **_):
+    """SARAS recordings and LOSO action segmentation (EdSkResNet and its ablations)."""
+    from training.saras import train_and_evaluate
+
+    variant = "tiny" if args.quick else ("default" if _variant(args) == "default" else "demo")
+    cfg = load_config(f"saras:{variant}")
+    wd = os.path.join(out, "saras-train")
+    t0 = time.time()
+    res = train_and_evaluate(cfg, wd, log=lambda *a, **k: None)
+    report.append("## SARAS: action segmentation, leave-one-sample-out\n")
+    report.append(f"`jspartan train --config configs/saras.py:{variant} --workdir {wd}` ({time.time() - t0:.0f} s).\n")
+    table = res.get("table") if isinstance(res, dict) else None
+    flat = _flatten(res)
+    if table:
+        report.append(table)
+    else:
+        report.append("| metric | value |\n|---|---|")
+        for k, v in list(flat.items())[:40]:
+            report.append(f"| {k} | {_fmt(v)} |")
+    for png in ("confusion.png", "ribbons.png"):
+        if os.path.exists(os.path.join(wd, png)):
+            report.append(f"![{png}](saras-train/{png})")
+    report.append("")
+    return {"saras_workdir": wd, "saras_variant": variant}
+
+
+def stage_closed_loop(args, out, report, saras_workdir=None, saras_variant="demo", **_):
+    """64 closed-loop handover episodes with the trained EdSkResNet as perception."""
+    import argparse
+
+    from jspartan import loop_cli
+
+    p = argparse.ArgumentParser()
+    loop_cli.add_arguments(p)
+    on_cpu = jax.devices()[0].platform == "cpu"
+    n = 4 if args.quick else 64
+    lo = os.path.join(out, "closed-loop")
+    argv = ["--episodes", str(n), "--perception", "model", "--workdir", saras_workdir or "",
+            "--config", f"configs/saras.py:{saras_variant}", "--out", lo, "--json"]
+    if on_cpu:  # MJX ticks of many scenes are slow on CPU: the kinematic stand-in physics
+        argv += ["--physics", "kinematic"]
+    if args.quick:
+        argv += ["--episode-s", "20"]
+    la = p.parse_args(argv)
+    t0 = time.time()
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        loop_cli.run(la)
+    summary = json.loads(buf.getvalue().strip().splitlines()[-1])
+    report.append("## Closed loop: perception, supervisor and MPC\n")
+    report.append(f"`jspartan closed-loop {' '.join(argv)}` ({time.time() - t0:.0f} s"
+                  + (", kinematic stand-in physics on CPU" if on_cpu else "") + ").\n")
+    report.append("| figure | value |\n|---|---|")
+    for k in ("success_rate", "completion_s_median", "completion_s_p95", "min_distance_m",
+              "velocity_violations", "distance_violations", "error_events", "user_input_events"):
+        if k in summary:
+            report.append(f"| {k} | {_fmt(summary[k])} |")
+    for f in ("fig8.png",):
+        if os.path.exists(os.path.join(lo, f)):
+            report.append(f"\n![{f}](closed-loop/{f})")
+    if os.path.exists(os.path.join(lo, "episode.mp4")):
+        report.append("\nVideo of one closed-loop episode: [closed-loop/episode.mp4](closed-loop/episode.mp4)")
+    report.append("")
+    return {}
+
+
+STAGES = [
+    ("dataset", stage_dataset),
+    ("spartan-train", stage_spartan_train),
+    ("saras", stage_saras),
+    ("closed-loop", stage_closed_loop),
+]
 
 
 def run(args):
@@ -125,7 +242,9 @@ def run(args):
     t0 = time.time()
     for name, fn in STAGES:
         print(f"== demo stage: {name}", flush=True)
-        ctx.update(fn(args, out, report) or {})
+        t1 = time.time()
+        ctx.update(fn(args, out, report, **ctx) or {})
+        print(f"== {name}: {time.time() - t1:.0f} s", flush=True)
     report.append(f"\nTotal demo time: {time.time() - t0:.0f} s.\n")
     from jspartan.data.dataset import atomic_write_bytes
 

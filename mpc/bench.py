@@ -17,6 +17,11 @@ constraints linearised into half-spaces; p = 10 by default). Figures:
 * ``cpu_solve_us``: latency of one jitted single-problem convex solve, and
   ``cpu_full_solve_us`` of one ``mpc.solve`` tick (waypoint, capsules,
   relinearisation, safety filter);
+* ``cpu_warm_solve_us``: latency of one warm-started solve (``--warm-iterations``)
+  along a closed-loop sequence of related problems (the state advances by the
+  previous plan's first step; warm start = that plan and its multipliers
+  shifted by one), with ``warm_objective_gap``/``warm_max_violation`` of every
+  solve of the sequence against CVXPY/Clarabel;
 * ``gpu_batch_ms``: the batched call on the first GPU, when there is one
   (the whole batch at once, no groups).
 """
@@ -49,6 +54,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=32,
         help="CPU batched call: problems per sequential group (cache-sized)",
+    )
+    parser.add_argument(
+        "--warm-iterations",
+        type=int,
+        default=40,
+        help="iterations of each warm-started solve of the closed-loop sequence",
     )
     parser.add_argument("--seed", type=int, default=0)
 
@@ -98,6 +109,20 @@ def bench(args) -> dict:
     d0 = [jax.device_put(a[0], cpu) for a in data_cpu]
     t_single = _time(lambda: single(*d0).block_until_ready(), 50 if args.quick else 200)
 
+    # Closed-loop sequence: each problem starts where the previous plan's first
+    # step led, warm-started from that plan and its multipliers shifted by one.
+    warm_cfg = cfg.replace(iterations=args.warm_iterations)
+    shift = lambda a: jnp.concatenate([a[1:], a[-1:]], axis=0)
+    warm = jax.jit(lambda x0, xw, a, n, b, u, y: solve_convex(warm_cfg, prm, x0, xw, a, n, b, u, y))
+    x_t, u_prev, y_prev = d0[0], *solve_convex(cfg, prm, *d0)
+    seq, t_seq = [], []
+    for _ in range(20 if args.quick else 50):
+        x_t = x_t + cfg.dt * u_prev[0]
+        args_t = (x_t, d0[1], d0[2], d0[3], d0[4], shift(u_prev), shift(y_prev))
+        t_seq.append(_time(lambda a=args_t: warm(*a)[0].block_until_ready(), 5))
+        u_prev, y_prev = warm(*args_t)
+        seq.append((np.asarray(x_t), np.asarray(u_prev)))
+
     full_cfg = MPCConfig(horizon=args.horizon, iterations=args.iterations)
     state = init(full_cfg, d0[0])
     obstacle = jnp.array([[0.05, 0.05, 0.1], [0.0, 0.01, 0.0]])
@@ -126,6 +151,15 @@ def bench(args) -> dict:
         )))  # fmt: skip
         bound = d.alpha * d.vmax
         vviols.append(float(np.max(np.abs(u_jax[i]) - bound)))
+    wgaps, wviols = [], []
+    for x_t, u_t in seq:
+        d = ref.qp_data(cfg, prm, x_t, *[pr[k][0] for k in keys[1:]])
+        f_ref = ref.qp_objective(d, ref.solve_cvxpy(d, "inf"))
+        wgaps.append(abs(ref.qp_objective(d, u_t) - f_ref) / max(abs(f_ref), 1e-12))
+        wviols.append(float(halfspace_violation(
+            jnp.asarray(x_t), jnp.asarray(u_t), cfg.dt,
+            jnp.asarray(pr["normals"][0]), jnp.asarray(pr["offsets"][0]),
+        )))  # fmt: skip
     out = {
         "target": "mpc",
         "card": platform.processor() or platform.machine(),
@@ -149,6 +183,11 @@ def bench(args) -> dict:
         "cpu_solve_us": t_single * 1e6,
         "osqp_single_us": t_osqp * 1e6,
         "cpu_full_solve_us": t_full * 1e6,
+        "cpu_warm_solve_us": float(np.median(t_seq)) * 1e6,
+        "warm_iterations": args.warm_iterations,
+        "warm_sequence": len(seq),
+        "warm_objective_gap": float(np.max(wgaps)),
+        "warm_max_violation": float(np.max(wviols)),
         "reference_problems": n_ref,
     }
     gpus = [d for d in jax.devices() if d.platform == "gpu"]

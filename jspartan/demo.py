@@ -165,14 +165,14 @@ def stage_saras(args, out, report, **_):
     res = train_and_evaluate(cfg, wd, log=lambda *a, **k: None)
     report.append("## SARAS: action segmentation, leave-one-sample-out\n")
     report.append(f"`jspartan train --config configs/saras.py:{variant} --workdir {wd}` ({time.time() - t0:.0f} s).\n")
-    table = res.get("table") if isinstance(res, dict) else None
-    flat = _flatten(res)
-    if table:
-        report.append(table)
-    else:
-        report.append("| metric | value |\n|---|---|")
-        for k, v in list(flat.items())[:40]:
-            report.append(f"| {k} | {_fmt(v)} |")
+    cols = ("accuracy", "edit", "F1@10", "F1@25", "F1@50")
+    report.append("| model | " + " | ".join(cols) + " |\n|---|" + "---|" * len(cols))
+    for name, row in (res.get("rows") or {}).items():
+        sel = row.get("val_selected", row)
+        mean, std = sel.get("mean", {}), sel.get("std", {})
+        report.append(f"| {name} | " + " | ".join(
+            f"{mean.get(c, float('nan')):.1f} ± {std.get(c, float('nan')):.1f}" for c in cols) + " |")
+    report.append("\n(mean ± std over leave-one-out folds; checkpoint chosen on held-out training data)\n")
     for png in ("confusion.png", "ribbons.png"):
         if os.path.exists(os.path.join(wd, png)):
             report.append(f"![{png}](saras-train/{png})")

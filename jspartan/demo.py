@@ -109,7 +109,7 @@ def stage_dataset(args, out, report, **_):
         report.append(f"| {k} | {v:.3g} |" if isinstance(v, float) else f"| {k} | {v} |")
     for k, v in stats["complexity"].items():
         report.append(f"| complexity.{k} | {v:.3g} |" if isinstance(v, float) else f"| complexity.{k} | {v} |")
-    report.append(f"\n![contact sheet](contact_sheet.png)\n\nVideo of episode 0: [episode0.mp4](episode0.mp4)\n")
+    report.append("\n![contact sheet](contact_sheet.png)\n\nVideo of episode 0: [episode0.mp4](episode0.mp4)\n")
     return {"spartan_data": data, "spartan_cfg": cfg}
 
 
@@ -123,9 +123,13 @@ def stage_spartan_train(args, out, report, spartan_data=None, **_):
 
     variant = _variant(args)
     cfg = load_config(f"spartan:{variant}")
-    wd = os.path.join(out, "spartan-train")
+    base = os.path.join(out, "spartan")
+    wd = os.path.join(base, "runs", "spartan_s0")  # the layout training.results reads
     t0 = time.time()
     res = train_and_evaluate(cfg, wd, data=spartan_data, progress=True)
+    from training.results import plots
+
+    pngs = plots(base, {})
     keys = ("phase_accuracy", "wMAE", "inMAE", "oMAE", "mAP_v", "mAP_t", "mAP_vt", "mAP_ivt")
     flat = _flatten(res)
     report.append("## SPARTAN: unified network (short demo training)\n")
@@ -137,9 +141,8 @@ def stage_spartan_train(args, out, report, spartan_data=None, **_):
         hits = [fk for fk in flat if fk.split(".")[-1] == k]
         if hits:
             report.append(f"| {k} | {_fmt(flat[hits[0]])} |")
-    for png in sorted(os.listdir(wd)) if os.path.isdir(wd) else []:
-        if png.endswith(".png"):
-            report.append(f"![{png}](spartan-train/{png})")
+    for png in pngs:
+        report.append(f"![{os.path.basename(png)}]({os.path.relpath(png, out)})")
     report.append("")
     return {"spartan_workdir": wd}
 

@@ -185,7 +185,7 @@ def asset_path(task: str = "spartan") -> str:
     return os.path.join(ASSET_DIR, f"{task}.xml")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def load_model(task: str = "spartan") -> mujoco.MjModel:
     """The compiled MuJoCo model of ``task`` (from the committed asset)."""
     return mujoco.MjModel.from_xml_path(asset_path(task))

@@ -57,7 +57,9 @@ def load_config(
     for item in overrides:
         key, eq, raw = item.partition("=")
         if not eq:
-            raise UserError(f"override '{item}' is not key=value: write e.g. --set sim.episode_s=60")
+            raise UserError(
+                f"override '{item}' is not key=value: write e.g. --set sim.episode_s=60"
+            )
         try:
             value = ast.literal_eval(raw)
         except (ValueError, SyntaxError):
@@ -66,7 +68,9 @@ def load_config(
         parts = key.split(".")
         for p in parts[:-1]:
             if p not in node:
-                raise UserError(f"unknown config key '{key}': see `jspartan show-config` for the keys")
+                raise UserError(
+                    f"unknown config key '{key}': see `jspartan show-config` for the keys"
+                )
             node = node[p]
         if parts[-1] not in node:
             raise UserError(f"unknown config key '{key}': see `jspartan show-config` for the keys")

@@ -69,7 +69,10 @@ def contact_sheet(root: str, index: int, path: str, n: int = 12, size: int = 128
         lab = []
         for arm, name in ((0, "L"), (1, "R")):
             v, g = int(ep["verb"][t, arm]), int(ep["target"][t, arm])
-            lab.append(f"{name}: " + ("idle" if v == vocab.NULL_VERB else f"{vocab.VERBS[v]} {vocab.TARGETS[g]}"))
+            lab.append(
+                f"{name}: "
+                + ("idle" if v == vocab.NULL_VERB else f"{vocab.VERBS[v]} {vocab.TARGETS[g]}")
+            )
         ax.set_title(f"t={t / fps:.1f}s phase {int(ep['phase'][t])}\n" + "\n".join(lab), fontsize=7)
     for ax in axes.ravel()[n:]:
         ax.set_axis_off()
@@ -88,7 +91,11 @@ def stage_dataset(args, out, report, **_):
     t0 = time.time()
     summary = generate(cfg, data, progress=True)
     stats = dataset_stats(data)
-    print(json.dumps({k: stats[k] for k in ("episodes", "frames", "duration_s_mean", "distinct_triplets")}))
+    print(
+        json.dumps(
+            {k: stats[k] for k in ("episodes", "frames", "duration_s_mean", "distinct_triplets")}
+        )
+    )
     sheet = os.path.join(out, "contact_sheet.png")
     contact_sheet(data, 0, sheet)
     from jspartan.data import dataset as D
@@ -100,16 +107,30 @@ def stage_dataset(args, out, report, **_):
     w, h = (360, 288) if not args.quick else (180, 144)
     render_video_mujoco(frames, video, width=w, height=h, fps=30)
     report.append("## SPARTAN dataset\n")
-    report.append(f"`jspartan generate --config configs/spartan.py:{_variant(args)} --out {data}` "
-                  f"({summary['generated']} episodes generated in {time.time() - t0:.0f} s on {summary['device']}).\n")
+    report.append(
+        f"`jspartan generate --config configs/spartan.py:{_variant(args)} --out {data}` "
+        f"({summary['generated']} episodes generated in {time.time() - t0:.0f} s on {summary['device']}).\n"
+    )
     report.append("| statistic | value |\n|---|---|")
-    for k in ("episodes", "users", "frames", "duration_s_mean", "phases_in_order", "distinct_triplets",
-              "triplet_duration_s_p5", "triplet_duration_s_p95"):
+    for k in (
+        "episodes",
+        "users",
+        "frames",
+        "duration_s_mean",
+        "phases_in_order",
+        "distinct_triplets",
+        "triplet_duration_s_p5",
+        "triplet_duration_s_p95",
+    ):
         v = stats[k]
         report.append(f"| {k} | {v:.3g} |" if isinstance(v, float) else f"| {k} | {v} |")
     for k, v in stats["complexity"].items():
-        report.append(f"| complexity.{k} | {v:.3g} |" if isinstance(v, float) else f"| complexity.{k} | {v} |")
-    report.append("\n![contact sheet](contact_sheet.png)\n\nVideo of episode 0: [episode0.mp4](episode0.mp4)\n")
+        report.append(
+            f"| complexity.{k} | {v:.3g} |" if isinstance(v, float) else f"| complexity.{k} | {v} |"
+        )
+    report.append(
+        "\n![contact sheet](contact_sheet.png)\n\nVideo of episode 0: [episode0.mp4](episode0.mp4)\n"
+    )
     return {"spartan_data": data, "spartan_cfg": cfg}
 
 
@@ -133,9 +154,11 @@ def stage_spartan_train(args, out, report, spartan_data=None, **_):
     keys = ("phase_accuracy", "wMAE", "inMAE", "oMAE", "mAP_v", "mAP_t", "mAP_vt", "mAP_ivt")
     flat = _flatten(res)
     report.append("## SPARTAN: unified network (short demo training)\n")
-    report.append(f"`jspartan train --config configs/spartan.py:{variant} --workdir {wd} --data {spartan_data}` "
-                  f"then `jspartan eval --workdir {wd} --json` ({time.time() - t0:.0f} s). "
-                  "Demo-sized: far from the paper's schedule; see docs/RESULTS.md for real runs.\n")
+    report.append(
+        f"`jspartan train --config configs/spartan.py:{variant} --workdir {wd} --data {spartan_data}` "
+        f"then `jspartan eval --workdir {wd} --json` ({time.time() - t0:.0f} s). "
+        "Demo-sized: far from the paper's schedule; see docs/RESULTS.md for real runs.\n"
+    )
     report.append("| metric | value |\n|---|---|")
     for k in keys:
         hits = [fk for fk in flat if fk.split(".")[-1] == k]
@@ -167,15 +190,24 @@ def stage_saras(args, out, report, **_):
     t0 = time.time()
     res = train_and_evaluate(cfg, wd, log=lambda *a, **k: None)
     report.append("## SARAS: action segmentation, leave-one-sample-out\n")
-    report.append(f"`jspartan train --config configs/saras.py:{variant} --workdir {wd}` ({time.time() - t0:.0f} s).\n")
+    report.append(
+        f"`jspartan train --config configs/saras.py:{variant} --workdir {wd}` ({time.time() - t0:.0f} s).\n"
+    )
     cols = ("accuracy", "edit", "F1@10", "F1@25", "F1@50")
     report.append("| model | " + " | ".join(cols) + " |\n|---|" + "---|" * len(cols))
     for name, row in (res.get("rows") or {}).items():
         sel = row.get("val_selected", row)
         mean, std = sel.get("mean", {}), sel.get("std", {})
-        report.append(f"| {name} | " + " | ".join(
-            f"{mean.get(c, float('nan')):.1f} ± {std.get(c, float('nan')):.1f}" for c in cols) + " |")
-    report.append("\n(mean ± std over leave-one-out folds; checkpoint chosen on held-out training data)\n")
+        report.append(
+            f"| {name} | "
+            + " | ".join(
+                f"{mean.get(c, float('nan')):.1f} ± {std.get(c, float('nan')):.1f}" for c in cols
+            )
+            + " |"
+        )
+    report.append(
+        "\n(mean ± std over leave-one-out folds; checkpoint chosen on held-out training data)\n"
+    )
     for png in ("confusion.png", "ribbons.png"):
         if os.path.exists(os.path.join(wd, png)):
             report.append(f"![{png}](saras-train/{png})")
@@ -194,8 +226,19 @@ def stage_closed_loop(args, out, report, saras_workdir=None, saras_variant="demo
     on_cpu = jax.devices()[0].platform == "cpu"
     n = 4 if args.quick else 64
     lo = os.path.join(out, "closed-loop")
-    argv = ["--episodes", str(n), "--perception", "model", "--workdir", saras_workdir or "",
-            "--config", f"configs/saras.py:{saras_variant}", "--out", lo, "--json"]
+    argv = [
+        "--episodes",
+        str(n),
+        "--perception",
+        "model",
+        "--workdir",
+        saras_workdir or "",
+        "--config",
+        f"configs/saras.py:{saras_variant}",
+        "--out",
+        lo,
+        "--json",
+    ]
     if on_cpu:  # MJX ticks of many scenes are slow on CPU: the kinematic stand-in physics
         argv += ["--physics", "kinematic"]
     if args.quick:
@@ -210,18 +253,31 @@ def stage_closed_loop(args, out, report, saras_workdir=None, saras_variant="demo
         loop_cli.run(la)
     summary = json.loads(buf.getvalue().strip().splitlines()[-1])
     report.append("## Closed loop: perception, supervisor and MPC\n")
-    report.append(f"`jspartan closed-loop {' '.join(argv)}` ({time.time() - t0:.0f} s"
-                  + (", kinematic stand-in physics on CPU" if on_cpu else "") + ").\n")
+    report.append(
+        f"`jspartan closed-loop {' '.join(argv)}` ({time.time() - t0:.0f} s"
+        + (", kinematic stand-in physics on CPU" if on_cpu else "")
+        + ").\n"
+    )
     report.append("| figure | value |\n|---|---|")
-    for k in ("success_rate", "completion_s_median", "completion_s_p95", "min_distance_m",
-              "velocity_violations", "distance_violations", "error_events", "user_input_events"):
+    for k in (
+        "success_rate",
+        "completion_s_median",
+        "completion_s_p95",
+        "min_distance_m",
+        "velocity_violations",
+        "distance_violations",
+        "error_events",
+        "user_input_events",
+    ):
         if k in summary:
             report.append(f"| {k} | {_fmt(summary[k])} |")
     for f in ("fig8.png",):
         if os.path.exists(os.path.join(lo, f)):
             report.append(f"\n![{f}](closed-loop/{f})")
     if os.path.exists(os.path.join(lo, "episode.mp4")):
-        report.append("\nVideo of one closed-loop episode: [closed-loop/episode.mp4](closed-loop/episode.mp4)")
+        report.append(
+            "\nVideo of one closed-loop episode: [closed-loop/episode.mp4](closed-loop/episode.mp4)"
+        )
     report.append("")
     return {}
 
@@ -239,8 +295,10 @@ def run(args):
     if os.path.exists(out) and not os.path.isdir(out):
         raise UserError(f"--out '{out}' is a file: choose a directory")
     os.makedirs(out, exist_ok=True)
-    report = [f"# jspartan demo report\n\nDevice: {jax.devices()[0].device_kind} "
-              f"({jax.devices()[0].platform}), variant `{_variant(args)}`, {time.strftime('%Y-%m-%d %H:%M')}.\n"]
+    report = [
+        f"# jspartan demo report\n\nDevice: {jax.devices()[0].device_kind} "
+        f"({jax.devices()[0].platform}), variant `{_variant(args)}`, {time.strftime('%Y-%m-%d %H:%M')}.\n"
+    ]
     ctx = {}
     t0 = time.time()
     for name, fn in STAGES:

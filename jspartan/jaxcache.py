@@ -12,7 +12,9 @@ import os
 
 
 def enable(path: str | None = None) -> str | None:
-    path = path or os.environ.get("JSPARTAN_CACHE_DIR") or os.path.expanduser("~/.cache/jspartan/xla")
+    path = (
+        path or os.environ.get("JSPARTAN_CACHE_DIR") or os.path.expanduser("~/.cache/jspartan/xla")
+    )
     if path == "off":
         return None
     import jax

@@ -60,13 +60,19 @@ def bench_physics(env: PegRingEnv, n_envs: int, n_steps: int, chunk: int):
         return jax.lax.scan(lambda d, _: (mjx.step(env.model, d), None), d, None, length=n_steps)[0]
 
     if n_envs > chunk:  # lax.map over vmapped chunks (CPU deadlock workaround)
-        data = jax.tree_util.tree_map(lambda x: x.reshape((n_envs // chunk, chunk) + x.shape[1:]), data)
+        data = jax.tree_util.tree_map(
+            lambda x: x.reshape((n_envs // chunk, chunk) + x.shape[1:]), data
+        )
         fn = jax.jit(lambda d: jax.lax.map(jax.vmap(run), d))
     else:
         fn = jax.jit(jax.vmap(run))
     dt, comp = _timed(fn, data)
-    return {"physics_steps_per_s": n_envs * n_steps / dt, "physics_envs": n_envs,
-            "physics_steps": n_steps, "physics_compile_s": comp}
+    return {
+        "physics_steps_per_s": n_envs * n_steps / dt,
+        "physics_envs": n_envs,
+        "physics_steps": n_steps,
+        "physics_compile_s": comp,
+    }
 
 
 def bench_rollout(env: PegRingEnv, n_envs: int, sim_s: float):
@@ -93,8 +99,11 @@ def run(args):
     n_steps = args.steps or (500 if gpu else (100 if quick else 200))
     r_envs = args.rollout_envs or (1024 if gpu else (2 if quick else 8))
     r_s = args.rollout_s or (30.0 if gpu else (2.0 if quick else 5.0))
-    out = {"device": str(jax.devices()[0].device_kind), "platform": jax.devices()[0].platform,
-           "jax": jax.__version__}
+    out = {
+        "device": str(jax.devices()[0].device_kind),
+        "platform": jax.devices()[0].platform,
+        "jax": jax.__version__,
+    }
     out.update(bench_physics(env, n_envs, n_steps, chunk=n_envs if gpu else 16))
     out.update(bench_rollout(env, r_envs, r_s))
     rb = 256 if gpu else 16

@@ -125,7 +125,9 @@ def _guard(old, new):
     ok = jnp.all(jnp.isfinite(new.qpos)) & jnp.all(jnp.isfinite(new.qvel))
     # On a non-finite step keep the previous poses at rest: restarting from zero velocity
     # (no warm start) takes a different contact path, so the scene does not freeze.
-    old = old.replace(qvel=jnp.zeros_like(old.qvel), qacc_warmstart=jnp.zeros_like(old.qacc_warmstart))
+    old = old.replace(
+        qvel=jnp.zeros_like(old.qvel), qacc_warmstart=jnp.zeros_like(old.qacc_warmstart)
+    )
     return jax.tree_util.tree_map(lambda a, b: jnp.where(ok, b, a), old, new)
 
 
@@ -163,7 +165,9 @@ class PegRingEnv:
             qpos = qpos.at[a : a + 3].set(ring_pos[i])
             qpos = qpos.at[a + 3 : a + 7].set(R.yaw(ring_yaw[i]))
         data = mjx.make_data(self.model).replace(qpos=qpos)
-        tip = jnp.concatenate([jnp.asarray(L.TIP_HOME), jnp.zeros((2, 1))], 1) if tip is None else tip
+        tip = (
+            jnp.concatenate([jnp.asarray(L.TIP_HOME), jnp.zeros((2, 1))], 1) if tip is None else tip
+        )
         data = self._place_tools(data, tip, jnp.ones(2))
         data = mjx.forward(self.model, data)
         return EnvState(
@@ -204,10 +208,14 @@ class PegRingEnv:
             rq = R.quat_mul(R.yaw(dyaw), state.held_quat[arm])
             pos = tip[arm, :3] + R.rotate(R.yaw(dyaw), state.held_off[arm])
             a, v = int(self.ids.ring_qpos[i]), int(self.ids.ring_qvel[i])
-            qpos = qpos.at[a : a + 7].set(jnp.where(held, jnp.concatenate([pos, rq]), qpos[a : a + 7]))
+            qpos = qpos.at[a : a + 7].set(
+                jnp.where(held, jnp.concatenate([pos, rq]), qpos[a : a + 7])
+            )
             lin = vel[arm, :3]
             ang = jnp.array([0.0, 0.0, 1.0]) * vel[arm, 3]
-            qvel = qvel.at[v : v + 6].set(jnp.where(held, jnp.concatenate([lin, ang]), qvel[v : v + 6]))
+            qvel = qvel.at[v : v + 6].set(
+                jnp.where(held, jnp.concatenate([lin, ang]), qvel[v : v + 6])
+            )
         return data.replace(qpos=qpos, qvel=qvel)
 
     def step(self, state: EnvState, action: jax.Array) -> EnvState:

@@ -25,12 +25,16 @@ TASKS = ("spartan", "saras")
 
 def add_arguments(p):
     p.add_argument("--task", default="spartan", help="spartan or saras")
-    p.add_argument("--config", default=None, help="configs/<task>.py[:variant] (default: the task's)")
+    p.add_argument(
+        "--config", default=None, help="configs/<task>.py[:variant] (default: the task's)"
+    )
     p.add_argument("--episodes", type=int, default=None, help="number of episodes (config default)")
     p.add_argument("--users", type=int, default=None, help="number of simulated users")
     p.add_argument("--seed", type=int, default=None)
     p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="config override"
+    )
     p.add_argument("--quiet", action="store_true")
 
 
@@ -81,7 +85,9 @@ def generate(cfg, out: str, progress: bool = True) -> dict:
         )
     if manifest is None:
         if os.path.isdir(out) and any(not n.startswith(".") for n in os.listdir(out)):
-            raise UserError(f"'{out}' exists and is not a jspartan dataset: choose an empty or new directory")
+            raise UserError(
+                f"'{out}' exists and is not a jspartan dataset: choose an empty or new directory"
+            )
         manifest = {
             "format": D.FORMAT_VERSION,
             "task": cfg.task,

@@ -44,7 +44,9 @@ BLACK_PEGS = tuple(i for i, c in enumerate(PEG_COLOURS) if c == "black")
 CENTRE_SLOTS = np.array([(-0.03, 0.0), (-0.01, 0.0), (0.01, 0.0), (0.03, 0.0)], np.float32)
 CENTRE_HALF = (0.045, 0.012)  # a ring centre inside this box (and on the board) is "at the centre"
 FREE_SLOTS = np.array([(-0.075, 0.0), (0.075, 0.0), (-0.036, 0.048), (0.036, -0.048)], np.float32)
-OUTSIDE_SLOTS = np.array([(-0.115, 0.025), (-0.115, -0.025), (0.115, 0.025), (0.115, -0.025)], np.float32)
+OUTSIDE_SLOTS = np.array(
+    [(-0.115, 0.025), (-0.115, -0.025), (0.115, 0.025), (0.115, -0.025)], np.float32
+)
 
 # Instruments: shaft through a fixed trocar (remote centre of motion) to the tip.
 TROCARS = np.array([(-0.12, -0.05, 0.14), (0.12, -0.05, 0.14)], np.float32)  # left, right

@@ -45,18 +45,54 @@ from sims.env import EnvState
 from sims.users import UserParams
 
 # ----------------------------------------------------------------- modes
-(IDLE, REACH, DESCEND, CLOSE, LIFT, CARRY, LOWER, OPEN, RETREAT, MISS, GIVE_GO, GIVE_WAIT,
- GIVE_OPEN, GIVE_BACK, RECV_GO, RECV_IN, RECV_CLOSE, RECV_HOLD) = range(18)
-MODES = ("idle reach descend close lift carry lower open retreat miss give_go give_wait "
-         "give_open give_back recv_go recv_in recv_close recv_hold").split()
+(
+    IDLE,
+    REACH,
+    DESCEND,
+    CLOSE,
+    LIFT,
+    CARRY,
+    LOWER,
+    OPEN,
+    RETREAT,
+    MISS,
+    GIVE_GO,
+    GIVE_WAIT,
+    GIVE_OPEN,
+    GIVE_BACK,
+    RECV_GO,
+    RECV_IN,
+    RECV_CLOSE,
+    RECV_HOLD,
+) = range(18)
+MODES = (
+    "idle reach descend close lift carry lower open retreat miss give_go give_wait "
+    "give_open give_back recv_go recv_in recv_close recv_hold"
+).split()
 N_MODES = len(MODES)
 
 # Per mode: verb id and target kind (0 null, 1 ring, 2 destination, 3 other arm).
 _R, _G, _X, _N = 0, 1, 2, V.NULL_VERB
 _LABEL = np.array(
     [
-        (_N, 0), (_R, 1), (_G, 1), (_G, 1), (_G, 1), (_R, 2), (_X, 2), (_X, 2), (_X, 2), (_X, 1),
-        (_R, 3), (_R, 3), (_X, 3), (_X, 3), (_R, 3), (_G, 1), (_G, 1), (_G, 1),
+        (_N, 0),
+        (_R, 1),
+        (_G, 1),
+        (_G, 1),
+        (_G, 1),
+        (_R, 2),
+        (_X, 2),
+        (_X, 2),
+        (_X, 2),
+        (_X, 1),
+        (_R, 3),
+        (_R, 3),
+        (_X, 3),
+        (_X, 3),
+        (_R, 3),
+        (_G, 1),
+        (_G, 1),
+        (_G, 1),
     ],
     np.int32,
 )
@@ -126,9 +162,7 @@ def labels_of(op: OperatorState):
     ring_t = jnp.asarray([V.T_RING[c] for c in L.RING_COLOURS])[jnp.maximum(op.ring, 0)]
     dest_t = jnp.asarray(_LOC_TARGET)[op.dest_loc]
     arm_t = jnp.asarray([V.T_ARM[1], V.T_ARM[0]])  # the *other* arm
-    target = jnp.select(
-        [kind == 0, kind == 1, kind == 2], [V.NULL_TARGET, ring_t, dest_t], arm_t
-    )
+    target = jnp.select([kind == 0, kind == 1, kind == 2], [V.NULL_TARGET, ring_t, dest_t], arm_t)
     return verb.astype(jnp.int32), target.astype(jnp.int32)
 
 
@@ -155,7 +189,9 @@ def _side(x):
 def _slot_xy(loc, rings_xy, my_side):
     """Destination centre for a location: a peg's axis, or the freest centre/outside slot."""
     peg_xy = jnp.asarray(L.PEG_XY)[jnp.minimum(loc, 7)]
-    slots = jnp.where(loc == B.LOC_CENTRE, jnp.asarray(L.CENTRE_SLOTS), jnp.asarray(L.OUTSIDE_SLOTS))
+    slots = jnp.where(
+        loc == B.LOC_CENTRE, jnp.asarray(L.CENTRE_SLOTS), jnp.asarray(L.OUTSIDE_SLOTS)
+    )
     clear = jnp.min(jnp.linalg.norm(slots[:, None] - rings_xy[None], axis=-1), axis=1)  # (4,)
     score = jnp.minimum(clear, 0.025) + 0.004 * (jnp.sign(slots[:, 0]) == my_side)
     best = slots[jnp.argmax(score)]
@@ -188,8 +224,10 @@ def _choose_work(arm, op, env: EnvState, phase, ring_loc):
     # Remaining room per location: capacity minus settled rings minus the other arm's delivery.
     cap = jnp.asarray(B.CAPACITY)[wp]
     filled = jnp.zeros(B.N_LOC, jnp.int32).at[ring_loc].add(settled.astype(jnp.int32))
-    incoming = jnp.zeros(B.N_LOC, jnp.int32).at[op.dest_loc[other]].add(
-        (op.mode[other] != IDLE) & (op.ring[other] >= 0)
+    incoming = (
+        jnp.zeros(B.N_LOC, jnp.int32)
+        .at[op.dest_loc[other]]
+        .add((op.mode[other] != IDLE) & (op.ring[other] >= 0))
     )
     room = cap - filled - incoming
     loc = jnp.argmin(jnp.where(room > 0, op.loc_prio[wp], jnp.inf))
@@ -306,9 +344,30 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
             jnp.isin(mode, jnp.array([RECV_GO, RECV_IN])) & ~other_giving,
         ],
         [
-            RECV_GO, REACH, REACH, DESCEND, CLOSE, LIFT, MISS, GIVE_GO, CARRY, LOWER, OPEN,
-            RETREAT, IDLE, REACH, GIVE_WAIT, GIVE_OPEN, GIVE_BACK, IDLE, RECV_IN, RECV_CLOSE,
-            RECV_HOLD, RECV_GO, CARRY, IDLE,
+            RECV_GO,
+            REACH,
+            REACH,
+            DESCEND,
+            CLOSE,
+            LIFT,
+            MISS,
+            GIVE_GO,
+            CARRY,
+            LOWER,
+            OPEN,
+            RETREAT,
+            IDLE,
+            REACH,
+            GIVE_WAIT,
+            GIVE_OPEN,
+            GIVE_BACK,
+            IDLE,
+            RECV_IN,
+            RECV_CLOSE,
+            RECV_HOLD,
+            RECV_GO,
+            CARRY,
+            IDLE,
         ],
         mode,
     )
@@ -324,7 +383,9 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     anchor = jnp.where(
         changed & jnp.isin(nxt, jnp.array([RETREAT, MISS])),
         tip + jnp.array([0.0, 0.0, 0.02]),
-        jnp.where(changed & (nxt == GIVE_BACK), tip + back + jnp.array([0.0, 0.0, 0.01]), op.anchor[arm]),
+        jnp.where(
+            changed & (nxt == GIVE_BACK), tip + back + jnp.array([0.0, 0.0, 0.01]), op.anchor[arm]
+        ),
     )
     # Grasp attempts: a fresh miss draw whenever an approach starts; no more than two in a row.
     new_attempt = changed & jnp.isin(nxt, jnp.array([REACH, RECV_GO]))
@@ -337,11 +398,17 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     hes = jax.random.uniform(k_hes) < user.hesitation_rate * ctrl_dt
     hes_len = jax.random.exponential(k_hlen) * user.hesitation_s / ctrl_dt
     moving = ~jnp.isin(mode, jnp.array([IDLE, GIVE_WAIT, RECV_HOLD]))
-    wait = jnp.where(changed, react, jnp.where(hes & moving & (op.wait[arm] <= 0), hes_len, op.wait[arm] - 1))
+    wait = jnp.where(
+        changed, react, jnp.where(hes & moving & (op.wait[arm] <= 0), hes_len, op.wait[arm] - 1)
+    )
     wait = jnp.clip(wait, 0, 10.0 / ctrl_dt).astype(jnp.int32)
     # Path bow: a fresh random lateral direction per sub-movement.
-    bow = jnp.where(changed, jax.random.normal(k_bow, (3,)) * jnp.array([1.0, 1.0, 0.3]), op.bow[arm])
-    tremor = 0.85 * op.tremor[arm] + jnp.sqrt(1 - 0.85**2) * user.tremor * jax.random.normal(k_trem, (3,))
+    bow = jnp.where(
+        changed, jax.random.normal(k_bow, (3,)) * jnp.array([1.0, 1.0, 0.3]), op.bow[arm]
+    )
+    tremor = 0.85 * op.tremor[arm] + jnp.sqrt(1 - 0.85**2) * user.tremor * jax.random.normal(
+        k_trem, (3,)
+    )
     # Nothing happens while waiting but the tremor (and the jaws keep their command).
     v = jnp.where(op.wait[arm] > 0, jnp.zeros(3), v) + tremor
     grip_cmd = jnp.asarray(_GRIP)[mode]

@@ -43,9 +43,9 @@ class Frame:
     mode: jax.Array  # (2,) int32 operator mode (diagnostics)
 
 
-_INIT_SLOTS = np.concatenate(
-    [L.PEG_XY, L.FREE_SLOTS, L.CENTRE_SLOTS, L.OUTSIDE_SLOTS]
-).astype(np.float32)  # (20, 2): 8 pegs then 12 single-ring slots
+_INIT_SLOTS = np.concatenate([L.PEG_XY, L.FREE_SLOTS, L.CENTRE_SLOTS, L.OUTSIDE_SLOTS]).astype(
+    np.float32
+)  # (20, 2): 8 pegs then 12 single-ring slots
 
 
 def _init_candidate(key):

@@ -59,7 +59,10 @@ def _ring_body(i: int, colour: str) -> str:
     n, r, t = L.RING_SEGMENTS, L.RING_RADIUS, L.RING_TUBE
     # Segment endpoints on a polygon whose edge midpoints sit at radius r.
     rv = r / np.cos(np.pi / n)
-    pts = [(rv * np.cos(2 * np.pi * (k + 0.5) / n), rv * np.sin(2 * np.pi * (k + 0.5) / n)) for k in range(n)]
+    pts = [
+        (rv * np.cos(2 * np.pi * (k + 0.5) / n), rv * np.sin(2 * np.pi * (k + 0.5) / n))
+        for k in range(n)
+    ]
     segs = []
     for k in range(n):
         (x0, y0), (x1, y1) = pts[k], pts[(k + 1) % n]

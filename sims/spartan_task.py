@@ -36,7 +36,9 @@ def n_ticks(cfg) -> int:
 
 
 def users_of(cfg):
-    return sample_users(jax.random.fold_in(jax.random.PRNGKey(cfg.seed), 10**6), cfg.users, cfg.sim.speed_scale)
+    return sample_users(
+        jax.random.fold_in(jax.random.PRNGKey(cfg.seed), 10**6), cfg.users, cfg.sim.speed_scale
+    )
 
 
 def episode_key(cfg, i):

@@ -87,8 +87,13 @@ def as_dict() -> dict:
         "null_target": NULL_TARGET,
         "phases": list(PHASES),
         "triplets": [
-            {"id": k, "instrument": i, "verb": v, "target": t,
-             "name": f"<{INSTRUMENTS[i]},{VERBS[v]},{TARGETS[t]}>"}
+            {
+                "id": k,
+                "instrument": i,
+                "verb": v,
+                "target": t,
+                "name": f"<{INSTRUMENTS[i]},{VERBS[v]},{TARGETS[t]}>",
+            }
             for k, (i, v, t) in enumerate(TRIPLETS)
         ],
         "saras_actions": list(SARAS_ACTIONS),

@@ -10,7 +10,10 @@ def test_demo_quick(tmp_path):
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     r = subprocess.run(
         [sys.executable, "-m", "jspartan.cli", "demo", "--quick", "--out", str(out)],
-        capture_output=True, text=True, env=env, timeout=1500,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=1500,
     )
     assert r.returncode == 0, r.stderr[-3000:]
     report = (out / "report.md").read_text()

@@ -94,28 +94,55 @@ def test_same_seed_same_bytes_and_resume(tiny, tmp_path):
 def test_refuses_dataset_of_another_config(tiny):
     _, out = tiny
     cfg2 = load_config("configs/spartan.py:tiny", ["seed=7"])
-    before = {n: os.path.getmtime(os.path.join(out, "episodes", n)) for n in os.listdir(os.path.join(out, "episodes"))}
+    before = {
+        n: os.path.getmtime(os.path.join(out, "episodes", n))
+        for n in os.listdir(os.path.join(out, "episodes"))
+    }
     with pytest.raises(UserError, match="another config"):
         generate(cfg2, out, progress=False)
-    after = {n: os.path.getmtime(os.path.join(out, "episodes", n)) for n in os.listdir(os.path.join(out, "episodes"))}
+    after = {
+        n: os.path.getmtime(os.path.join(out, "episodes", n))
+        for n in os.listdir(os.path.join(out, "episodes"))
+    }
     assert before == after
 
 
 def test_stats(tiny):
     _, out = tiny
     s = dataset_stats(out)
-    for key in ("episodes", "users", "frames", "duration_s_mean", "phase_durations_s", "phases_in_order",
-                "distinct_triplets", "triplet_duration_s_p5", "triplet_duration_s_p95"):
+    for key in (
+        "episodes",
+        "users",
+        "frames",
+        "duration_s_mean",
+        "phase_durations_s",
+        "phases_in_order",
+        "distinct_triplets",
+        "triplet_duration_s_p5",
+        "triplet_duration_s_p95",
+    ):
         assert key in s
     assert s["episodes"] == 2 and s["users"] == 2 and s["frames"] == 60
     assert s["phases_in_order"] is False  # 3-second episodes never leave phase 0
-    for key in ("cond_entropy_bits", "top1_coverage", "phase_jaccard", "joint_states", "both_active_frac"):
+    for key in (
+        "cond_entropy_bits",
+        "top1_coverage",
+        "phase_jaccard",
+        "joint_states",
+        "both_active_frac",
+    ):
         assert key in s["complexity"]
 
 
 def _cli(*args, cwd=None):
     env = dict(os.environ, JAX_PLATFORMS="cpu")
-    return subprocess.run([sys.executable, "-m", "jspartan.cli", *args], capture_output=True, text=True, env=env, cwd=cwd)
+    return subprocess.run(
+        [sys.executable, "-m", "jspartan.cli", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=cwd,
+    )
 
 
 @pytest.mark.parametrize(
@@ -124,7 +151,10 @@ def _cli(*args, cwd=None):
         (["generate", "--task", "juggling", "--out", "X"], "unknown task"),
         (["generate", "--episodes", "0", "--out", "X"], "--episodes must be positive"),
         (["generate", "--users", "-3", "--out", "X"], "--users must be positive"),
-        (["generate", "--config", "configs/spartan.py:huge", "--out", "X"], "unknown spartan config variant"),
+        (
+            ["generate", "--config", "configs/spartan.py:huge", "--out", "X"],
+            "unknown spartan config variant",
+        ),
         (["generate", "--set", "sim.teleport=1", "--out", "X"], "unknown config key"),
         (["stats", "/nonexistent/dir"], "no dataset"),
     ],

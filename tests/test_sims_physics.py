@@ -46,6 +46,7 @@ def _both(m, d, ids, n, guard=False):
         ref.append(dc.xpos[ids.ring_body].copy())
     mx = mjx.put_model(m)
     dx = mjx.put_data(m, d)
+
     def step(d):
         new = mjx.step(mx, d)
         return _guard(d, new) if guard else new
@@ -95,7 +96,14 @@ def _env_and_state(ring_pos):
 
 
 def _far_rings():
-    return np.array([[-0.115, 0.025, 0.0016], [-0.115, -0.025, 0.0016], [0.115, 0.025, 0.0016], [0.115, -0.025, 0.0016]])
+    return np.array(
+        [
+            [-0.115, 0.025, 0.0016],
+            [-0.115, -0.025, 0.0016],
+            [0.115, 0.025, 0.0016],
+            [0.115, -0.025, 0.0016],
+        ]
+    )
 
 
 def test_released_ring_slides_down_peg_and_grasped_ring_follows_tip():

@@ -29,7 +29,16 @@ from jspartan.errors import UserError
 MANIFEST = "manifest.json"
 FORMAT_VERSION = 1
 EPISODE_FIELDS = (
-    "ring_pos", "ring_quat", "tip", "tip_vel", "grip", "held", "phase", "verb", "target", "mode",
+    "ring_pos",
+    "ring_quat",
+    "tip",
+    "tip_vel",
+    "grip",
+    "held",
+    "phase",
+    "verb",
+    "target",
+    "mode",
 )
 
 
@@ -93,21 +102,31 @@ def read_manifest(root: str) -> dict | None:
         with open(path) as f:
             return json.load(f)
     except json.JSONDecodeError as e:
-        raise UserError(f"{path} is not valid JSON ({e}): move the directory away or delete it") from e
+        raise UserError(
+            f"{path} is not valid JSON ({e}): move the directory away or delete it"
+        ) from e
 
 
 def write_manifest(root: str, manifest: dict) -> None:
-    atomic_write_bytes(os.path.join(root, MANIFEST), json.dumps(manifest, indent=1, sort_keys=True).encode())
+    atomic_write_bytes(
+        os.path.join(root, MANIFEST), json.dumps(manifest, indent=1, sort_keys=True).encode()
+    )
 
 
 def open_dataset(root: str) -> dict:
     """Checks that ``root`` holds a complete dataset and returns its manifest."""
     m = read_manifest(root)
     if m is None:
-        raise UserError(f"no dataset at '{root}' (no {MANIFEST}): make one with `jspartan generate --out {root}`")
-    missing = [e["index"] for e in m["episodes"] if not os.path.exists(os.path.join(root, e["file"]))]
+        raise UserError(
+            f"no dataset at '{root}' (no {MANIFEST}): make one with `jspartan generate --out {root}`"
+        )
+    missing = [
+        e["index"] for e in m["episodes"] if not os.path.exists(os.path.join(root, e["file"]))
+    ]
     if missing:
-        raise UserError(f"dataset '{root}' lacks episodes {missing[:5]}: re-run its `jspartan generate` command to finish it")
+        raise UserError(
+            f"dataset '{root}' lacks episodes {missing[:5]}: re-run its `jspartan generate` command to finish it"
+        )
     return m
 
 

@@ -36,7 +36,9 @@ def dataset_stats(root: str) -> dict:
         # workspace (exploded or tunnelled away) and the lowest ring height (tunnelling).
         rp = ep["ring_pos"].astype(np.float64)
         if len(rp) > 1:
-            max_speed = max(max_speed, float(np.max(np.linalg.norm(np.diff(rp, axis=0), axis=-1)) * fps))
+            max_speed = max(
+                max_speed, float(np.max(np.linalg.norm(np.diff(rp, axis=0), axis=-1)) * fps)
+            )
         lo, hi = np.asarray(WORKSPACE_LO) - 0.01, np.asarray(WORKSPACE_HI) + 0.01
         lost += int(np.sum(np.any((rp[-1, :, :2] < lo[:2]) | (rp[-1, :, :2] > hi[:2]), axis=-1)))
         below = min(below, float(rp[..., 2].min()))
@@ -77,7 +79,10 @@ def dataset_stats(root: str) -> dict:
         "max_ring_speed_m_s": max_speed,
         "rings_lost": lost,
         "min_ring_z_m": below,
-        "complexity": {k: (float(v) if isinstance(v, (int, float, np.floating, np.integer)) else v) for k, v in cx.items()},
+        "complexity": {
+            k: (float(v) if isinstance(v, (int, float, np.floating, np.integer)) else v)
+            for k, v in cx.items()
+        },
     }
 
 

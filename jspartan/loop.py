@@ -435,7 +435,13 @@ class ClosedLoop:
         holds = env.held[S.AS_ARM] == spec.ring
         grip_cmd = SV.grip_of(sup.mode, carry.grip_cmd, env.grip[S.AS_ARM], holds, tip, g)
         alpha = jnp.where(stopped, 0.0, jnp.clip(jnp.nan_to_num(conf), 0.0, 1.0))
-        obstacle = jnp.stack([jnp.asarray(L.TROCARS[S.MS_ARM]), env.tip[S.MS_ARM, :3]])
+        # The surgeon's instrument now and where it will be after this tick if it keeps its
+        # measured velocity (constant-velocity prediction, as from the robot's kinematics):
+        # the MPC keeps d_s from both, so a surgeon moving into the assistant is anticipated.
+        tro_ms = jnp.asarray(L.TROCARS[S.MS_ARM])
+        ms_tip = env.tip[S.MS_ARM, :3]
+        ms_next = ms_tip + self.ctrl_dt * env.tip_vel[S.MS_ARM, :3]
+        obstacle = jnp.stack([jnp.stack([tro_ms, ms_tip]), jnp.stack([tro_ms, ms_next])])
         mstate, u, info = mpc.solve(self.mpc, carry.mpc, tip, goal, alpha, obstacle,
                                     jnp.asarray(L.TROCARS[S.AS_ARM]), params)  # fmt: skip
         # The surgeon is exogenous: no gradient flows through their decisions.

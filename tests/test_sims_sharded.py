@@ -1,12 +1,16 @@
-"""Generation sharded over 4 (forced host) devices writes the same files as one device.
+"""Generation sharded over 4 (forced host) devices matches the single-device run.
 
-Compared: episode bytes from a 4-device run (``XLA_FLAGS=--xla_force_host_platform_device_count=4``,
-episodes split over a 1-D mesh) against the single-device run of the same config.
+Compared: episodes from a 4-device run (``XLA_FLAGS=--xla_force_host_platform_device_count=4``,
+episodes split over a 1-D mesh) against the single-device run of the same config: identical
+labels, grasp states and instrument poses, ring poses within 3 mm (XLA compiles a different batch size
+per device, so bitwise equality holds only for the same device count: ``test_sims_dataset``).
 """
 
 import os
 import subprocess
 import sys
+
+import numpy as np
 
 
 def _gen(out, devices):
@@ -43,6 +47,11 @@ def test_sharded_generation_matches_single_device(tmp_path):
     _gen(tmp_path / "four", 4)
     for i in range(4):
         name = f"episodes/ep_{i:05d}.npz"
-        assert (tmp_path / "one" / name).read_bytes() == (tmp_path / "four" / name).read_bytes(), (
-            name
-        )
+        with np.load(tmp_path / "one" / name) as a, np.load(tmp_path / "four" / name) as b:
+            assert sorted(a.files) == sorted(b.files)
+            for k in ("phase", "verb", "target", "held", "mode", "user"):
+                np.testing.assert_array_equal(a[k], b[k], err_msg=f"{name}:{k}")
+            # Instruments are kinematic (same commands, same poses); free rings settle through
+            # contacts, where a different float summation order grows to about a millimetre.
+            for k, tol in (("tip", 1e-4), ("grip", 1e-5), ("ring_pos", 3e-3)):
+                np.testing.assert_allclose(a[k], b[k], atol=tol, err_msg=f"{name}:{k}")

@@ -27,6 +27,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("training.evaluate", "evaluate a trained model on a dataset"),
     "closed-loop": ("jspartan.loop_cli", "run closed-loop handover episodes"),
     "show-config": ("jspartan.show_config", "print a config with all its keys"),
+    "convert-video": (
+        "jspartan.data.videos",
+        "convert your own video + annotation CSV to an episode",
+    ),
 }
 
 # bench target -> (module, help)

@@ -14,10 +14,10 @@ run() {  # name timeout cmd...: each step gets at most what is left before the d
   local t0=$(date +%s); timeout $t "$@" > $OUT/$name.json 2> $OUT/$name.err
   echo "$name rc=$? $(( $(date +%s) - t0 ))s"; tail -c 700 $OUT/$name.json; echo
 }
-run bench_sim 130 python3 -m jspartan.cli bench sim --json
-run generate 220 python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 0 --out /tmp/spartan46 --quiet
+run bench_sim 110 python3 -m jspartan.cli bench sim --json
+run generate 160 python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 0 --out /tmp/spartan46 --quiet
 run stats 30 python3 -m jspartan.cli stats /tmp/spartan46 --json
-run bench_model 90 python3 -m jspartan.cli bench model --json
+run bench_model 70 python3 -m jspartan.cli bench model --json
 run bench_mpc 70 python3 -m jspartan.cli bench mpc --json
 run bench_loop 120 python3 -m jspartan.cli bench loop --json
 for f in $OUT/*.err; do echo "== $f"; grep -v -i "warp\|warning" $f | tail -n 4; done > $OUT/errors.txt 2>/dev/null

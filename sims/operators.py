@@ -249,10 +249,9 @@ def _choose_work(arm, op, env: EnvState, phase, ring_loc):
 
 
 # ----------------------------------------------------------------- one arm
-def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, key):
+def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, key, ctrl_dt):
     """Advances arm ``arm``'s state machine one tick; returns (op, velocity (4,), grip)."""
     k_react, k_hes, k_hlen, k_trem, k_bow, k_miss, k_aim = jax.random.split(key, 7)
-    ctrl_dt = _CTRL_DT[0]
     other = 1 - arm
     mode, ring = op.mode[arm], op.ring[arm]
     tip = env.tip[arm, :3]
@@ -439,16 +438,12 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     return op, jnp.append(v, vroll), grip_cmd
 
 
-_CTRL_DT = [0.1]
-
-
 def operator_step(user: UserParams, op: OperatorState, env: EnvState, phase, key, ctrl_dt=0.1):
     """One tick of both arms: returns (op, action (2, 5), (verb (2,), target (2,)))."""
-    _CTRL_DT[0] = ctrl_dt
     first = user.dominant
     k1, k2 = jax.random.split(key)
-    op, v1, g1 = _arm_update(first, user, op, env, phase, k1)
-    op, v2, g2 = _arm_update(1 - first, user, op, env, phase, k2)
+    op, v1, g1 = _arm_update(first, user, op, env, phase, k1, ctrl_dt)
+    op, v2, g2 = _arm_update(1 - first, user, op, env, phase, k2, ctrl_dt)
     vel = jnp.where(first == 0, jnp.stack([v1, v2]), jnp.stack([v2, v1]))
     grip = jnp.where(first == 0, jnp.stack([g1, g2]), jnp.stack([g2, g1]))
     action = jnp.concatenate([vel, grip[:, None]], axis=1)

@@ -21,9 +21,9 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from jspartan.models import inputs
 from jspartan.models.layers import MLP, SpatialAttentionPool
 from jspartan.models.resnet import make_backbone
+from jspartan.models.spartan import embed_frames
 
 Dtype = Any
 
@@ -65,10 +65,8 @@ class FrameOnlyNet(nn.Module):
         self.target_right = nn.Dense(self.num_targets, **kw)
 
     def embed(self, frames: jax.Array, train: bool = False) -> jax.Array:
-        """frames (B, H, W, 3) -> (B, d) float32."""
-        inputs.check_frames(frames, "frames", self.image_size, ndim=4)
-        x = inputs.normalize_rgb(inputs.to_unit(frames))
-        return self.proj_norm(self.proj(self.pool(self.resnet(x, train)))).astype(jnp.float32)
+        """frames (B, H, W, 3) -> (B, d) float32 (SpartanNet's frame path)."""
+        return embed_frames(self, frames, train)
 
     def temporal(self, emb: jax.Array, train: bool = False) -> dict[str, jax.Array]:
         """emb (B, T, d) -> last-frame heads (same keys as SpartanNet.temporal)."""

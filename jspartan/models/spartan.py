@@ -97,6 +97,19 @@ def tiny_config() -> ml_collections.ConfigDict:
     return c
 
 
+def embed_frames(module: nn.Module, frames: jax.Array, train: bool = False) -> jax.Array:
+    """The shared frame path: checks, normalise, ResNet, attention pooling, projection.
+
+    ``module`` has ``resnet``, ``pool``, ``proj``, ``proj_norm`` submodules and
+    ``image_size`` (SpartanNet and the frame-only baseline).
+    frames: (B, H, W, 3) uint8/float -> (B, d) float32.
+    """
+    inputs.check_frames(frames, "frames", module.image_size, ndim=4)
+    x = inputs.normalize_rgb(inputs.to_unit(frames))
+    z = module.proj_norm(module.proj(module.pool(module.resnet(x, train))))
+    return z.astype(jnp.float32)
+
+
 class SpartanNet(nn.Module):
     """SPARTAN network; see the module docstring. Build with :meth:`from_config`."""
 
@@ -165,11 +178,7 @@ class SpartanNet(nn.Module):
 
     def embed(self, frames: jax.Array, train: bool = False) -> jax.Array:
         """Per-frame embeddings. frames: (B, H, W, 3) uint8/float -> (B, d) float32."""
-        inputs.check_frames(frames, "frames", self.image_size, ndim=4)
-        x = inputs.normalize_rgb(inputs.to_unit(frames))
-        fmap = self.resnet(x, train)
-        z = self.proj_norm(self.proj(self.pool(fmap)))
-        return z.astype(jnp.float32)
+        return embed_frames(self, frames, train)
 
     def temporal(
         self, emb: jax.Array, train: bool = False, return_sequence: bool = False

@@ -12,7 +12,8 @@ One control tick (10 Hz, ``ctrl_dt`` = substeps x 2 ms):
    streaming EdSkResNet, :class:`jspartan.streaming.SarasStreamer`, reads it
    with both arms' kinematics);
 3. the supervisor (:mod:`jspartan.supervisor`) updates its state; its goal
-   and alpha = confidence (0 when stopped) go to ``mpc.solve`` with the
+   and alpha = confidence (when stopped: 0, or ``yield_alpha`` with the current
+   tip as the goal, so that a stopped arm yields) go to ``mpc.solve`` with the
    surgeon's instrument [trocar, tip] as the obstacle capsule;
 4. the scripted surgeon (:func:`sims.saras_operators.surgeon_step`, optionally
    adversarial: cuts into the assistant's path, dawdles at the exchange) and
@@ -82,6 +83,10 @@ def default_config() -> ml_collections.ConfigDict:
     c.image_size = 128
     c.randomize_render = True
     c.idle_wiggle = 0.002
+    # Stopped (Error/UserInput) arm: 0 = the paper's stop (zero velocity). > 0: it holds its
+    # position but yields to the surgeon, i.e. the MPC keeps tracking the current tip with
+    # alpha = yield_alpha, so it moves only when the capsule constraint pushes it away.
+    c.yield_alpha = 0.0
     c.sup = ml_collections.ConfigDict(
         dict(t_low=1.0 / 8.0, t_high=0.85, m_tol_s=SV.M_TOL_S, user_delay_s=2.0, error_resume=True)
     )
@@ -325,6 +330,8 @@ class ClosedLoop:
             self.env = KinematicEnv(int(cfg.substeps))
         else:
             raise ValueError("physics must be 'mjx' or 'kinematic'")
+        if not 0.0 <= float(cfg.get("yield_alpha", 0.0)) <= 1.0:
+            raise ValueError("yield_alpha must be in [0, 1] (0: a stopped arm does not move)")
         self.ctrl_dt = float(self.env.ctrl_dt)
         self.n_ticks = int(round(cfg.episode_s / self.ctrl_dt))
         self.sup = SV.SupervisorConfig(ctrl_dt=self.ctrl_dt, **dict(cfg.sup))
@@ -434,7 +441,8 @@ class ClosedLoop:
         goal = SV.goal_of(sup.mode, g, tip, t, float(self.cfg.idle_wiggle))
         holds = env.held[S.AS_ARM] == spec.ring
         grip_cmd = SV.grip_of(sup.mode, carry.grip_cmd, env.grip[S.AS_ARM], holds, tip, g)
-        alpha = jnp.where(stopped, 0.0, jnp.clip(jnp.nan_to_num(conf), 0.0, 1.0))
+        alpha = jnp.clip(jnp.nan_to_num(conf), 0.0, 1.0)
+        alpha = jnp.where(stopped, float(self.cfg.get("yield_alpha", 0.0)), alpha)
         # The surgeon's instrument now and where it will be after this tick if it keeps its
         # measured velocity (constant-velocity prediction, as from the robot's kinematics):
         # the MPC keeps d_s from both, so a surgeon moving into the assistant is anticipated.

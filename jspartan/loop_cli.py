@@ -48,6 +48,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--episode-s", type=float, default=None, help="episode length (default 40)")
     p.add_argument("--batch", type=int, default=0, help="episodes per vmapped call (0: auto)")
     p.add_argument("--adversarial", type=float, default=1.0, help="fraction of adversarial MS")
+    p.add_argument(
+        "--yield-alpha",
+        type=float,
+        default=0.0,
+        help="stopped arm (Error/UserInput) yields to the surgeon at this alpha (0: stops)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--random-weights", action="store_true", help="model mode without a checkpoint")
     p.add_argument("--image-size", type=int, default=0, help="frame size (0: the model config's)")
@@ -90,6 +96,7 @@ def build(args):
 
     cfg = LP.default_config()
     cfg.perception, cfg.physics, cfg.adversarial = args.perception, args.physics, args.adversarial
+    cfg.yield_alpha = getattr(args, "yield_alpha", 0.0)
     if args.episode_s:
         cfg.episode_s = args.episode_s
     model_cfg = render_cfg = None
@@ -225,6 +232,8 @@ def run(args) -> int:
 
     if args.episodes < 1:
         raise UserError("--episodes must be >= 1")
+    if not 0.0 <= args.yield_alpha <= 1.0:
+        raise UserError("--yield-alpha must be in [0, 1] (0: a stopped arm does not move)")
     cl, variables = build(args)
     gpu = jax.default_backend() != "cpu"
     batch = args.batch or (min(args.episodes, 4096 if gpu else 8))

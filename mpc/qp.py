@@ -83,6 +83,9 @@ def project_velocity_axis(u, bound, rot_bound, norm: str, axis: int):
         n = safe_norm(xyz, axis=axis)
         n = jnp.expand_dims(n, axis)
         xyz = xyz * jnp.where(n > bound, bound / jnp.where(n > 0, n, 1.0), 1.0)
+        # A vector so small that its norm underflows to 0 is not shrunk above; a zero
+        # bound must still give exactly zero.
+        xyz = jnp.where(bound > 0, xyz, 0.0)
     else:
         xyz = jnp.clip(xyz, -bound, bound)
     return jnp.concatenate([xyz, jnp.clip(w, -rot_bound, rot_bound)], axis=axis)

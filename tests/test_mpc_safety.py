@@ -125,3 +125,49 @@ def test_closed_loop_keeps_safety_distance():
     assert float(jnp.min(dists)) >= cfg.d_s - 1e-6
     # it goes round (the waypoint lifts it over the obstacle) and arrives
     assert float(jnp.linalg.norm(xf[:3] - goal[:3])) < 1e-3
+
+
+def test_holding_arm_yields_to_an_approaching_obstacle():
+    """The loop's ``yield_alpha`` (a stopped arm that yields): goal = the current tip.
+
+    An obstacle instrument sweeps across a holding arm's tip at 8 mm/s. Compared:
+    with alpha = 0 the command is exactly zero every tick (the paper's stop) and
+    the distance falls below d_s; with alpha = 0.5 the arm moves only while the
+    obstacle is near, keeps d_s against the independent grid distance, and
+    every command respects |u| <= alpha * u_max.
+    """
+    cfg = mpc.MPCConfig(horizon=8, iterations=40)
+    trocar = jnp.array([0.0, 0.0, 0.12])
+    x0 = jnp.array([0.0, 0.0, 0.0, 0.0])
+    otroc = jnp.array([0.0, 0.12, 0.1])
+    v_obst = 0.008  # slower than alpha * u_max = 0.015 m/s: yielding is feasible
+
+    def run(alpha):
+        def tick(carry, k):
+            s, x = carry
+            otip = jnp.array([-0.03 + v_obst * cfg.dt * k, 0.0, 0.0])
+            otip_next = otip + jnp.array([v_obst * cfg.dt, 0.0, 0.0])  # predicted
+            obst = jnp.stack([jnp.stack([otroc, otip]), jnp.stack([otroc, otip_next])])
+            s, u, _ = mpc.solve(cfg, s, x, x, alpha, obst, trocar)
+            x_next = x + cfg.dt * u
+            return (s, x_next), (u, x_next, otip_next)
+
+        ticks = jnp.arange(120.0)
+        return jax.jit(lambda: jax.lax.scan(tick, (mpc.init(cfg, x0), x0), ticks)[1])()
+
+    radii = cfg.radius_own + cfg.radius_obstacle
+    for alpha in (0.0, 0.5):
+        u, xs, otips = (np.asarray(a, np.float64) for a in run(jnp.float32(alpha)))
+        d = np.array([
+            _grid_seg_dist(np.asarray(trocar), x[:3], np.asarray(otroc), o) - radii
+            for x, o in zip(xs, otips)
+        ])  # fmt: skip
+        speed = np.linalg.norm(u[:, :3], axis=1)
+        assert np.all(speed <= alpha * cfg.u_max * (1 + 1e-6) + 1e-12)
+        if alpha == 0.0:
+            np.testing.assert_array_equal(u, 0.0)
+            assert d.min() < cfg.d_s  # the obstacle runs into the stopped arm
+        else:
+            assert d.min() >= cfg.d_s - 1e-4  # grid resolution
+            assert speed[:5].max() < 1e-6  # the obstacle is still far: the arm holds
+            assert speed.max() > 0.1 * alpha * cfg.u_max  # it yielded

@@ -15,13 +15,18 @@ half of the board (rings near the middle go to whichever arm asks first, the
 dominant hand asking first); a ring whose destination lies on the other half
 is carried to the exchange point above the board centre and handed over: the
 other arm takes it from the opposite side, the giver opens and withdraws,
-and the receiver places it. Both arms work at the same time, so two-arm
-activity overlaps.
+and the receiver places it. A hand starts a handover only when the other hand
+is free or putting a ring down; that hand then takes no new work and sets off
+for the exchange point as soon as the giver lifts the ring, so neither waits
+long there. Both arms work at the same time, so two-arm activity overlaps.
 
-Human-like motion: speed per hand (dominant hand faster), slow-down near
-goals, bowed paths (a lateral component that vanishes at the goal), AR(1)
-tremor, reaction delays between sub-movements, random hesitations, aim errors
-and grasp attempts that miss (the arm opens, lifts a little and tries again).
+Human-like motion: speed per hand (dominant hand faster), faster over long
+distances (movement time grows with the log of the distance, as in Fitts'
+law), slow-down near goals, bowed paths (a lateral component that vanishes at
+the goal), AR(1) tremor, gamma-distributed reaction delays before each new
+action (short ones between the sub-movements of one action), random
+hesitations, aim errors and grasp attempts that miss (the arm opens, lifts a
+little and descends again).
 
 Labels come from the operator's intent, as an annotator would label them:
 each mode maps to a verb and a target (``_LABEL``): reach <ring> while
@@ -99,12 +104,30 @@ _LABEL = np.array(
 # Gripper command per mode (1 open, 0 closed).
 _GRIP = np.array([1, 1, 1, 0, 0, 0, 0, 1, 1, 1, 0, 0, 1, 1, 1, 1, 0, 0], np.float32)
 
+# Transitions inside one labelled action (the hand does not stop to plan). Opening for the
+# receiver is not one of them: it is a new action and a reaction to the other hand's grasp.
+_CHAINED = np.zeros((18, 18), bool)
+for _a, _b in [
+    (DESCEND, CLOSE),
+    (CLOSE, LIFT),
+    (LOWER, OPEN),
+    (OPEN, RETREAT),
+    (GIVE_OPEN, GIVE_BACK),
+    (RECV_IN, RECV_CLOSE),
+    (RECV_CLOSE, RECV_HOLD),
+]:
+    _CHAINED[_a, _b] = True
+
 CARRY_Z = 0.048  # ring centre height while carrying (clears the pegs)
 HOVER_DZ = 0.018
 PEG_DROP_Z = L.PEG_HEIGHT + 0.007
 SLOT_DROP_Z = L.RING_TUBE + 0.004
 TOL_FINE, TOL_COARSE = 0.0016, 0.004
 MISS_OFFSET = 0.0065  # a missed grasp closes this far outside the rim
+FITTS_D = 0.03  # m: movement speed doubles at this distance from the goal (see _move)
+REACT_SHAPE = 4.0  # gamma shape of reaction delays (exponential = 1: too long a tail)
+WAIT_MAX_S = 2.0  # longest single pause (a reaction delay or a hesitation)
+CHAIN_REACT = 0.3  # delay between sub-movements of one action, fraction of a reaction time
 
 
 @struct.dataclass
@@ -199,10 +222,17 @@ def _slot_xy(loc, rings_xy, my_side):
 
 
 def _move(tip, goal, speed, bow, curvature, slow_radius=0.008):
-    """Velocity toward goal with a bell-ish profile and a bowed path."""
+    """Velocity toward goal with a bell-ish profile and a bowed path.
+
+    Far from the goal the hand moves faster (speed grows linearly with the distance
+    left, ``1 + dist / FITTS_D``), so the time of a movement grows with the log of
+    its length as in Fitts' law rather than linearly: a reach across the board takes
+    about twice as long as a short one, not five times.
+    """
     d = goal - tip
     dist = jnp.linalg.norm(d)
     u = d / jnp.maximum(dist, 1e-9)
+    speed = speed * (1.0 + dist / FITTS_D)
     mag = speed * jnp.clip(dist / slow_radius, 0.25, 1.0)
     lateral = bow - jnp.dot(bow, u) * u
     v = mag * u + speed * curvature * jnp.clip(dist / 0.03, 0.0, 1.0) * lateral
@@ -241,10 +271,15 @@ def _choose_work(arm, op, env: EnvState, phase, ring_loc):
     mine = (ring_side == my_side) | ((ring_side == 0) & (dest_side != -my_side))
     ok = (~settled) & top & (~held) & (~claimed) & (speed < 0.02) & (ring_loc != B.LOC_AIR)
     ok = ok & mine & has_room & (phase < 5)
+    # A handover needs the other hand: start one only when that hand is free or about to be
+    # (putting a ring down), so the giver does not stand at the exchange point for long.
+    give_r = (dest_side == -my_side) & (ring_side != 0)  # (4,)
+    other_free = jnp.isin(op.mode[other], jnp.array([IDLE, LOWER, OPEN, RETREAT, GIVE_BACK]))
+    ok = ok & (~give_r | other_free)
     ring = jnp.argmin(jnp.where(ok, op.ring_prio[wp], jnp.inf))
     ring = jnp.where(jnp.any(ok), ring, -1)
     z = jnp.where(loc < 8, PEG_DROP_Z, SLOT_DROP_Z)
-    give = (dest_side == -my_side) & (ring_side[jnp.maximum(ring, 0)] != 0)
+    give = give_r[jnp.maximum(ring, 0)]
     return ring.astype(jnp.int32), loc.astype(jnp.int32), jnp.append(dest_xy, z), give
 
 
@@ -304,10 +339,16 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
 
     # --- transitions
     choice_ring, choice_loc, choice_dest, give = _choose_work(arm, op, env, phase, ring_loc)
-    other_giving = jnp.isin(op.mode[other], jnp.array([GIVE_GO, GIVE_WAIT]))
+    # The receiver sets off once the giver has the ring up, so both reach the exchange
+    # point at about the same time; while the giver is still picking the ring up, the
+    # receiving hand is promised to it and starts no work of its own.
+    other_giving = jnp.isin(op.mode[other], jnp.array([GIVE_GO, GIVE_WAIT])) | (
+        (op.mode[other] == LIFT) & op.give[other]
+    )
+    reserved = op.give[other] & jnp.isin(op.mode[other], jnp.array([DESCEND, CLOSE, MISS]))
     recv_taken = jnp.isin(op.mode[arm], jnp.arange(RECV_GO, RECV_HOLD + 1))
     start_recv = (mode == IDLE) & other_giving & ~recv_taken
-    start_work = (mode == IDLE) & ~start_recv & (choice_ring >= 0)
+    start_work = (mode == IDLE) & ~start_recv & ~reserved & (choice_ring >= 0)
     closed = grip < 0.08
     opened = grip > 0.92
     has_ring = held_ring == ring
@@ -356,7 +397,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
             OPEN,
             RETREAT,
             IDLE,
-            REACH,
+            DESCEND,
             GIVE_WAIT,
             GIVE_OPEN,
             GIVE_BACK,
@@ -387,20 +428,25 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
         ),
     )
     # Grasp attempts: a fresh miss draw whenever an approach starts; no more than two in a row.
-    new_attempt = changed & jnp.isin(nxt, jnp.array([REACH, RECV_GO]))
+    new_attempt = changed & (jnp.isin(nxt, jnp.array([REACH, RECV_GO])) | (mode == MISS))
     misses = jnp.where(changed & (nxt == MISS), op.misses[arm] + 1, op.misses[arm])
     misses = jnp.where(changed & jnp.isin(nxt, jnp.array([LIFT, RECV_HOLD])), 0, misses)
     draw = (jax.random.uniform(k_miss) < user.grasp_fail) & (misses < 2)
     miss = jnp.where(new_attempt, draw, op.miss[arm])
     # Reaction delay at every new sub-movement; hesitations while moving.
-    react = jax.random.exponential(k_react) * user.reaction / ctrl_dt
+    # Gamma-distributed (not exponential) so that a delay is rarely several times its mean.
+    react = jax.random.gamma(k_react, REACT_SHAPE) / REACT_SHAPE * user.reaction / ctrl_dt
     hes = jax.random.uniform(k_hes) < user.hesitation_rate * ctrl_dt
-    hes_len = jax.random.exponential(k_hlen) * user.hesitation_s / ctrl_dt
+    hes_len = jax.random.gamma(k_hlen, 2.0) / 2.0 * user.hesitation_s / ctrl_dt
     moving = ~jnp.isin(mode, jnp.array([IDLE, GIVE_WAIT, RECV_HOLD]))
+    # Within one action (descend-close-lift, lower-open-withdraw, ...) the sub-movements
+    # flow into each other: only a short pause, not a full reaction time.
+    chained = jnp.asarray(_CHAINED)[mode, nxt]
+    react = jnp.where(chained, CHAIN_REACT * react, react)
     wait = jnp.where(
         changed, react, jnp.where(hes & moving & (op.wait[arm] <= 0), hes_len, op.wait[arm] - 1)
     )
-    wait = jnp.clip(wait, 0, 10.0 / ctrl_dt).astype(jnp.int32)
+    wait = jnp.clip(wait, 0, WAIT_MAX_S / ctrl_dt).astype(jnp.int32)
     # Path bow: a fresh random lateral direction per sub-movement.
     bow = jnp.where(
         changed, jax.random.normal(k_bow, (3,)) * jnp.array([1.0, 1.0, 0.3]), op.bow[arm]

@@ -118,6 +118,9 @@ for _a, _b in [
 ]:
     _CHAINED[_a, _b] = True
 
+# Modes after which a hand has at most one short action left: it can receive a handover.
+_FREE_SOON = np.array([IDLE, CARRY, LOWER, OPEN, RETREAT, GIVE_BACK, RECV_HOLD], np.int32)
+
 CARRY_Z = 0.048  # ring centre height while carrying (clears the pegs)
 HOVER_DZ = 0.018
 PEG_DROP_Z = L.PEG_HEIGHT + 0.007
@@ -271,10 +274,11 @@ def _choose_work(arm, op, env: EnvState, phase, ring_loc):
     mine = (ring_side == my_side) | ((ring_side == 0) & (dest_side != -my_side))
     ok = (~settled) & top & (~held) & (~claimed) & (speed < 0.02) & (ring_loc != B.LOC_AIR)
     ok = ok & mine & has_room & (phase < 5)
-    # A handover needs the other hand: start one only when that hand is free or about to be
-    # (putting a ring down), so the giver does not stand at the exchange point for long.
+    # A handover needs the other hand: start one only when that hand is free or will be by
+    # the time this one has picked the ring up (it is carrying or putting a ring down), so
+    # the giver does not stand at the exchange point for long.
     give_r = (dest_side == -my_side) & (ring_side != 0)  # (4,)
-    other_free = jnp.isin(op.mode[other], jnp.array([IDLE, LOWER, OPEN, RETREAT, GIVE_BACK]))
+    other_free = jnp.isin(op.mode[other], jnp.asarray(_FREE_SOON))
     ok = ok & (~give_r | other_free)
     ring = jnp.argmin(jnp.where(ok, op.ring_prio[wp], jnp.inf))
     ring = jnp.where(jnp.any(ok), ring, -1)
@@ -345,7 +349,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     other_giving = jnp.isin(op.mode[other], jnp.array([GIVE_GO, GIVE_WAIT])) | (
         (op.mode[other] == LIFT) & op.give[other]
     )
-    reserved = op.give[other] & jnp.isin(op.mode[other], jnp.array([DESCEND, CLOSE, MISS]))
+    reserved = op.give[other] & jnp.isin(op.mode[other], jnp.array([REACH, DESCEND, CLOSE, MISS]))
     recv_taken = jnp.isin(op.mode[arm], jnp.arange(RECV_GO, RECV_HOLD + 1))
     start_recv = (mode == IDLE) & other_giving & ~recv_taken
     start_work = (mode == IDLE) & ~start_recv & ~reserved & (choice_ring >= 0)

@@ -69,16 +69,16 @@ def _op(other_mode):
 
 def test_handover_waits_for_a_free_receiver():
     """Phase 1 -> 2 moves the rings to the red and blue pegs (right half): from this board the
-    left arm can only hand over. It starts when the right arm is idle or putting a ring
-    down, not while the right arm is busy with its own ring."""
+    left arm can only hand over. It starts when the right arm is idle or carrying or putting
+    a ring down, not while the right arm is still picking one up or receiving one."""
     env = _left_only_board()
     ring_loc = O.B.ring_location(env.ring_pos)
     phase = jnp.int32(1)
     pegs = (L.PEG_OF_COLOUR["red"], L.PEG_OF_COLOUR["blue"])
-    for free in (O.IDLE, O.LOWER, O.RETREAT):
+    for free in (O.IDLE, O.CARRY, O.LOWER, O.RETREAT):
         ring, loc, _, give = O._choose_work(0, _op(free), env, phase, ring_loc)
         assert int(ring) >= 0 and bool(give) and int(loc) in pegs
-    for busy in (O.REACH, O.CARRY, O.RECV_HOLD):
+    for busy in (O.REACH, O.DESCEND, O.LIFT, O.RECV_GO):
         ring, *_ = O._choose_work(0, _op(busy), env, phase, ring_loc)
         assert int(ring) == -1, O.MODES[busy]
     # The right arm has nothing of its own on this board either way.

@@ -2,8 +2,8 @@
 
 A dataset draws ``n_users`` users from a seed; each episode is performed by
 one of them. The ranges are chosen so that the default users complete the
-six SPARTAN phases in about five to six minutes with actions of 2-6 s (checked
-with ``jspartan stats``; figures and commands in ``docs/bench/operator.md``).
+six SPARTAN phases in about six minutes with actions of 2-6 s (checked by
+``jspartan stats`` and ``tests/test_sims_operator.py``).
 """
 
 from __future__ import annotations
@@ -34,12 +34,12 @@ def sample_user(key: jax.Array, speed_scale: float = 1.0) -> UserParams:
     k = jax.random.split(key, 10)
     u = lambda i, lo, hi: jax.random.uniform(k[i], (), minval=lo, maxval=hi)
     return UserParams(
-        speed=u(0, 0.0095, 0.017) * speed_scale,
+        speed=u(0, 0.012, 0.024) * speed_scale,
         offhand=u(1, 0.75, 0.95),
         dominant=(jax.random.uniform(k[2]) < 0.8).astype(jnp.int32),  # most are right-handed
-        reaction=u(3, 0.4, 1.0) / speed_scale,
+        reaction=u(3, 0.3, 1.2) / speed_scale,
         hesitation_rate=u(4, 0.03, 0.15),
-        hesitation_s=u(5, 0.3, 1.2) / speed_scale,
+        hesitation_s=u(5, 0.4, 2.0) / speed_scale,
         tremor=u(6, 0.0008, 0.0025),
         curvature=u(7, 0.0, 0.35),
         grasp_fail=u(8, 0.03, 0.25),

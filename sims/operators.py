@@ -119,15 +119,17 @@ for _a, _b in [
     _CHAINED[_a, _b] = True
 
 # Modes after which a hand has at most one short action left: it can receive a handover.
-_FREE_SOON = np.array([IDLE, CARRY, LOWER, OPEN, RETREAT, GIVE_BACK, RECV_HOLD], np.int32)
+_FREE_SOON = np.array([IDLE, CARRY, LOWER, OPEN, RETREAT, GIVE_BACK], np.int32)
 
 CARRY_Z = 0.048  # ring centre height while carrying (clears the pegs)
+LIFT_SLACK = 0.007  # the lift ends this far below CARRY_Z (ring centre 1 cm above a peg top)
 HOVER_DZ = 0.018
 PEG_DROP_Z = L.PEG_HEIGHT + 0.007
 SLOT_DROP_Z = L.RING_TUBE + 0.004
 TOL_FINE, TOL_COARSE = 0.0016, 0.004
 MISS_OFFSET = 0.0065  # a missed grasp closes this far outside the rim
 FITTS_D = 0.03  # m: movement speed doubles at this distance from the goal (see _move)
+NEAR_SPEED = 0.8  # speed close to a goal, fraction of the user's speed (far: faster, _move)
 REACT_SHAPE = 4.0  # gamma shape of reaction delays (exponential = 1: too long a tail)
 WAIT_MAX_S = 2.0  # longest single pause (a reaction delay or a hesitation)
 CHAIN_REACT = 0.3  # delay between sub-movements of one action, fraction of a reaction time
@@ -224,18 +226,20 @@ def _slot_xy(loc, rings_xy, my_side):
     return jnp.where(loc < 8, peg_xy, best)
 
 
-def _move(tip, goal, speed, bow, curvature, slow_radius=0.008):
+def _move(tip, goal, speed, bow, curvature, slow_radius=0.008, fitts_d=None):
     """Velocity toward goal with a bell-ish profile and a bowed path.
 
-    Far from the goal the hand moves faster (speed grows linearly with the distance
-    left, ``1 + dist / FITTS_D``), so the time of a movement grows with the log of
-    its length as in Fitts' law rather than linearly: a reach across the board takes
-    about twice as long as a short one, not five times.
+    With ``fitts_d`` (m) the hand moves faster far from the goal (speed times
+    ``1 + dist / fitts_d``), so the time of a movement grows with the log of its
+    length as in Fitts' law rather than linearly: a reach across the board takes
+    about three times as long as a short one, not five times. ``None``: constant
+    speed (the SARAS operators).
     """
     d = goal - tip
     dist = jnp.linalg.norm(d)
     u = d / jnp.maximum(dist, 1e-9)
-    speed = speed * (1.0 + dist / FITTS_D)
+    if fitts_d is not None:
+        speed = speed * (1.0 + dist / fitts_d)
     mag = speed * jnp.clip(dist / slow_radius, 0.25, 1.0)
     lateral = bow - jnp.dot(bow, u) * u
     v = mag * u + speed * curvature * jnp.clip(dist / 0.03, 0.0, 1.0) * lateral
@@ -298,7 +302,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     rpos = pos[jnp.maximum(ring, 0)]
     held_ring = env.held[arm]
     off = rpos - tip  # ring centre minus tip (valid while held)
-    speed = user.speed * jnp.where(arm == user.dominant, 1.0, user.offhand)
+    speed = NEAR_SPEED * user.speed * jnp.where(arm == user.dominant, 1.0, user.offhand)
     ring_loc = B.ring_location(pos)
 
     # --- goal of the current mode (tip position)
@@ -337,7 +341,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     goal = goals[mode]
     fine = jnp.isin(mode, jnp.array([DESCEND, LOWER, RECV_IN]))
     idle_speed = jnp.where(mode == IDLE, 0.4, 1.0)
-    v, dist = _move(tip, goal, speed * idle_speed, op.bow[arm], user.curvature)
+    v, dist = _move(tip, goal, speed * idle_speed, op.bow[arm], user.curvature, fitts_d=FITTS_D)
     reached = dist < jnp.where(fine, TOL_FINE, TOL_COARSE)
     grip = env.grip[arm]
 
@@ -357,7 +361,9 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     opened = grip > 0.92
     has_ring = held_ring == ring
     other_holds = env.held[other] == ring
-    lifted = tip[2] >= CARRY_Z - 0.003 - off[2]
+    # The lift flows into the carry once the ring is well clear of the pegs (the carry
+    # finishes the climb), instead of homing in on the carry height.
+    lifted = tip[2] >= CARRY_Z - LIFT_SLACK - off[2]
 
     nxt = jnp.select(
         [

@@ -2,8 +2,9 @@
 
 A dataset draws ``n_users`` users from a seed; each episode is performed by
 one of them. The ranges are chosen so that the default users complete the
-six SPARTAN phases in about six minutes with actions of 2-6 s (checked by
-``jspartan stats`` and ``tests/test_sims_operator.py``).
+six SPARTAN phases in about five to six minutes with actions of 2-6 s (checked
+with ``jspartan stats``; figures and commands in ``docs/bench/operator.md``). The
+SARAS operators (:mod:`sims.saras_operators`) draw from the same population.
 """
 
 from __future__ import annotations

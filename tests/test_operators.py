@@ -19,11 +19,11 @@ from sims import operators as O
 def _travel_time(d0, d1, speed, dt=1e-3):
     """Euler-integrates a straight, unbowed movement from distance d0 until it is within d1."""
     goal = jnp.array([d0, 0.0, 0.0])
-    move = jax.jit(O._move)
+    move = jax.jit(O._move, static_argnames="fitts_d")
     t = 0.0
     tip = np.zeros(3)
     while np.linalg.norm(np.asarray(goal) - tip) > d1:
-        v, _ = move(jnp.asarray(tip), goal, speed, jnp.zeros(3), 0.0)
+        v, _ = move(jnp.asarray(tip), goal, speed, jnp.zeros(3), 0.0, fitts_d=O.FITTS_D)
         tip = tip + dt * np.asarray(v)
         t += dt
     return t
@@ -39,6 +39,15 @@ def test_far_movement_time_follows_the_log_law():
     # A reach five times longer takes 3x, not 5x, as long (log law, not constant speed).
     t_short, t_long = _travel_time(0.03, r, s), _travel_time(0.12, r, s)
     assert t_long / t_short < 0.65 * (0.12 - r) / (0.03 - r)
+
+
+def test_without_fitts_d_the_speed_is_constant_far_from_the_goal():
+    """The SARAS operators call ``_move`` without ``fitts_d``: |v| = speed outside the
+    slow-down radius, a quarter of it at the goal (hand-worked from the profile)."""
+    goal = jnp.array([0.1, 0.0, 0.0])
+    for x, want in ((0.0, 0.015), (0.05, 0.015), (0.099, 0.015 * 0.25)):
+        v, _ = O._move(jnp.array([x, 0.0, 0.0]), goal, 0.015, jnp.zeros(3), 0.0)
+        assert abs(float(jnp.linalg.norm(v)) - want) < 1e-6
 
 
 def test_chained_sub_movements_belong_to_one_labelled_action():
@@ -78,7 +87,7 @@ def test_handover_waits_for_a_free_receiver():
     for free in (O.IDLE, O.CARRY, O.LOWER, O.RETREAT):
         ring, loc, _, give = O._choose_work(0, _op(free), env, phase, ring_loc)
         assert int(ring) >= 0 and bool(give) and int(loc) in pegs
-    for busy in (O.REACH, O.DESCEND, O.LIFT, O.RECV_GO):
+    for busy in (O.REACH, O.DESCEND, O.LIFT, O.RECV_GO, O.RECV_HOLD):
         ring, *_ = O._choose_work(0, _op(busy), env, phase, ring_loc)
         assert int(ring) == -1, O.MODES[busy]
     # The right arm has nothing of its own on this board either way.

@@ -45,6 +45,7 @@ from flax import struct
 
 from sims import board_state as B
 from sims import layout as L
+from sims import rotations as R
 from sims import vocab as V
 from sims.env import EnvState
 from sims.users import UserParams
@@ -201,13 +202,21 @@ _LOC_TARGET = np.array(
 
 
 # ----------------------------------------------------------------- geometry
-def _grasp_point(arm, ring_pos, miss):
-    """Rim point of a ring nearest the arm's trocar (pushed outward on a miss)."""
+def _grasp_point(arm, ring_pos, miss, normal=None):
+    """Rim point of a ring nearest the arm's trocar (pushed outward on a miss).
+
+    ``normal`` (3,): the ring's axis. The point lies in the ring's plane, so a tilted ring
+    (held at an angle, leaning on a peg) is grasped on its rim, not on the horizontal circle
+    through its centre (17 degrees of tilt put that circle 3 mm off the rim: a sure miss).
+    ``None``: a horizontal ring.
+    """
+    n = jnp.array([0.0, 0.0, 1.0]) if normal is None else normal
     tro = jnp.asarray(L.TROCARS)[arm]
-    d = tro[:2] - ring_pos[:2]
+    d = (tro - ring_pos) * jnp.array([1.0, 1.0, 0.0])  # horizontal, toward the trocar
+    d = d - jnp.dot(d, n) * n  # into the ring's plane
     u = d / jnp.maximum(jnp.linalg.norm(d), 1e-6)
     r = L.RING_RADIUS + jnp.where(miss, MISS_OFFSET, 0.0)
-    return jnp.concatenate([ring_pos[:2] + r * u, ring_pos[2:3]])
+    return ring_pos + r * u
 
 
 def _side(x):
@@ -306,15 +315,20 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     ring_loc = B.ring_location(pos)
 
     # --- goal of the current mode (tip position)
-    gp = _grasp_point(arm, rpos, op.miss[arm])
+    normal = R.rotate(env.ring_quat[jnp.maximum(ring, 0)], jnp.array([0.0, 0.0, 1.0]))
+    gp = _grasp_point(arm, rpos, op.miss[arm], normal)
     above = lambda p, dz: p + jnp.array([0.0, 0.0, dz])
     exch = jnp.asarray(L.EXCHANGE_POINT)
     dest = op.dest[arm]
     carry_goal = jnp.append(dest[:2], CARRY_Z) - off
-    recv_gp = _grasp_point(arm, rpos, op.miss[arm])
-    standoff = recv_gp + 0.015 * jnp.append(
-        (recv_gp[:2] - rpos[:2]) / jnp.maximum(jnp.linalg.norm(recv_gp[:2] - rpos[:2]), 1e-6), 0.0
-    )
+    recv_gp = gp
+    # Until the giver is at the exchange point the receiver heads for where the ring will be
+    # (the giver brings the ring's centre to EXCHANGE_POINT), not after the moving ring.
+    at_exch = op.mode[other] == GIVE_WAIT
+    ring_c = jnp.where(at_exch, rpos, exch)
+    side_gp = jnp.where(at_exch, recv_gp, _grasp_point(arm, exch, False))
+    out = side_gp[:2] - ring_c[:2]
+    standoff = side_gp + 0.015 * jnp.append(out / jnp.maximum(jnp.linalg.norm(out), 1e-6), 0.0)
     home = jnp.asarray(L.TIP_HOME)[arm]
     goals = jnp.stack(
         [
@@ -329,7 +343,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
             op.anchor[arm],  # RETREAT
             op.anchor[arm],  # MISS
             exch - off,  # GIVE_GO
-            tip,  # GIVE_WAIT
+            op.anchor[arm],  # GIVE_WAIT: held still where it arrived (the receiver aims at it)
             tip,  # GIVE_OPEN
             op.anchor[arm],  # GIVE_BACK
             standoff,  # RECV_GO
@@ -347,13 +361,14 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
 
     # --- transitions
     choice_ring, choice_loc, choice_dest, give = _choose_work(arm, op, env, phase, ring_loc)
-    # The receiver sets off once the giver has the ring up, so both reach the exchange
-    # point at about the same time; while the giver is still picking the ring up, the
-    # receiving hand is promised to it and starts no work of its own.
+    # The receiver sets off for the exchange point once the giver is taking hold of the ring
+    # (descending onto it), so that it is there, ready, about when the giver arrives with the
+    # ring (it travels farther, from its own side); while the giver is still reaching for
+    # the ring the receiving hand is promised to it and starts no work of its own.
     other_giving = jnp.isin(op.mode[other], jnp.array([GIVE_GO, GIVE_WAIT])) | (
-        (op.mode[other] == LIFT) & op.give[other]
+        jnp.isin(op.mode[other], jnp.array([DESCEND, CLOSE, MISS, LIFT])) & op.give[other]
     )
-    reserved = op.give[other] & jnp.isin(op.mode[other], jnp.array([REACH, DESCEND, CLOSE, MISS]))
+    reserved = op.give[other] & (op.mode[other] == REACH)
     recv_taken = jnp.isin(op.mode[arm], jnp.arange(RECV_GO, RECV_HOLD + 1))
     start_recv = (mode == IDLE) & other_giving & ~recv_taken
     start_work = (mode == IDLE) & ~start_recv & ~reserved & (choice_ring >= 0)
@@ -380,6 +395,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
             (mode == LOWER) & reached,
             (mode == OPEN) & opened,
             (mode == RETREAT) & reached,
+            (mode == MISS) & reached & other_holds,  # a receiver's miss: in again
             (mode == MISS) & reached,
             (mode == GIVE_GO) & reached,
             (mode == GIVE_WAIT) & other_holds,
@@ -407,6 +423,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
             OPEN,
             RETREAT,
             IDLE,
+            RECV_IN,
             DESCEND,
             GIVE_WAIT,
             GIVE_OPEN,
@@ -415,7 +432,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
             RECV_IN,
             RECV_CLOSE,
             RECV_HOLD,
-            RECV_GO,
+            MISS,
             CARRY,
             IDLE,
         ],
@@ -430,12 +447,11 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     role_give = jnp.where(start_work, give, jnp.where(start_recv, False, op.give[arm]))
     # Anchor for withdraw moves: a little above (and back from) where the mode starts.
     back = 0.5 * (home - tip) * jnp.array([1.0, 1.0, 0.0])
-    anchor = jnp.where(
-        changed & jnp.isin(nxt, jnp.array([RETREAT, MISS])),
-        tip + jnp.array([0.0, 0.0, 0.02]),
-        jnp.where(
-            changed & (nxt == GIVE_BACK), tip + back + jnp.array([0.0, 0.0, 0.01]), op.anchor[arm]
-        ),
+    # GIVE_WAIT holds the arrival point: the giver keeps the ring still for the receiver.
+    anchor = jnp.select(
+        [changed & jnp.isin(nxt, jnp.array([RETREAT, MISS])), changed & (nxt == GIVE_BACK)],
+        [tip + jnp.array([0.0, 0.0, 0.02]), tip + back + jnp.array([0.0, 0.0, 0.01])],
+        jnp.where(changed & (nxt == GIVE_WAIT), tip, op.anchor[arm]),
     )
     # Grasp attempts: a fresh miss draw whenever an approach starts; no more than two in a row.
     new_attempt = changed & (jnp.isin(nxt, jnp.array([REACH, RECV_GO])) | (mode == MISS))

@@ -94,3 +94,127 @@ def test_handover_waits_for_a_free_receiver():
     op = _op(O.IDLE).replace(mode=jnp.zeros(2, jnp.int32))
     ring, *_ = O._choose_work(1, op, env, phase, ring_loc)
     assert int(ring) == -1
+
+
+def test_grasp_point_lies_on_the_rim_of_a_tilted_ring():
+    """Compared against the env's own grasp test (``ring_axis_distance``, the distance from a
+    point to the ring's centre line): the operator's grasp point is on the rim of rings tilted
+    up to 30 degrees (the horizontal-circle point of before was 3 mm off at 17 degrees,
+    beyond ``grasp_tol``), a miss point is ``MISS_OFFSET`` outside it, and for a flat ring it is
+    the hand-worked point centre + r * (horizontal unit vector toward the trocar)."""
+    from sims import env as E
+    from sims import rotations as R
+
+    centre = jnp.array([0.0, 0.0, 0.045])
+    for tilt in (0.0, 0.3, 0.52):
+        for axis in ((1.0, 0.0, 0.0), (0.6, 0.8, 0.0)):
+            q = R.axis_angle(jnp.array(axis), jnp.float32(tilt))
+            quats = jnp.tile(q, (4, 1))
+            pos = jnp.tile(centre, (4, 1))
+            n = R.rotate(q, jnp.array([0.0, 0.0, 1.0]))
+            for arm in (0, 1):
+                gp = O._grasp_point(arm, centre, False, n)
+                assert float(E.ring_axis_distance(gp, pos, quats)[0]) < 1e-5
+                miss = O._grasp_point(arm, centre, True, n)
+                assert abs(float(E.ring_axis_distance(miss, pos, quats)[0]) - O.MISS_OFFSET) < 1e-5
+    tro = L.TROCARS[1]
+    u = (tro[:2] - np.asarray(centre[:2])) / np.linalg.norm(tro[:2] - np.asarray(centre[:2]))
+    want = np.append(np.asarray(centre[:2]) + L.RING_RADIUS * u, 0.045)
+    np.testing.assert_allclose(np.asarray(O._grasp_point(1, centre, False)), want, atol=1e-7)
+
+
+def _handover_env(recv_grip, tip):
+    """Ring 0 held by the right arm (the giver) at the exchange point; flat rings elsewhere."""
+    z = L.RING_TUBE + 1e-4
+    pos = jnp.array(
+        [tuple(L.EXCHANGE_POINT), (-0.075, 0.0, z), (0.075, 0.0, z), (0.036, -0.048, z)],
+        jnp.float32,
+    )
+    return SimpleNamespace(
+        ring_pos=pos,
+        ring_quat=jnp.tile(jnp.array([1.0, 0.0, 0.0, 0.0]), (4, 1)),
+        data=SimpleNamespace(qvel=jnp.zeros(36)),
+        held=jnp.array([-1, 0], jnp.int32),
+        grip=jnp.array([recv_grip, 0.0]),
+        tip=jnp.concatenate([jnp.asarray(tip), jnp.zeros((2, 1))], 1),
+    )
+
+
+def _still_user():
+    from sims.users import sample_user
+
+    u = sample_user(jax.random.PRNGKey(0))
+    return u.replace(tremor=jnp.float32(0.0), hesitation_rate=jnp.float32(0.0))
+
+
+def test_a_receivers_missed_grasp_is_retried_from_above_and_counted():
+    """Hand-built handover: the left arm closed its jaws beside the ring the right arm holds
+    at the exchange point without catching it. Like an own-ring miss it opens and backs off
+    (``miss``, labelled release <ring> in ``_LABEL``) and the miss counts toward the limit of
+    two in a row; from there it goes straight back in (``recv_in``), not back to the
+    stand-off approach (``recv_go``, a new reach <other arm> while the giver waits)."""
+    user = _still_user()
+    exch = jnp.asarray(L.EXCHANGE_POINT)
+    tip = jnp.stack([exch + jnp.array([-0.012, 0.0, 0.0]), exch + jnp.array([0.008, 0.0, 0.0])])
+    op = O.init_operator(jnp.array([0, 1], jnp.uint32))
+    op = op.replace(
+        mode=jnp.array([O.RECV_CLOSE, O.GIVE_WAIT], jnp.int32),
+        ring=jnp.array([0, 0], jnp.int32),
+        give=jnp.array([False, True]),
+        anchor=tip,
+    )
+    phase, key = jnp.int32(1), jax.random.PRNGKey(1)
+    op1, _, _ = O._arm_update(0, user, op, _handover_env(0.0, tip), phase, key, 0.1)
+    assert int(op1.mode[0]) == O.MISS and int(op1.misses[0]) == 1
+    assert tuple(O._LABEL[O.MISS]) == (O.V.VERBS.index("release"), 1)  # release <ring>
+    # Backed off above the ring, jaws open, the delay over: back in for the ring.
+    op2 = op1.replace(wait=jnp.zeros(2, jnp.int32))
+    tip2 = tip.at[0].set(op1.anchor[0])
+    op3, _, _ = O._arm_update(0, user, op2, _handover_env(1.0, tip2), phase, key, 0.1)
+    assert int(op3.mode[0]) == O.RECV_IN and int(op3.ring[0]) == 0
+
+
+def test_the_giver_holds_the_ring_still_while_waiting():
+    """A giver pushed 2 mm off its arrival point while waiting moves back toward it (before:
+    zero command, so tremor made the ring drift under the receiver's fine approach)."""
+    user = _still_user()
+    exch = jnp.asarray(L.EXCHANGE_POINT)
+    anchor = jnp.stack([exch + jnp.array([-0.03, 0.0, 0.0]), exch + jnp.array([0.008, 0.0, 0.0])])
+    tip = anchor.at[1].add(jnp.array([0.0, 0.002, 0.0]))
+    op = O.init_operator(jnp.array([0, 1], jnp.uint32))
+    op = op.replace(
+        mode=jnp.array([O.RECV_GO, O.GIVE_WAIT], jnp.int32),
+        ring=jnp.array([0, 0], jnp.int32),
+        give=jnp.array([False, True]),
+        anchor=anchor,
+    )
+    _, v, _ = O._arm_update(
+        1, user, op, _handover_env(1.0, tip), jnp.int32(1), jax.random.PRNGKey(2), 0.1
+    )
+    back = anchor[1] - tip[1]
+    cos = float(jnp.dot(v[:3], back) / (jnp.linalg.norm(v[:3]) * jnp.linalg.norm(back)))
+    assert cos > 0.99, v
+
+
+def test_the_receiver_sets_off_while_the_giver_descends_onto_the_ring():
+    """An idle right arm starts toward the exchange point (``recv_go``, reach <other arm>)
+    once the left arm is descending onto a ring it will hand over, and not yet while the
+    left arm is still reaching for it (then it only keeps itself free)."""
+    user = _still_user()
+    env = _left_only_board()
+    env = SimpleNamespace(
+        **vars(env),
+        ring_quat=jnp.tile(jnp.array([1.0, 0.0, 0.0, 0.0]), (4, 1)),
+        grip=jnp.ones(2),
+        tip=jnp.concatenate([jnp.asarray(L.TIP_HOME), jnp.zeros((2, 1))], 1),
+    )
+    for giver_mode, want in ((O.DESCEND, O.RECV_GO), (O.LIFT, O.RECV_GO), (O.REACH, O.IDLE)):
+        op = O.init_operator(jnp.array([0, 1], jnp.uint32))
+        op = op.replace(
+            mode=jnp.array([giver_mode, O.IDLE], jnp.int32),
+            ring=jnp.array([1, -1], jnp.int32),
+            give=jnp.array([True, False]),
+            dest_loc=jnp.array([L.PEG_OF_COLOUR["red"], 0], jnp.int32),
+        )
+        op1, _, _ = O._arm_update(1, user, op, env, jnp.int32(1), jax.random.PRNGKey(3), 0.1)
+        assert int(op1.mode[1]) == want, O.MODES[giver_mode]

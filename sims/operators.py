@@ -70,10 +70,11 @@ from sims.users import UserParams
     RECV_IN,
     RECV_CLOSE,
     RECV_HOLD,
-) = range(18)
+    PRE,
+) = range(19)
 MODES = (
     "idle reach descend close lift carry lower open retreat miss give_go give_wait "
-    "give_open give_back recv_go recv_in recv_close recv_hold"
+    "give_open give_back recv_go recv_in recv_close recv_hold pre"
 ).split()
 N_MODES = len(MODES)
 
@@ -99,15 +100,16 @@ _LABEL = np.array(
         (_G, 1),
         (_G, 1),
         (_G, 1),
+        (_R, 1),
     ],
     np.int32,
 )
 # Gripper command per mode (1 open, 0 closed).
-_GRIP = np.array([1, 1, 1, 0, 0, 0, 0, 1, 1, 1, 0, 0, 1, 1, 1, 1, 0, 0], np.float32)
+_GRIP = np.array([1, 1, 1, 0, 0, 0, 0, 1, 1, 1, 0, 0, 1, 1, 1, 1, 0, 0, 1], np.float32)
 
 # Transitions inside one labelled action (the hand does not stop to plan). Opening for the
 # receiver is not one of them: it is a new action and a reaction to the other hand's grasp.
-_CHAINED = np.zeros((18, 18), bool)
+_CHAINED = np.zeros((19, 19), bool)
 for _a, _b in [
     (DESCEND, CLOSE),
     (CLOSE, LIFT),
@@ -120,7 +122,10 @@ for _a, _b in [
     _CHAINED[_a, _b] = True
 
 # Modes after which a hand has at most one short action left: it can receive a handover.
-_FREE_SOON = np.array([IDLE, CARRY, LOWER, OPEN, RETREAT, GIVE_BACK], np.int32)
+_FREE_SOON = np.array([IDLE, CARRY, LOWER, OPEN, RETREAT, GIVE_BACK, PRE], np.int32)
+# Modes of the other hand in which a hand with no work left in this phase pre-positions
+# over its ring of the next phase: the other hand is putting its (last) ring down or has none.
+_ENDING = np.array([IDLE, LOWER, OPEN, RETREAT, GIVE_BACK], np.int32)
 
 CARRY_Z = 0.048  # ring centre height while carrying (clears the pegs)
 LIFT_SLACK = 0.007  # the lift ends this far below CARRY_Z (ring centre 1 cm above a peg top)
@@ -267,21 +272,18 @@ def _choose_work(arm, op, env: EnvState, phase, ring_loc):
     top = B.on_top(pos, ring_loc)
     held = jnp.any(env.held[:, None] == jnp.arange(4)[None], axis=0)
     claimed = (op.ring[other] == jnp.arange(4)) & (op.mode[other] != IDLE)
+    # An arm hovering over a ring (``PRE``) delivers nothing yet.
+    delivering = (op.mode[other] != IDLE) & (op.mode[other] != PRE) & (op.ring[other] >= 0)
     # Remaining room per location: capacity minus settled rings minus the other arm's delivery.
     cap = jnp.asarray(B.CAPACITY)[wp]
     filled = jnp.zeros(B.N_LOC, jnp.int32).at[ring_loc].add(settled.astype(jnp.int32))
-    incoming = (
-        jnp.zeros(B.N_LOC, jnp.int32)
-        .at[op.dest_loc[other]]
-        .add((op.mode[other] != IDLE) & (op.ring[other] >= 0))
-    )
+    incoming = jnp.zeros(B.N_LOC, jnp.int32).at[op.dest_loc[other]].add(delivering)
     room = cap - filled - incoming
     loc = jnp.argmin(jnp.where(room > 0, op.loc_prio[wp], jnp.inf))
     has_room = jnp.any(room > 0)
     ring_side = _side(pos[:, 0])
     # Slots already promised to the other arm count as taken.
-    busy = (op.mode[other] != IDLE) & (op.ring[other] >= 0)
-    taken = jnp.where(busy, op.dest[other, :2], jnp.array([1.0, 1.0]))
+    taken = jnp.where(delivering, op.dest[other, :2], jnp.array([1.0, 1.0]))
     dest_xy = _slot_xy(loc, jnp.concatenate([pos[:, :2], taken[None]]), my_side)
     dest_side = _side(dest_xy[0])
     mine = (ring_side == my_side) | ((ring_side == 0) & (dest_side != -my_side))
@@ -293,7 +295,9 @@ def _choose_work(arm, op, env: EnvState, phase, ring_loc):
     give_r = (dest_side == -my_side) & (ring_side != 0)  # (4,)
     other_free = jnp.isin(op.mode[other], jnp.asarray(_FREE_SOON))
     ok = ok & (~give_r | other_free)
-    ring = jnp.argmin(jnp.where(ok, op.ring_prio[wp], jnp.inf))
+    # The ring the arm is hovering over comes first.
+    pre = (op.mode[arm] == PRE) & (op.ring[arm] == jnp.arange(4))
+    ring = jnp.argmin(jnp.where(ok, op.ring_prio[wp] - 1.0 * pre, jnp.inf))
     ring = jnp.where(jnp.any(ok), ring, -1)
     z = jnp.where(loc < 8, PEG_DROP_Z, SLOT_DROP_Z)
     give = give_r[jnp.maximum(ring, 0)]
@@ -350,6 +354,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
             recv_gp,  # RECV_IN
             recv_gp,  # RECV_CLOSE
             tip,  # RECV_HOLD
+            above(gp, HOVER_DZ),  # PRE
         ]
     )
     goal = goals[mode]
@@ -370,8 +375,32 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     )
     reserved = op.give[other] & (op.mode[other] == REACH)
     recv_taken = jnp.isin(op.mode[arm], jnp.arange(RECV_GO, RECV_HOLD + 1))
-    start_recv = (mode == IDLE) & other_giving & ~recv_taken
-    start_work = (mode == IDLE) & ~start_recv & ~reserved & (choice_ring >= 0)
+    free = (mode == IDLE) | (mode == PRE)
+    start_recv = free & other_giving & ~recv_taken
+    start_work = free & ~start_recv & ~reserved & (choice_ring >= 0)
+    # Pre-positioning: a hand with nothing left to do in this phase, while the other hand puts
+    # its last ring down, moves over the ring it will take next (reach <ring>) and waits there
+    # for the board to reach the configuration; a ring it will hand over, one still to be
+    # moved in this phase or one on the other hand's destination does not qualify.
+    pre_ring, pre_loc, pre_dest, pre_give = _choose_work(arm, op, env, phase + 1, ring_loc)
+    wp = jnp.minimum(phase + 1, 5)
+    pr = jnp.maximum(pre_ring, 0)
+    other_busy = op.mode[other] != IDLE
+    pre_ok = (
+        (pre_ring >= 0)
+        & ~pre_give
+        & B.settled(pos, ring_loc, wp)[pr]
+        & ~(other_busy & (ring_loc[pr] == op.dest_loc[other]))
+        & jnp.isin(op.mode[other], jnp.asarray(_ENDING))
+    )
+    start_pre = (mode == IDLE) & ~start_recv & ~reserved & (choice_ring < 0) & pre_ok
+    # The ring hovered over was taken, moved or covered: stand down.
+    pre_lost = (mode == PRE) & (
+        jnp.any(env.held == ring)
+        | ((op.ring[other] == ring) & other_busy)
+        | ~B.on_top(pos)[jnp.maximum(ring, 0)]
+        | (ring_loc[jnp.maximum(ring, 0)] == B.LOC_AIR)
+    )
     closed = grip < 0.08
     opened = grip > 0.92
     has_ring = held_ring == ring
@@ -385,6 +414,8 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
             start_recv,
             start_work & give,
             start_work,
+            start_pre,
+            pre_lost,
             (mode == REACH) & reached,
             (mode == DESCEND) & reached,
             (mode == CLOSE) & closed & has_ring,
@@ -413,6 +444,8 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
             RECV_GO,
             REACH,
             REACH,
+            PRE,
+            IDLE,
             DESCEND,
             CLOSE,
             LIFT,
@@ -439,12 +472,18 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
         mode,
     )
     changed = nxt != mode
-    new_ring = jnp.where(start_recv, op.ring[other], jnp.where(start_work, choice_ring, ring))
-    new_loc = jnp.where(
-        start_recv, op.dest_loc[other], jnp.where(start_work, choice_loc, op.dest_loc[arm])
+    new_ring = jnp.select(
+        [start_recv, start_work, start_pre], [op.ring[other], choice_ring, pre_ring], ring
     )
-    new_dest = jnp.where(start_recv, op.dest[other], jnp.where(start_work, choice_dest, dest))
-    role_give = jnp.where(start_work, give, jnp.where(start_recv, False, op.give[arm]))
+    new_loc = jnp.select(
+        [start_recv, start_work, start_pre],
+        [op.dest_loc[other], choice_loc, pre_loc],
+        op.dest_loc[arm],
+    )
+    new_dest = jnp.select(
+        [start_recv, start_work, start_pre], [op.dest[other], choice_dest, pre_dest], dest
+    )
+    role_give = jnp.where(start_work, give, jnp.where(start_recv | start_pre, False, op.give[arm]))
     # Anchor for withdraw moves: a little above (and back from) where the mode starts.
     back = 0.5 * (home - tip) * jnp.array([1.0, 1.0, 0.0])
     # GIVE_WAIT holds the arrival point: the giver keeps the ring still for the receiver.
@@ -468,6 +507,8 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     # Within one action (descend-close-lift, lower-open-withdraw, ...) the sub-movements
     # flow into each other: only a short pause, not a full reaction time.
     chained = jnp.asarray(_CHAINED)[mode, nxt]
+    # From hovering over a ring to taking it: the hand was waiting for this moment.
+    chained = chained | ((mode == PRE) & (nxt == REACH) & (new_ring == ring))
     react = jnp.where(chained, CHAIN_REACT * react, react)
     wait = jnp.where(
         changed, react, jnp.where(hes & moving & (op.wait[arm] <= 0), hes_len, op.wait[arm] - 1)
@@ -506,7 +547,9 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     u = gp[:2] - rpos[:2]
     roll_goal = jnp.arctan2(u[1], u[0]) + 0.5 * jnp.pi
     err = jnp.angle(jnp.exp(1j * (roll_goal - env.tip[arm, 3])))
-    vroll = jnp.where(jnp.isin(mode, jnp.array([REACH, DESCEND, RECV_GO, RECV_IN])), 1.5 * err, 0.0)
+    vroll = jnp.where(
+        jnp.isin(mode, jnp.array([REACH, DESCEND, RECV_GO, RECV_IN, PRE])), 1.5 * err, 0.0
+    )
     return op, jnp.append(v, vroll), grip_cmd
 
 

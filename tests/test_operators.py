@@ -218,3 +218,36 @@ def test_the_receiver_sets_off_while_the_giver_descends_onto_the_ring():
         )
         op1, _, _ = O._arm_update(1, user, op, env, jnp.int32(1), jax.random.PRNGKey(3), 0.1)
         assert int(op1.mode[1]) == want, O.MODES[giver_mode]
+
+
+def test_a_free_hand_pre_positions_over_its_next_ring_while_the_other_finishes():
+    """Hand-built end of phase 2 (red and blue pegs, two rings each): the left arm is putting
+    the last ring onto the blue peg. The right arm has nothing left in this phase; it moves
+    over its ring of phase 3 (the top ring of the red peg, on its side, going to the centre:
+    ``pre``, labelled reach <ring> in ``_LABEL``), and only once the left arm is putting its
+    ring down (not while still carrying it). The blue stack (the left arm's destination,
+    covered by the ring coming down) is not a candidate."""
+    user = _still_user()
+    t = L.RING_TUBE + 1e-4
+    red, blue = L.PEG_XY[L.PEG_OF_COLOUR["red"]], L.PEG_XY[L.PEG_OF_COLOUR["blue"]]
+    pos = jnp.array([(*red, t), (*red, 3 * t), (*blue, t), (*blue, 0.04)], jnp.float32)
+    env = SimpleNamespace(
+        ring_pos=pos,
+        ring_quat=jnp.tile(jnp.array([1.0, 0.0, 0.0, 0.0]), (4, 1)),
+        data=SimpleNamespace(qvel=jnp.zeros(36)),
+        held=jnp.array([3, -1], jnp.int32),
+        grip=jnp.array([0.0, 1.0]),
+        tip=jnp.concatenate([jnp.asarray(L.TIP_HOME), jnp.zeros((2, 1))], 1),
+    )
+    assert tuple(O._LABEL[O.PRE]) == tuple(O._LABEL[O.REACH])
+    for other_mode, want in ((O.LOWER, O.PRE), (O.CARRY, O.IDLE)):
+        op = O.init_operator(jnp.array([0, 1], jnp.uint32))
+        op = op.replace(
+            mode=jnp.array([other_mode, O.IDLE], jnp.int32),
+            ring=jnp.array([3, -1], jnp.int32),
+            dest_loc=jnp.array([L.PEG_OF_COLOUR["blue"], 0], jnp.int32),
+        )
+        op1, _, _ = O._arm_update(1, user, op, env, jnp.int32(1), jax.random.PRNGKey(4), 0.1)
+        assert int(op1.mode[1]) == want, O.MODES[other_mode]
+        if want == O.PRE:
+            assert int(op1.ring[1]) == 1

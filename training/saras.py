@@ -44,7 +44,6 @@ Outputs in ``WORKDIR``: ``results.json``, ``confusion.png`` (EdSkResNet),
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import time
@@ -56,127 +55,21 @@ import numpy as np
 import optax
 
 from jspartan import metrics
-from jspartan.data import dataset as D
 from jspartan.errors import UserError
 from jspartan.models import EdSkResNet
-from jspartan.models.mhi import grayscale, motion_history
-from sims import saras_operators as O
-from sims import saras_task as T
+from training.saras_data import (  # noqa: F401  (re-exported: the data half of this module)
+    _eval_table,
+    _folds,
+    _index_table,
+    _stack,
+    kinematics_of,
+    load_recordings,
+    shifted,
+)
+from training.saras_plots import confusion  # noqa: F401
+from training.saras_plots import plots as _plots
 
 FRAME_VARIANTS = ("kClass", "ResNet", "sResNet", "skResNet")
-_KIN_CENTRE = np.array([0.0, 0.0, 0.05, 0.5], np.float32)
-_KIN_SCALE = np.array([0.1, 0.1, 0.05, 0.5], np.float32)
-
-
-# ----------------------------------------------------------------------------- data
-def load_recordings(cfg, workdir: str) -> list[dict]:
-    """Episodes of the config's dataset with rendered frames (cached in ``workdir``)."""
-    root = cfg.train.dataset or os.path.join(workdir, "data")
-    if D.read_manifest(root) is None or not cfg.train.dataset:
-        from sims.generate import generate
-
-        generate(cfg, root, progress=False)
-    m = D.open_dataset(root)
-    if m.get("task") != "saras":
-        raise UserError(
-            f"dataset '{root}' is a {m.get('task')} dataset: point train.dataset at a saras one"
-        )
-    h, w = (int(v) for v in cfg.model.image_size)
-    key = json.dumps(
-        [[e["sha256"] for e in m["episodes"]], cfg.render.to_dict(), h, w], sort_keys=True
-    )
-    cache = os.path.join(workdir, f"frames_{hashlib.sha256(key.encode()).hexdigest()[:12]}.npz")
-    cached = dict(np.load(cache)) if os.path.exists(cache) else {}
-    recs = []
-    for e in m["episodes"]:
-        ep = D.read_episode(root, e["index"])
-        name = f"ep{e['index']}"
-        if name not in cached:
-            cached[name] = T.render_episode(ep, cfg.render, h, w)
-        recs.append(
-            {
-                "frames": cached[name],
-                "kin": kinematics_of(ep),
-                "action": ep["action"].astype(np.int32),
-                "index": e["index"],
-                "colour": int(T.scalar(ep["colour"])),
-            }
-        )
-    if not os.path.exists(cache):
-        os.makedirs(workdir, exist_ok=True)
-        np.savez(cache, **cached)
-    return recs
-
-
-def kinematics_of(ep: dict) -> np.ndarray:
-    """(T, 8) model kinematics: per arm (left, right) x, y, z, gripper opening, normalised."""
-    kin = np.concatenate([ep["tip"][:, :, :3], ep["grip"][:, :, None]], -1)  # (T, 2, 4)
-    return ((kin - _KIN_CENTRE) / _KIN_SCALE).reshape(len(kin), 8).astype(np.float32)
-
-
-def _stack(recs, mcfg):
-    """Flattened device arrays over all frames plus per-recording offsets."""
-    lens = np.array([len(r["action"]) for r in recs])
-    start = np.concatenate([[0], np.cumsum(lens)[:-1]])
-    lk, lm = int(mcfg.kin_window), int(mcfg.mhi_window)
-    thr = float(mcfg.mhi_threshold)
-    mhi_fn = jax.jit(
-        lambda f: motion_history(grayscale(f.astype(jnp.float32) / 255.0)[None], lm, thr)[0]
-    )
-    mhis, kwin = [], []
-    for r in recs:
-        mhis.append(np.asarray(mhi_fn(jnp.asarray(r["frames"]))).astype(np.float16))
-        t = np.arange(len(r["kin"]))[:, None] - lk + 1 + np.arange(lk)
-        kwin.append(r["kin"][np.clip(t, 0, None)])
-    return {
-        "frames": jnp.asarray(np.concatenate([r["frames"] for r in recs])),
-        "mhi": jnp.asarray(np.concatenate(mhis)),
-        "kin": jnp.asarray(np.concatenate(kwin)),
-        "label": jnp.asarray(np.concatenate([r["action"] for r in recs])),
-        "start": start,
-        "lens": lens,
-    }
-
-
-def _folds(n_rec: int, tcfg):
-    """(test rec, selection rec, training recs) per fold."""
-    k = int(tcfg.folds) or n_rec
-    if tcfg.select_on not in ("val", "test"):
-        raise UserError(f"train.select_on must be 'val' or 'test', got {tcfg.select_on!r}")
-    if tcfg.select_on == "val" and n_rec < 3:
-        raise UserError("train.select_on='val' needs >= 3 recordings: add episodes or use 'test'")
-    out = []
-    for f in range(min(k, n_rec)):
-        val = (f + 1) % n_rec if tcfg.select_on == "val" else f
-        out.append((f, val, [r for r in range(n_rec) if r not in (f, val)]))
-    return out
-
-
-def _index_table(rows, data):
-    """Padded frame-index table (F, N) plus lengths (F,) of each fold's row of recordings."""
-    idx = [
-        np.concatenate(
-            [np.arange(data["start"][r], data["start"][r] + data["lens"][r]) for r in row]
-        )
-        for row in rows
-    ]
-    n = max(len(i) for i in idx)
-    return jnp.asarray(np.stack([np.resize(i, n) for i in idx])), jnp.asarray([len(i) for i in idx])
-
-
-def _eval_table(folds, data):
-    """(F, 2, Tmax) frame indices of each fold's [test, selection] recording, padded."""
-    tmax = int(data["lens"].max())
-    tab = np.zeros((len(folds), 2, tmax), np.int32)
-    for f, (te, va, _) in enumerate(folds):
-        for j, r in enumerate((te, va)):
-            tab[f, j] = data["start"][r] + np.minimum(np.arange(tmax), data["lens"][r] - 1)
-    return tab
-
-
-def shifted(labels: np.ndarray, shift: int) -> np.ndarray:
-    """Look-ahead targets: ``labels[min(t + shift, T - 1)]``."""
-    return labels[np.minimum(np.arange(len(labels)) + shift, len(labels) - 1)]
 
 
 # ----------------------------------------------------------------------------- selection
@@ -454,68 +347,6 @@ def _summary(sel: _Selector, folds, truths, data):
             "test_predictions": [np.asarray(p).astype(int).tolist() for p in preds],
         }
     return rows
-
-
-def confusion(truths: list, preds: list, n: int = O.N_ACTIONS) -> np.ndarray:
-    """Row-normalised confusion matrix (n, n): rows true, columns predicted."""
-    cm = np.zeros((n, n))
-    for y, p in zip(truths, preds):
-        np.add.at(cm, (y, p), 1)
-    return cm / np.maximum(cm.sum(1, keepdims=True), 1)
-
-
-def _plots(workdir, cm, ribbons):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.colors import ListedColormap
-
-    fig, ax = plt.subplots(figsize=(5, 4.5))
-    im = ax.imshow(cm, vmin=0, vmax=1, cmap="Blues")
-    ax.set_xticks(range(O.N_ACTIONS), O.ACTIONS, rotation=45)
-    ax.set_yticks(range(O.N_ACTIONS), O.ACTIONS)
-    ax.set_xlabel("predicted")
-    ax.set_ylabel("true")
-    for i in range(O.N_ACTIONS):
-        for j in range(O.N_ACTIONS):
-            if cm[i, j] >= 0.01:
-                ax.text(
-                    j,
-                    i,
-                    f"{cm[i, j]:.2f}",
-                    ha="center",
-                    va="center",
-                    fontsize=6,
-                    color="white" if cm[i, j] > 0.5 else "black",
-                )
-    fig.colorbar(im)
-    fig.tight_layout()
-    fig.savefig(os.path.join(workdir, "confusion.png"), dpi=120)
-    plt.close(fig)
-    cmap = ListedColormap(plt.get_cmap("tab10").colors[: O.N_ACTIONS])
-    fig, axes = plt.subplots(len(ribbons), 1, figsize=(8, 0.6 * len(ribbons) + 0.6), sharex=True)
-    axes = np.atleast_1d(axes)
-    gt = ribbons[0][1]
-    bounds = np.flatnonzero(np.diff(O.PHASE_OF_ACTION[gt])) + 0.5
-    for ax, (name, seq) in zip(axes, ribbons):
-        ax.imshow(
-            seq[None],
-            aspect="auto",
-            cmap=cmap,
-            vmin=-0.5,
-            vmax=O.N_ACTIONS - 0.5,
-            interpolation="nearest",
-        )
-        for b in bounds:
-            ax.axvline(b, color="k", ls="--", lw=1)
-        ax.set_yticks([0], [name])
-    axes[-1].set_xlabel("frame (10 Hz)")
-    handles = [plt.Rectangle((0, 0), 1, 1, color=cmap(i)) for i in range(O.N_ACTIONS)]
-    fig.legend(handles, O.ACTIONS, ncol=8, loc="upper center", fontsize=7)
-    fig.tight_layout(rect=(0, 0, 1, 0.9))
-    fig.savefig(os.path.join(workdir, "ribbons.png"), dpi=120)
-    plt.close(fig)
 
 
 def _save(workdir, name, variables, fold):

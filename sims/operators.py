@@ -133,9 +133,15 @@ HOVER_DZ = 0.018
 PEG_DROP_Z = L.PEG_HEIGHT + 0.007
 SLOT_DROP_Z = L.RING_TUBE + 0.004
 TOL_FINE, TOL_COARSE = 0.0016, 0.004
+# The receiver closes on a ring that the giver's tremor keeps moving: chasing it to within
+# TOL_FINE took up to 7 s; the env grasps within 3.5 mm (``grasp_tol``).
+TOL_RECV = 0.0024
 MISS_OFFSET = 0.0065  # a missed grasp closes this far outside the rim
 FITTS_D = 0.03  # m: movement speed doubles at this distance from the goal (see _move)
-NEAR_SPEED = 0.8  # speed close to a goal, fraction of the user's speed (far: faster, _move)
+NEAR_SPEED = 0.7  # speed close to a goal, fraction of the user's speed (far: faster, _move)
+# SPARTAN-only pace (``sims.users`` is shared with the SARAS task): reaction delays are this
+# times the user's; with NEAR_SPEED it sets the default episodes to about 5-6 minutes.
+REACT_SCALE = 1.25
 REACT_SHAPE = 4.0  # gamma shape of reaction delays (exponential = 1: too long a tail)
 WAIT_MAX_S = 2.0  # longest single pause (a reaction delay or a hesitation)
 CHAIN_REACT = 0.3  # delay between sub-movements of one action, fraction of a reaction time
@@ -358,22 +364,24 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
         ]
     )
     goal = goals[mode]
-    fine = jnp.isin(mode, jnp.array([DESCEND, LOWER, RECV_IN]))
+    fine = jnp.isin(mode, jnp.array([DESCEND, LOWER]))
     idle_speed = jnp.where(mode == IDLE, 0.4, 1.0)
     v, dist = _move(tip, goal, speed * idle_speed, op.bow[arm], user.curvature, fitts_d=FITTS_D)
-    reached = dist < jnp.where(fine, TOL_FINE, TOL_COARSE)
+    tol = jnp.where(fine, TOL_FINE, jnp.where(mode == RECV_IN, TOL_RECV, TOL_COARSE))
+    reached = dist < tol
     grip = env.grip[arm]
 
     # --- transitions
     choice_ring, choice_loc, choice_dest, give = _choose_work(arm, op, env, phase, ring_loc)
-    # The receiver sets off for the exchange point once the giver is taking hold of the ring
-    # (descending onto it), so that it is there, ready, about when the giver arrives with the
-    # ring (it travels farther, from its own side); while the giver is still reaching for
-    # the ring the receiving hand is promised to it and starts no work of its own.
+    # The receiver sets off once the giver has the ring up, so both reach the exchange
+    # point at about the same time (setting off when the giver starts to descend made the
+    # receiver wait 5-20 s at the exchange through the giver's slow or missed grasps);
+    # while the giver is still picking the ring up, the receiving hand is promised to it
+    # and starts no work of its own.
     other_giving = jnp.isin(op.mode[other], jnp.array([GIVE_GO, GIVE_WAIT])) | (
-        jnp.isin(op.mode[other], jnp.array([DESCEND, CLOSE, MISS, LIFT])) & op.give[other]
+        (op.mode[other] == LIFT) & op.give[other]
     )
-    reserved = op.give[other] & (op.mode[other] == REACH)
+    reserved = op.give[other] & jnp.isin(op.mode[other], jnp.array([REACH, DESCEND, CLOSE, MISS]))
     recv_taken = jnp.isin(op.mode[arm], jnp.arange(RECV_GO, RECV_HOLD + 1))
     free = (mode == IDLE) | (mode == PRE)
     start_recv = free & other_giving & ~recv_taken
@@ -487,9 +495,11 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     # Anchor for withdraw moves: a little above (and back from) where the mode starts.
     back = 0.5 * (home - tip) * jnp.array([1.0, 1.0, 0.0])
     # GIVE_WAIT holds the arrival point: the giver keeps the ring still for the receiver.
+    # A receiver that missed backs off 1 cm (the giver still holds the ring), not 2.
+    up = jnp.where(other_holds, 0.01, 0.02)
     anchor = jnp.select(
         [changed & jnp.isin(nxt, jnp.array([RETREAT, MISS])), changed & (nxt == GIVE_BACK)],
-        [tip + jnp.array([0.0, 0.0, 0.02]), tip + back + jnp.array([0.0, 0.0, 0.01])],
+        [tip + jnp.append(jnp.zeros(2), up), tip + back + jnp.array([0.0, 0.0, 0.01])],
         jnp.where(changed & (nxt == GIVE_WAIT), tip, op.anchor[arm]),
     )
     # Grasp attempts: a fresh miss draw whenever an approach starts; no more than two in a row.
@@ -501,6 +511,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     # Reaction delay at every new sub-movement; hesitations while moving.
     # Gamma-distributed (not exponential) so that a delay is rarely several times its mean.
     react = jax.random.gamma(k_react, REACT_SHAPE) / REACT_SHAPE * user.reaction / ctrl_dt
+    react = REACT_SCALE * react
     hes = jax.random.uniform(k_hes) < user.hesitation_rate * ctrl_dt
     hes_len = jax.random.gamma(k_hlen, 2.0) / 2.0 * user.hesitation_s / ctrl_dt
     moving = ~jnp.isin(mode, jnp.array([IDLE, GIVE_WAIT, RECV_HOLD]))

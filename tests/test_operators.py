@@ -196,10 +196,11 @@ def test_the_giver_holds_the_ring_still_while_waiting():
     assert cos > 0.99, v
 
 
-def test_the_receiver_sets_off_while_the_giver_descends_onto_the_ring():
+def test_the_receiver_sets_off_when_the_giver_lifts_the_ring():
     """An idle right arm starts toward the exchange point (``recv_go``, reach <other arm>)
-    once the left arm is descending onto a ring it will hand over, and not yet while the
-    left arm is still reaching for it (then it only keeps itself free)."""
+    once the left arm lifts a ring it will hand over; while the left arm is still reaching
+    for it or descending onto it the right arm only keeps itself free (setting off then made
+    receivers wait 5-20 s at the exchange in the 4-episode run)."""
     user = _still_user()
     env = _left_only_board()
     env = SimpleNamespace(
@@ -208,7 +209,7 @@ def test_the_receiver_sets_off_while_the_giver_descends_onto_the_ring():
         grip=jnp.ones(2),
         tip=jnp.concatenate([jnp.asarray(L.TIP_HOME), jnp.zeros((2, 1))], 1),
     )
-    for giver_mode, want in ((O.DESCEND, O.RECV_GO), (O.LIFT, O.RECV_GO), (O.REACH, O.IDLE)):
+    for giver_mode, want in ((O.LIFT, O.RECV_GO), (O.DESCEND, O.IDLE), (O.REACH, O.IDLE)):
         op = O.init_operator(jnp.array([0, 1], jnp.uint32))
         op = op.replace(
             mode=jnp.array([giver_mode, O.IDLE], jnp.int32),
@@ -251,3 +252,15 @@ def test_a_free_hand_pre_positions_over_its_next_ring_while_the_other_finishes()
         assert int(op1.mode[1]) == want, O.MODES[other_mode]
         if want == O.PRE:
             assert int(op1.ring[1]) == 1
+
+
+def test_the_receivers_closing_tolerance_is_inside_the_envs_grasp_tolerance():
+    """The receiver closes within ``TOL_RECV`` of the rim point; the env grasps within its
+    ``grasp_tol`` (read from the env's signature): a closing that counts as reached must
+    leave at least 1 mm for the jaws' travel and the giver's tremor."""
+    import inspect
+
+    from sims import env as E
+
+    grasp_tol = inspect.signature(E.PegRingEnv.__init__).parameters["grasp_tol"].default
+    assert O.TOL_FINE < O.TOL_RECV <= grasp_tol - 0.001

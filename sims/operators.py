@@ -18,7 +18,13 @@ other arm takes it from the opposite side, the giver opens and withdraws,
 and the receiver places it. A hand starts a handover only when the other hand
 is free or putting a ring down; that hand then takes no new work and sets off
 for the exchange point as soon as the giver lifts the ring, so neither waits
-long there. Both arms work at the same time, so two-arm activity overlaps.
+long there; the giver holds the ring still while the receiver closes on it,
+and a receiver that misses backs off and goes straight in again. A hand with
+nothing left to do in a phase, while the other puts its last ring down, moves
+over the ring it will take in the next phase and waits there for the board to
+reach the configuration (``PRE``, reach <ring>). Both arms work at the same
+time, so two-arm activity overlaps. Grasp points are on the rim in the ring's
+own plane, so tilted rings are grasped where they are.
 
 Human-like motion: speed per hand (dominant hand faster), faster over long
 distances (movement time grows with the log of the distance, as in Fitts'

@@ -147,7 +147,7 @@ FITTS_D = 0.03  # m: movement speed doubles at this distance from the goal (see 
 NEAR_SPEED = 0.7  # speed close to a goal, fraction of the user's speed (far: faster, _move)
 # SPARTAN-only pace (``sims.users`` is shared with the SARAS task): reaction delays are this
 # times the user's; with NEAR_SPEED it sets the default episodes to about 5-6 minutes.
-REACT_SCALE = 1.25
+REACT_SCALE = 1.1
 REACT_SHAPE = 4.0  # gamma shape of reaction delays (exponential = 1: too long a tail)
 WAIT_MAX_S = 2.0  # longest single pause (a reaction delay or a hesitation)
 CHAIN_REACT = 0.3  # delay between sub-movements of one action, fraction of a reaction time
@@ -408,9 +408,11 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
         & jnp.isin(op.mode[other], jnp.asarray(_ENDING))
     )
     start_pre = (mode == IDLE) & ~start_recv & ~reserved & (choice_ring < 0) & pre_ok
-    # The ring hovered over was taken, moved or covered: stand down.
+    # The ring hovered over was taken, moved or covered, or the other hand took up new work
+    # (a ring fell, say) and the phase will not end soon: stand down.
     pre_lost = (mode == PRE) & (
-        jnp.any(env.held == ring)
+        ~jnp.isin(op.mode[other], jnp.append(jnp.asarray(_ENDING), PRE))
+        | jnp.any(env.held == ring)
         | ((op.ring[other] == ring) & other_busy)
         | ~B.on_top(pos)[jnp.maximum(ring, 0)]
         | (ring_loc[jnp.maximum(ring, 0)] == B.LOC_AIR)

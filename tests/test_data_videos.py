@@ -80,42 +80,20 @@ def test_bad_annotations(tmp_path, text, msg):
     assert not os.path.exists(tmp_path / "ds" / "manifest.json")
 
 
+def _convert_cli(video, labels, out, *extra):
+    """``jspartan convert-video`` in a subprocess (the installed CLI entry point's module)."""
+    argv = ["--video", str(video), "--labels", str(labels), "--out", str(out), *extra]
+    return subprocess.run(
+        [sys.executable, "-m", "jspartan.cli", "convert-video", *argv],
+        capture_output=True,
+        text=True,
+    )
+
+
 def test_cli(tmp_path):
     _video(tmp_path / "v.mp4", n=5)
     (tmp_path / "a.csv").write_text(CSV)
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "jspartan.cli",
-            "convert-video",
-            "--video",
-            str(tmp_path / "v.mp4"),
-            "--labels",
-            str(tmp_path / "a.csv"),
-            "--out",
-            str(tmp_path / "ds"),
-            "--size",
-            "16",
-        ],
-        capture_output=True,
-        text=True,
-    )
+    r = _convert_cli(tmp_path / "v.mp4", tmp_path / "a.csv", tmp_path / "ds", "--size", "16")
     assert r.returncode == 0, r.stderr
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "jspartan.cli",
-            "convert-video",
-            "--video",
-            str(tmp_path / "nope.mp4"),
-            "--labels",
-            str(tmp_path / "a.csv"),
-            "--out",
-            str(tmp_path / "ds2"),
-        ],
-        capture_output=True,
-        text=True,
-    )
+    r = _convert_cli(tmp_path / "nope.mp4", tmp_path / "a.csv", tmp_path / "ds2")
     assert r.returncode == 2 and "not found" in r.stderr

@@ -76,6 +76,12 @@ def _op(other_mode):
     return op.replace(mode=op.mode.at[1].set(other_mode), dest_loc=op.dest_loc.at[1].set(9))
 
 
+def _ops(modes, **fields):
+    """Operator state of users 0 and 1 with both arms' modes and the given fields set."""
+    op = O.init_operator(jnp.array([0, 1], jnp.uint32))
+    return op.replace(mode=jnp.array(modes, jnp.int32), **fields)
+
+
 def test_handover_waits_for_a_free_receiver():
     """Phase 1 -> 2 moves the rings to the red and blue pegs (right half): from this board the
     left arm can only hand over. It starts when the right arm is idle or carrying or putting
@@ -156,9 +162,8 @@ def test_a_receivers_missed_grasp_is_retried_from_above_and_counted():
     user = _still_user()
     exch = jnp.asarray(L.EXCHANGE_POINT)
     tip = jnp.stack([exch + jnp.array([-0.012, 0.0, 0.0]), exch + jnp.array([0.008, 0.0, 0.0])])
-    op = O.init_operator(jnp.array([0, 1], jnp.uint32))
-    op = op.replace(
-        mode=jnp.array([O.RECV_CLOSE, O.GIVE_WAIT], jnp.int32),
+    op = _ops(
+        [O.RECV_CLOSE, O.GIVE_WAIT],
         ring=jnp.array([0, 0], jnp.int32),
         give=jnp.array([False, True]),
         anchor=tip,
@@ -181,9 +186,8 @@ def test_the_giver_holds_the_ring_still_while_waiting():
     exch = jnp.asarray(L.EXCHANGE_POINT)
     anchor = jnp.stack([exch + jnp.array([-0.03, 0.0, 0.0]), exch + jnp.array([0.008, 0.0, 0.0])])
     tip = anchor.at[1].add(jnp.array([0.0, 0.002, 0.0]))
-    op = O.init_operator(jnp.array([0, 1], jnp.uint32))
-    op = op.replace(
-        mode=jnp.array([O.RECV_GO, O.GIVE_WAIT], jnp.int32),
+    op = _ops(
+        [O.RECV_GO, O.GIVE_WAIT],
         ring=jnp.array([0, 0], jnp.int32),
         give=jnp.array([False, True]),
         anchor=anchor,
@@ -210,9 +214,8 @@ def test_the_receiver_sets_off_when_the_giver_lifts_the_ring():
         tip=jnp.concatenate([jnp.asarray(L.TIP_HOME), jnp.zeros((2, 1))], 1),
     )
     for giver_mode, want in ((O.LIFT, O.RECV_GO), (O.DESCEND, O.IDLE), (O.REACH, O.IDLE)):
-        op = O.init_operator(jnp.array([0, 1], jnp.uint32))
-        op = op.replace(
-            mode=jnp.array([giver_mode, O.IDLE], jnp.int32),
+        op = _ops(
+            [giver_mode, O.IDLE],
             ring=jnp.array([1, -1], jnp.int32),
             give=jnp.array([True, False]),
             dest_loc=jnp.array([L.PEG_OF_COLOUR["red"], 0], jnp.int32),
@@ -242,9 +245,8 @@ def test_a_free_hand_pre_positions_over_its_next_ring_while_the_other_finishes()
     )
     assert tuple(O._LABEL[O.PRE]) == tuple(O._LABEL[O.REACH])
     for other_mode, want in ((O.LOWER, O.PRE), (O.CARRY, O.IDLE)):
-        op = O.init_operator(jnp.array([0, 1], jnp.uint32))
-        op = op.replace(
-            mode=jnp.array([other_mode, O.IDLE], jnp.int32),
+        op = _ops(
+            [other_mode, O.IDLE],
             ring=jnp.array([3, -1], jnp.int32),
             dest_loc=jnp.array([L.PEG_OF_COLOUR["blue"], 0], jnp.int32),
         )

@@ -261,7 +261,8 @@ class ClosedLoop:
             self.env = KinematicEnv(int(cfg.substeps))
         else:
             raise ValueError("physics must be 'mjx' or 'kinematic'")
-        if not 0.0 <= float(cfg.get("yield_alpha", 0.0)) <= 1.0:
+        self.yield_alpha = float(cfg.get("yield_alpha", 0.0))
+        if not 0.0 <= self.yield_alpha <= 1.0:
             raise ValueError("yield_alpha must be in [0, 1] (0: a stopped arm does not move)")
         self.ctrl_dt = float(self.env.ctrl_dt)
         self.n_ticks = int(round(cfg.episode_s / self.ctrl_dt))
@@ -373,7 +374,7 @@ class ClosedLoop:
         holds = env.held[S.AS_ARM] == spec.ring
         grip_cmd = SV.grip_of(sup.mode, carry.grip_cmd, env.grip[S.AS_ARM], holds, tip, g)
         alpha = jnp.clip(jnp.nan_to_num(conf), 0.0, 1.0)
-        alpha = jnp.where(stopped, float(self.cfg.get("yield_alpha", 0.0)), alpha)
+        alpha = jnp.where(stopped, self.yield_alpha, alpha)
         # The surgeon's instrument now and where it will be after this tick if it keeps its
         # measured velocity (constant-velocity prediction, as from the robot's kinematics):
         # the MPC keeps d_s from both, so a surgeon moving into the assistant is anticipated.

@@ -96,7 +96,7 @@ def build(args):
 
     cfg = LP.default_config()
     cfg.perception, cfg.physics, cfg.adversarial = args.perception, args.physics, args.adversarial
-    cfg.yield_alpha = getattr(args, "yield_alpha", 0.0)
+    cfg.yield_alpha = args.yield_alpha
     if args.episode_s:
         cfg.episode_s = args.episode_s
     model_cfg = render_cfg = None

@@ -2,7 +2,9 @@
 
 ``op = init_operator(key)``; each control tick
 ``op, action, (verb, target) = operator_step(user, op, env_state, phase, key)``.
-Pure and jittable; vmap over scenes at the edge.
+Pure and jittable; vmap over scenes at the edge. The modes and their labels live in
+:mod:`sims.operator_modes`, the work choice in :mod:`sims.operator_choice` and the motion
+law in :mod:`sims.operator_motion`; their names are re-exported here.
 
 How it works. Each arm runs a small state machine (``MODES``). An idle arm
 picks work for the *next* phase (the phase after the last configuration
@@ -46,104 +48,88 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import numpy as np
-from flax import struct
 
 from sims import board_state as B
 from sims import layout as L
 from sims import rotations as R
-from sims import vocab as V
 from sims.env import EnvState
+from sims.operator_choice import PEG_DROP_Z, SLOT_DROP_Z, choose_work, side_of, slot_xy
+from sims.operator_modes import (
+    _CHAINED,
+    _ENDING,
+    _GRIP,
+    CARRY,
+    CLOSE,
+    DESCEND,
+    GIVE_BACK,
+    GIVE_GO,
+    GIVE_OPEN,
+    GIVE_WAIT,
+    IDLE,
+    LIFT,
+    LOWER,
+    MISS,
+    MODES,
+    N_MODES,
+    OPEN,
+    PRE,
+    REACH,
+    RECV_CLOSE,
+    RECV_GO,
+    RECV_HOLD,
+    RECV_IN,
+    RETREAT,
+    OperatorState,
+    init_operator,
+    labels_of,
+)
+from sims.operator_modes import _LABEL as _LABEL  # re-exported (tests read the label table here)
+from sims.operator_motion import (
+    FITTS_D,
+    HOVER_DZ,
+    MISS_OFFSET,
+    TOL_COARSE,
+    TOL_FINE,
+    grasp_point,
+    move_velocity,
+)
 from sims.users import UserParams
 
-# ----------------------------------------------------------------- modes
-(
-    IDLE,
-    REACH,
-    DESCEND,
-    CLOSE,
-    LIFT,
-    CARRY,
-    LOWER,
-    OPEN,
-    RETREAT,
-    MISS,
-    GIVE_GO,
-    GIVE_WAIT,
-    GIVE_OPEN,
-    GIVE_BACK,
-    RECV_GO,
-    RECV_IN,
-    RECV_CLOSE,
-    RECV_HOLD,
-    PRE,
-) = range(19)
-MODES = (
-    "idle reach descend close lift carry lower open retreat miss give_go give_wait "
-    "give_open give_back recv_go recv_in recv_close recv_hold pre"
-).split()
-N_MODES = len(MODES)
-
-# Per mode: verb id and target kind (0 null, 1 ring, 2 destination, 3 other arm).
-_R, _G, _X, _N = 0, 1, 2, V.NULL_VERB
-_LABEL = np.array(
-    [
-        (_N, 0),
-        (_R, 1),
-        (_G, 1),
-        (_G, 1),
-        (_G, 1),
-        (_R, 2),
-        (_X, 2),
-        (_X, 2),
-        (_X, 2),
-        (_X, 1),
-        (_R, 3),
-        (_R, 3),
-        (_X, 3),
-        (_X, 3),
-        (_R, 3),
-        (_G, 1),
-        (_G, 1),
-        (_G, 1),
-        (_R, 1),
-    ],
-    np.int32,
+# Older names (tests and the SARAS operators used them from here).
+_grasp_point, _move, _choose_work, _side, _slot_xy = (
+    grasp_point,
+    move_velocity,
+    choose_work,
+    side_of,
+    slot_xy,
 )
-# Gripper command per mode (1 open, 0 closed).
-_GRIP = np.array([1, 1, 1, 0, 0, 0, 0, 1, 1, 1, 0, 0, 1, 1, 1, 1, 0, 0, 1], np.float32)
 
-# Transitions inside one labelled action (the hand does not stop to plan). Opening for the
-# receiver is not one of them: it is a new action and a reaction to the other hand's grasp.
-_CHAINED = np.zeros((19, 19), bool)
-for _a, _b in [
-    (DESCEND, CLOSE),
-    (CLOSE, LIFT),
-    (LOWER, OPEN),
-    (OPEN, RETREAT),
-    (GIVE_OPEN, GIVE_BACK),
-    (RECV_IN, RECV_CLOSE),
-    (RECV_CLOSE, RECV_HOLD),
-]:
-    _CHAINED[_a, _b] = True
-
-# Modes after which a hand has at most one short action left: it can receive a handover.
-_FREE_SOON = np.array([IDLE, CARRY, LOWER, OPEN, RETREAT, GIVE_BACK, PRE], np.int32)
-# Modes of the other hand in which a hand with no work left in this phase pre-positions
-# over its ring of the next phase: the other hand is putting its (last) ring down or has none.
-_ENDING = np.array([IDLE, LOWER, OPEN, RETREAT, GIVE_BACK], np.int32)
+__all__ = [
+    "CARRY_Z",
+    "FITTS_D",
+    "HOVER_DZ",
+    "MISS_OFFSET",
+    "MODES",
+    "N_MODES",
+    "OperatorState",
+    "PEG_DROP_Z",
+    "SLOT_DROP_Z",
+    "TOL_COARSE",
+    "TOL_FINE",
+    "TOL_RECV",
+    "choose_work",
+    "grasp_point",
+    "init_operator",
+    "labels_of",
+    "move_velocity",
+    "operator_step",
+] + [m.upper() for m in MODES]
 
 CARRY_Z = 0.048  # ring centre height while carrying (clears the pegs)
 LIFT_SLACK = 0.007  # the lift ends this far below CARRY_Z (ring centre 1 cm above a peg top)
-HOVER_DZ = 0.018
-PEG_DROP_Z = L.PEG_HEIGHT + 0.007
-SLOT_DROP_Z = L.RING_TUBE + 0.004
-TOL_FINE, TOL_COARSE = 0.0016, 0.004
 # The receiver closes on a ring that the giver's tremor keeps moving: chasing it to within
 # TOL_FINE took up to 7 s; the env grasps within 3.5 mm (``grasp_tol``).
 TOL_RECV = 0.0024
-MISS_OFFSET = 0.0065  # a missed grasp closes this far outside the rim
-FITTS_D = 0.03  # m: movement speed doubles at this distance from the goal (see _move)
 NEAR_SPEED = 0.7  # speed close to a goal, fraction of the user's speed (far: faster, _move)
 # SPARTAN-only pace (``sims.users`` is shared with the SARAS task): reaction delays are this
 # times the user's; with NEAR_SPEED it sets the default episodes to about 5-6 minutes.
@@ -151,169 +137,6 @@ REACT_SCALE = 1.1
 REACT_SHAPE = 4.0  # gamma shape of reaction delays (exponential = 1: too long a tail)
 WAIT_MAX_S = 2.0  # longest single pause (a reaction delay or a hesitation)
 CHAIN_REACT = 0.3  # delay between sub-movements of one action, fraction of a reaction time
-
-
-@struct.dataclass
-class OperatorState:
-    """Per arm (leading axis 2) unless noted.
-
-    mode: int32 state-machine mode. ring: int32 ring being handled (-1 none).
-    dest: (2, 3) destination ring-centre point. dest_loc: int32 location id.
-    anchor: (2, 3) a reference point fixed at mode entry (withdraw targets).
-    wait: int32 ticks left of a reaction delay or hesitation.
-    bow: (2, 3) unit lateral direction of the current path. tremor: (2, 3).
-    miss: bool, the current grasp attempt will miss. misses: int32 in a row.
-    give: bool, the ring in hand goes to the other arm (a handover).
-    ring_prio: (6, 4) per-phase ring priorities. loc_prio: (6, 12). (episode constants)
-    """
-
-    mode: jax.Array
-    ring: jax.Array
-    dest: jax.Array
-    dest_loc: jax.Array
-    anchor: jax.Array
-    wait: jax.Array
-    bow: jax.Array
-    tremor: jax.Array
-    miss: jax.Array
-    misses: jax.Array
-    give: jax.Array
-    ring_prio: jax.Array
-    loc_prio: jax.Array
-
-
-def init_operator(key: jax.Array) -> OperatorState:
-    k1, k2 = jax.random.split(key)
-    return OperatorState(
-        mode=jnp.zeros(2, jnp.int32),
-        ring=-jnp.ones(2, jnp.int32),
-        dest=jnp.zeros((2, 3)),
-        dest_loc=jnp.zeros(2, jnp.int32),
-        anchor=jnp.asarray(L.TIP_HOME),
-        wait=jnp.zeros(2, jnp.int32),
-        bow=jnp.zeros((2, 3)),
-        tremor=jnp.zeros((2, 3)),
-        miss=jnp.zeros(2, bool),
-        misses=jnp.zeros(2, jnp.int32),
-        give=jnp.zeros(2, bool),
-        ring_prio=jax.random.uniform(k1, (6, 4)),
-        loc_prio=jax.random.uniform(k2, (6, B.N_LOC)),
-    )
-
-
-def labels_of(op: OperatorState):
-    """(verb (2,), target (2,)) ids of the arms' current actions."""
-    lab = jnp.asarray(_LABEL)[op.mode]
-    verb, kind = lab[:, 0], lab[:, 1]
-    ring_t = jnp.asarray([V.T_RING[c] for c in L.RING_COLOURS])[jnp.maximum(op.ring, 0)]
-    dest_t = jnp.asarray(_LOC_TARGET)[op.dest_loc]
-    arm_t = jnp.asarray([V.T_ARM[1], V.T_ARM[0]])  # the *other* arm
-    target = jnp.select([kind == 0, kind == 1, kind == 2], [V.NULL_TARGET, ring_t, dest_t], arm_t)
-    return verb.astype(jnp.int32), target.astype(jnp.int32)
-
-
-_LOC_TARGET = np.array(
-    [V.T_PEG[c] for c in L.PEG_COLOURS] + [V.T_INSIDE, V.T_OUTSIDE, V.NULL_TARGET, V.NULL_TARGET],
-    np.int32,
-)
-
-
-# ----------------------------------------------------------------- geometry
-def _grasp_point(arm, ring_pos, miss, normal=None):
-    """Rim point of a ring nearest the arm's trocar (pushed outward on a miss).
-
-    ``normal`` (3,): the ring's axis. The point lies in the ring's plane, so a tilted ring
-    (held at an angle, leaning on a peg) is grasped on its rim, not on the horizontal circle
-    through its centre (17 degrees of tilt put that circle 3 mm off the rim: a sure miss).
-    ``None``: a horizontal ring.
-    """
-    n = jnp.array([0.0, 0.0, 1.0]) if normal is None else normal
-    tro = jnp.asarray(L.TROCARS)[arm]
-    d = (tro - ring_pos) * jnp.array([1.0, 1.0, 0.0])  # horizontal, toward the trocar
-    d = d - jnp.dot(d, n) * n  # into the ring's plane
-    u = d / jnp.maximum(jnp.linalg.norm(d), 1e-6)
-    r = L.RING_RADIUS + jnp.where(miss, MISS_OFFSET, 0.0)
-    return ring_pos + r * u
-
-
-def _side(x):
-    return jnp.where(x < -0.015, -1, jnp.where(x > 0.015, 1, 0))
-
-
-def _slot_xy(loc, rings_xy, my_side):
-    """Destination centre for a location: a peg's axis, or the freest centre/outside slot."""
-    peg_xy = jnp.asarray(L.PEG_XY)[jnp.minimum(loc, 7)]
-    slots = jnp.where(
-        loc == B.LOC_CENTRE, jnp.asarray(L.CENTRE_SLOTS), jnp.asarray(L.OUTSIDE_SLOTS)
-    )
-    clear = jnp.min(jnp.linalg.norm(slots[:, None] - rings_xy[None], axis=-1), axis=1)  # (4,)
-    score = jnp.minimum(clear, 0.025) + 0.004 * (jnp.sign(slots[:, 0]) == my_side)
-    best = slots[jnp.argmax(score)]
-    return jnp.where(loc < 8, peg_xy, best)
-
-
-def _move(tip, goal, speed, bow, curvature, slow_radius=0.008, fitts_d=None):
-    """Velocity toward goal with a bell-ish profile and a bowed path.
-
-    With ``fitts_d`` (m) the hand moves faster far from the goal (speed times
-    ``1 + dist / fitts_d``), so the time of a movement grows with the log of its
-    length as in Fitts' law rather than linearly: a reach across the board takes
-    about three times as long as a short one, not five times. ``None``: constant
-    speed (the SARAS operators).
-    """
-    d = goal - tip
-    dist = jnp.linalg.norm(d)
-    u = d / jnp.maximum(dist, 1e-9)
-    if fitts_d is not None:
-        speed = speed * (1.0 + dist / fitts_d)
-    mag = speed * jnp.clip(dist / slow_radius, 0.25, 1.0)
-    lateral = bow - jnp.dot(bow, u) * u
-    v = mag * u + speed * curvature * jnp.clip(dist / 0.03, 0.0, 1.0) * lateral
-    return jnp.where(dist > 2e-4, v, jnp.zeros(3)), dist
-
-
-# ----------------------------------------------------------------- decisions
-def _choose_work(arm, op, env: EnvState, phase, ring_loc):
-    """Next ring and destination for an idle arm, or ring -1."""
-    wp = jnp.minimum(phase + 1, 5)
-    pos = env.ring_pos
-    my_side = jnp.where(arm == 0, -1, 1)
-    other = 1 - arm
-    speed = jnp.linalg.norm(env.data.qvel.reshape(-1, 6)[:, :3], axis=-1)[:4]
-    settled = B.settled(pos, ring_loc, wp)
-    top = B.on_top(pos, ring_loc)
-    held = jnp.any(env.held[:, None] == jnp.arange(4)[None], axis=0)
-    claimed = (op.ring[other] == jnp.arange(4)) & (op.mode[other] != IDLE)
-    # An arm hovering over a ring (``PRE``) delivers nothing yet.
-    delivering = (op.mode[other] != IDLE) & (op.mode[other] != PRE) & (op.ring[other] >= 0)
-    # Remaining room per location: capacity minus settled rings minus the other arm's delivery.
-    cap = jnp.asarray(B.CAPACITY)[wp]
-    filled = jnp.zeros(B.N_LOC, jnp.int32).at[ring_loc].add(settled.astype(jnp.int32))
-    incoming = jnp.zeros(B.N_LOC, jnp.int32).at[op.dest_loc[other]].add(delivering)
-    room = cap - filled - incoming
-    loc = jnp.argmin(jnp.where(room > 0, op.loc_prio[wp], jnp.inf))
-    has_room = jnp.any(room > 0)
-    ring_side = _side(pos[:, 0])
-    # Slots already promised to the other arm count as taken.
-    taken = jnp.where(delivering, op.dest[other, :2], jnp.array([1.0, 1.0]))
-    dest_xy = _slot_xy(loc, jnp.concatenate([pos[:, :2], taken[None]]), my_side)
-    dest_side = _side(dest_xy[0])
-    mine = (ring_side == my_side) | ((ring_side == 0) & (dest_side != -my_side))
-    ok = (~settled) & top & (~held) & (~claimed) & (speed < 0.02) & (ring_loc != B.LOC_AIR)
-    ok = ok & mine & has_room & (phase < 5)
-    # A handover needs the other hand: start one only when that hand is free or will be by
-    # the time this one has picked the ring up (it is carrying or putting a ring down), so
-    # the giver does not stand at the exchange point for long.
-    give_r = (dest_side == -my_side) & (ring_side != 0)  # (4,)
-    other_free = jnp.isin(op.mode[other], jnp.asarray(_FREE_SOON))
-    ok = ok & (~give_r | other_free)
-    # The ring the arm is hovering over comes first.
-    pre = (op.mode[arm] == PRE) & (op.ring[arm] == jnp.arange(4))
-    ring = jnp.argmin(jnp.where(ok, op.ring_prio[wp] - 1.0 * pre, jnp.inf))
-    ring = jnp.where(jnp.any(ok), ring, -1)
-    z = jnp.where(loc < 8, PEG_DROP_Z, SLOT_DROP_Z)
-    give = give_r[jnp.maximum(ring, 0)]
-    return ring.astype(jnp.int32), loc.astype(jnp.int32), jnp.append(dest_xy, z), give
 
 
 # ----------------------------------------------------------------- one arm
@@ -332,7 +155,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
 
     # --- goal of the current mode (tip position)
     normal = R.rotate(env.ring_quat[jnp.maximum(ring, 0)], jnp.array([0.0, 0.0, 1.0]))
-    gp = _grasp_point(arm, rpos, op.miss[arm], normal)
+    gp = grasp_point(arm, rpos, op.miss[arm], normal)
     above = lambda p, dz: p + jnp.array([0.0, 0.0, dz])
     exch = jnp.asarray(L.EXCHANGE_POINT)
     dest = op.dest[arm]
@@ -342,7 +165,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     # (the giver brings the ring's centre to EXCHANGE_POINT), not after the moving ring.
     at_exch = op.mode[other] == GIVE_WAIT
     ring_c = jnp.where(at_exch, rpos, exch)
-    side_gp = jnp.where(at_exch, recv_gp, _grasp_point(arm, exch, False))
+    side_gp = jnp.where(at_exch, recv_gp, grasp_point(arm, exch, False))
     out = side_gp[:2] - ring_c[:2]
     standoff = side_gp + 0.015 * jnp.append(out / jnp.maximum(jnp.linalg.norm(out), 1e-6), 0.0)
     home = jnp.asarray(L.TIP_HOME)[arm]
@@ -372,13 +195,15 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     goal = goals[mode]
     fine = jnp.isin(mode, jnp.array([DESCEND, LOWER]))
     idle_speed = jnp.where(mode == IDLE, 0.4, 1.0)
-    v, dist = _move(tip, goal, speed * idle_speed, op.bow[arm], user.curvature, fitts_d=FITTS_D)
+    v, dist = move_velocity(
+        tip, goal, speed * idle_speed, op.bow[arm], user.curvature, fitts_d=FITTS_D
+    )
     tol = jnp.where(fine, TOL_FINE, jnp.where(mode == RECV_IN, TOL_RECV, TOL_COARSE))
     reached = dist < tol
     grip = env.grip[arm]
 
     # --- transitions
-    choice_ring, choice_loc, choice_dest, give = _choose_work(arm, op, env, phase, ring_loc)
+    choice_ring, choice_loc, choice_dest, give = choose_work(arm, op, env, phase, ring_loc)
     # The receiver sets off once the giver has the ring up, so both reach the exchange
     # point at about the same time (setting off when the giver starts to descend made the
     # receiver wait 5-20 s at the exchange through the giver's slow or missed grasps);
@@ -396,7 +221,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     # its last ring down, moves over the ring it will take next (reach <ring>) and waits there
     # for the board to reach the configuration; a ring it will hand over, one still to be
     # moved in this phase or one on the other hand's destination does not qualify.
-    pre_ring, pre_loc, pre_dest, pre_give = _choose_work(arm, op, env, phase + 1, ring_loc)
+    pre_ring, pre_loc, pre_dest, pre_give = choose_work(arm, op, env, phase + 1, ring_loc)
     wp = jnp.minimum(phase + 1, 5)
     pr = jnp.maximum(pre_ring, 0)
     other_busy = op.mode[other] != IDLE

@@ -15,7 +15,7 @@ vroll, grip``) and keeps the MS scripted: the MS reacts only to the
 environment (it releases once the right arm holds the ring), never to the AS
 script. :func:`goals` gives a supervisor the task's points.
 
-Human-like motion reuses :func:`sims.operators._move` (slow-down near goals,
+Human-like motion reuses :func:`sims.operator_motion.move_velocity` (slow-down near goals,
 bowed paths) plus AR(1) tremor, reaction delays and hesitations from
 :class:`sims.users.UserParams`. A reaction delay is spent *before* a
 transition (the arm keeps its mode, and its label, while it reacts), drawn
@@ -54,230 +54,99 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import numpy as np
-from flax import struct
 
-from sims import layout as L
 from sims import saras_layout as S
 from sims.env import EnvState
-from sims.operators import HOVER_DZ, TOL_COARSE, TOL_FINE, _grasp_point, _move
+from sims.operator_motion import HOVER_DZ
+from sims.operator_motion import grasp_point as _grasp_point
+from sims.saras_operator_arm import ArmState, _reached, _roll_rate, _tick, init_arm
+from sims.saras_operator_modes import (
+    _AS_GRIP,
+    _AS_MOVING,
+    _AS_REACT,
+    _MS_GRIP,
+    _MS_MOVING,
+    _MS_REACT,
+    ACTIONS,
+    AS_BACKOFF,
+    AS_CARRY,
+    AS_CLOSE,
+    AS_DONE,
+    AS_GO,
+    AS_HOLD,
+    AS_HOME,
+    AS_IN,
+    AS_LOWER,
+    AS_MODES,
+    AS_OPEN,
+    AS_REIN,
+    AS_RETREAT,
+    AS_WAIT,
+    CARRY_Z,
+    CUT_POINT,
+    DROP_Z,
+    LIFT_Z,
+    MS_AT_EXCH,
+    MS_CLOSE,
+    MS_CUT,
+    MS_DESCEND,
+    MS_DONE,
+    MS_HOME,
+    MS_LIFT,
+    MS_MISS,
+    MS_MODES,
+    MS_OPEN,
+    MS_PRESENT,
+    MS_REACH,
+    MS_RETRY,
+    MS_SHOW,
+    MS_START,
+    MS_TO_EXCH,
+    MS_WITHDRAW,
+    N_ACTIONS,
+    PHASE_OF_ACTION,
+    PHASES,
+    STANDOFF,
+    Goals,
+    TaskSpec,
+    action_of,
+    goals,
+    make_spec,
+    phase_of,
+)
+from sims.saras_operator_modes import _MS_ACTION as _MS_ACTION  # re-exported (jspartan.loop)
 from sims.users import UserParams
 
-ACTIONS = ("A01", "A02", "A03", "A04", "A05", "A06", "A07", "A08")
-N_ACTIONS = len(ACTIONS)
-PHASES = ("surgeon", "cooperation", "execution")
-PHASE_OF_ACTION = np.array([0, 0, 1, 1, 1, 2, 2, 2], np.int32)
-
-(
-    MS_START,
-    MS_REACH,
-    MS_DESCEND,
-    MS_CLOSE,
-    MS_MISS,
-    MS_RETRY,
-    MS_LIFT,
-    MS_SHOW,
-    MS_PRESENT,
-    MS_CUT,
-    MS_TO_EXCH,
-    MS_AT_EXCH,
-    MS_OPEN,
-    MS_WITHDRAW,
-    MS_HOME,
-    MS_DONE,
-) = range(16)
-MS_MODES = (
-    "start reach descend close miss retry lift show present cut to_exch at_exch open "
-    "withdraw home done"
-).split()
-(
-    AS_WAIT,
-    AS_GO,
-    AS_IN,
-    AS_CLOSE,
-    AS_BACKOFF,
-    AS_HOLD,
-    AS_CARRY,
-    AS_LOWER,
-    AS_OPEN,
-    AS_RETREAT,
-    AS_HOME,
-    AS_DONE,
-    AS_REIN,
-) = range(13)
-AS_MODES = "wait go in close backoff hold carry lower open retreat home done rein".split()
-
-# Action of each mode (-1: the AS is waiting, the MS's mode decides).
-_MS_ACTION = np.array([0, 0, 1, 1, 1, 1, 1, 1, 1, 2, 2, 2, 2, 2, 2, 2], np.int32)
-_AS_ACTION = np.array([-1, 3, 3, 4, 4, 4, 5, 6, 6, 7, 7, 7, 4], np.int32)
-_MS_GRIP = np.array([1, 1, 1, 0, 1, 1, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1], np.float32)
-_AS_GRIP = np.array([1, 1, 1, 0, 1, 0, 0, 0, 1, 1, 1, 1, 1], np.float32)
-# Reaction-time factor of each mode's exit: full at waits on the other arm (and the
-# start), a third between the sub-movements of one action (people chain those).
-_MS_REACT = np.array(
-    [1, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 1, 0.3, 0.3, 0.3, 0.3], np.float32
+__all__ = (
+    [
+        "ACTIONS",
+        "AS_MODES",
+        "CARRY_Z",
+        "CUT_POINT",
+        "DROP_Z",
+        "LIFT_Z",
+        "MS_MODES",
+        "N_ACTIONS",
+        "PHASES",
+        "PHASE_OF_ACTION",
+        "STANDOFF",
+        "ArmState",
+        "Goals",
+        "TaskSpec",
+        "action_of",
+        "assistant_step",
+        "goals",
+        "init_arm",
+        "init_assistant",
+        "init_surgeon",
+        "make_spec",
+        "operator_step",
+        "phase_of",
+        "surgeon_step",
+    ]
+    + [f"MS_{m.upper()}" for m in MS_MODES]
+    + [f"AS_{m.upper()}" for m in AS_MODES]
 )
-_AS_REACT = np.array([1, 0.3, 0.3, 0.3, 0.3, 1, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3], np.float32)
-_MS_MOVING = np.array([0, 1, 1, 0, 1, 1, 1, 1, 0, 1, 1, 0, 0, 1, 1, 0], bool)
-_AS_MOVING = np.array([0, 1, 1, 0, 1, 0, 1, 1, 0, 1, 1, 0, 1], bool)
-
-LIFT_Z = 0.02  # ring centre height after the pick (then straight on to the camera)
-CARRY_Z = 0.035  # ring centre height while the AS carries it
-DROP_Z = L.RING_TUBE + 0.004  # ring centre height at release over the square
-STANDOFF = 0.015  # the AS pauses this far outside the rim before closing in
-CUT_POINT = np.array([0.03, -0.028, 0.05], np.float32)  # adversarial MS cut-in waypoint
-
-
-@struct.dataclass
-class TaskSpec:
-    """One recording's task: ring index (into the 4 scene rings), its colour id
-    (0 red, 1 green, 2 blue), the target plate orientation, adversarial MS,
-    extra MS dwell at the exchange (s) and camera-presentation time (s)."""
-
-    ring: jax.Array
-    colour: jax.Array
-    orient: jax.Array
-    adversarial: jax.Array
-    dawdle_s: jax.Array
-    show_s: jax.Array
-
-
-def make_spec(colour, orient, adversarial=False, dawdle_s=3.0, show_s=0.8) -> TaskSpec:
-    f = lambda v: jnp.asarray(v, jnp.float32)
-    return TaskSpec(
-        ring=jnp.asarray(S.RING_OF_COLOUR)[colour].astype(jnp.int32),
-        colour=jnp.asarray(colour, jnp.int32),
-        orient=jnp.asarray(orient, jnp.int32),
-        adversarial=jnp.asarray(adversarial, bool),
-        dawdle_s=f(dawdle_s),
-        show_s=f(show_s),
-    )
-
-
-@struct.dataclass
-class ArmState:
-    """One scripted arm. mode: int32. delay: int32 reaction ticks left before the
-    next transition. pause: int32 ticks left of a hesitation. bow, tremor,
-    anchor: (3,). miss: bool, the current grasp attempt will miss. misses: int32."""
-
-    mode: jax.Array
-    delay: jax.Array
-    pause: jax.Array
-    bow: jax.Array
-    tremor: jax.Array
-    anchor: jax.Array
-    miss: jax.Array
-    misses: jax.Array
-
-
-def init_arm(home) -> ArmState:
-    z = jnp.zeros((), jnp.int32)
-    return ArmState(
-        z, z, z, jnp.zeros(3), jnp.zeros(3), jnp.asarray(home, jnp.float32), jnp.zeros((), bool), z
-    )
-
-
-@struct.dataclass
-class Goals:
-    """Task points for a supervisor (world frame, m).
-
-    ring: (3,) ring centre. grasp: (3,) the AS's grasp point on the ring's rim.
-    target: (3,) ring-centre release point over the square of its colour.
-    target_tip: (3,) AS tip position that puts the held ring at ``target``.
-    square: (2,) centre of that square. exchange: (3,). home: (3,) AS home.
-    """
-
-    ring: jax.Array
-    grasp: jax.Array
-    target: jax.Array
-    target_tip: jax.Array
-    square: jax.Array
-    exchange: jax.Array
-    home: jax.Array
-
-
-def goals(spec: TaskSpec, env: EnvState) -> Goals:
-    """Where the assistant has to go (see :class:`Goals`); jittable."""
-    rpos = env.ring_pos[spec.ring]
-    sq = S.square_xy(spec.orient)[spec.colour]
-    target = jnp.append(sq, DROP_Z)
-    holds = env.held[S.AS_ARM] == spec.ring
-    off = jnp.where(holds, rpos - env.tip[S.AS_ARM, :3], jnp.zeros(3))
-    return Goals(
-        ring=rpos,
-        grasp=_grasp_point(S.AS_ARM, rpos, False),
-        target=target,
-        target_tip=target - off,
-        square=sq,
-        exchange=jnp.asarray(S.EXCHANGE_POINT),
-        home=jnp.asarray(S.AS_HOME),
-    )
-
-
-# ----------------------------------------------------------------- shared motion
-def _react_ticks(key, user: UserParams, ctrl_dt):
-    return (jax.random.exponential(key) * user.reaction / ctrl_dt).astype(jnp.int32)
-
-
-def _roll_rate(arm, tip_roll, rpos, approaching):
-    """Turn the jaws across the rim while approaching a ring (as the SPARTAN operator)."""
-    gp = _grasp_point(arm, rpos, False)
-    u = gp[:2] - rpos[:2]
-    err = jnp.angle(jnp.exp(1j * (jnp.arctan2(u[1], u[0]) + 0.5 * jnp.pi - tip_roll)))
-    return jnp.where(approaching, 1.5 * err, 0.0)
-
-
-def _tick(
-    arm: ArmState,
-    nxt,
-    go,
-    goal,
-    fine,
-    moving_modes,
-    grip_of,
-    react_of,
-    user,
-    speed,
-    env_tip,
-    extra_delay,
-    key,
-    ctrl_dt,
-):
-    """Shared per-tick update: motion toward ``goal``, delays, hesitations, tremor.
-
-    ``go`` is the transition condition of the current mode, ``nxt`` its target.
-    Returns (arm, velocity (3,), grip command, reached flag, changed flag).
-    """
-    k_react, k_hes, k_hlen, k_trem, k_bow = jax.random.split(key, 5)
-    v, dist = _move(env_tip, goal, speed, arm.bow, user.curvature)
-    paused = arm.pause > 0
-    fire = go & (arm.delay <= 0) & ~paused
-    delay = jnp.where(go & ~paused, arm.delay - 1, arm.delay)
-    mode = jnp.where(fire, nxt, arm.mode)
-    react = (_react_ticks(k_react, user, ctrl_dt) * jnp.asarray(react_of)[nxt]).astype(jnp.int32)
-    delay = jnp.where(fire, react + extra_delay, delay)
-    moving = jnp.asarray(moving_modes)[arm.mode]
-    hes = (jax.random.uniform(k_hes) < user.hesitation_rate * ctrl_dt) & moving & ~paused
-    hes_len = (jax.random.exponential(k_hlen) * user.hesitation_s / ctrl_dt).astype(jnp.int32)
-    pause = jnp.where(paused, arm.pause - 1, jnp.where(hes, hes_len, 0))
-    pause = jnp.clip(pause, 0, int(8.0 / ctrl_dt))
-    bow = jnp.where(fire, jax.random.normal(k_bow, (3,)) * jnp.array([1.0, 1.0, 0.3]), arm.bow)
-    tremor = 0.85 * arm.tremor + np.sqrt(1 - 0.85**2) * user.tremor * jax.random.normal(
-        k_trem, (3,)
-    )
-    v = jnp.where(paused, jnp.zeros(3), v) + tremor
-    arm = arm.replace(
-        mode=mode.astype(jnp.int32),
-        delay=jnp.clip(delay, 0, None).astype(jnp.int32),
-        pause=pause.astype(jnp.int32),
-        bow=bow,
-        tremor=tremor,
-    )
-    return arm, v, jnp.asarray(grip_of)[arm.mode], fire
-
-
-def _reached(dist, fine):
-    return dist < jnp.where(fine, TOL_FINE, TOL_COARSE)
 
 
 # ----------------------------------------------------------------- main surgeon
@@ -532,18 +401,7 @@ def assistant_step(
     return as_new, jnp.concatenate([v, vroll[None], grip_cmd[None]])
 
 
-# ----------------------------------------------------------------- labels
-def action_of(ms_mode, as_mode):
-    """Action id 0..7 (A01..A08) of the current tick from both arms' modes."""
-    as_act = jnp.asarray(_AS_ACTION)[as_mode]
-    return jnp.where(as_act >= 0, as_act, jnp.asarray(_MS_ACTION)[ms_mode]).astype(jnp.int32)
-
-
-def phase_of(action):
-    """Phase id 0..2 (surgeon, cooperation, execution) of action ids."""
-    return jnp.asarray(PHASE_OF_ACTION)[action]
-
-
+# ----------------------------------------------------------------- both arms
 def operator_step(
     ms_user: UserParams,
     as_user: UserParams,

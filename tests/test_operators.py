@@ -14,6 +14,7 @@ import numpy as np
 
 from sims import layout as L
 from sims import operators as O
+from sims import vocab as V
 
 
 def _travel_time(d0, d1, speed, dt=1e-3):
@@ -171,7 +172,7 @@ def test_a_receivers_missed_grasp_is_retried_from_above_and_counted():
     phase, key = jnp.int32(1), jax.random.PRNGKey(1)
     op1, _, _ = O._arm_update(0, user, op, _handover_env(0.0, tip), phase, key, 0.1)
     assert int(op1.mode[0]) == O.MISS and int(op1.misses[0]) == 1
-    assert tuple(O._LABEL[O.MISS]) == (O.V.VERBS.index("release"), 1)  # release <ring>
+    assert tuple(O._LABEL[O.MISS]) == (V.VERBS.index("release"), 1)  # release <ring>
     # Backed off above the ring, jaws open, the delay over: back in for the ring.
     op2 = op1.replace(wait=jnp.zeros(2, jnp.int32))
     tip2 = tip.at[0].set(op1.anchor[0])

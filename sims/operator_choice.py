@@ -1,0 +1,82 @@
+"""Work choice of the SPARTAN operator: which ring an idle arm takes next, and where to.
+
+:func:`choose_work` reads the board (ring positions, their locations, what each hand holds)
+and both arms' state; it returns the ring, the destination location and ring-centre point,
+and whether the ring is handed over to the other arm. Pure and jittable, for one arm.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from sims import board_state as B
+from sims import layout as L
+from sims.env import EnvState
+from sims.operator_modes import _FREE_SOON, IDLE, PRE, OperatorState
+
+PEG_DROP_Z = L.PEG_HEIGHT + 0.007  # ring centre height at release over a peg
+SLOT_DROP_Z = L.RING_TUBE + 0.004  # ring centre height at release over a board slot
+
+
+def side_of(x):
+    """-1 left half, 1 right half, 0 the middle strip (either arm), for x coordinates."""
+    return jnp.where(x < -0.015, -1, jnp.where(x > 0.015, 1, 0))
+
+
+def slot_xy(loc, rings_xy, my_side):
+    """Destination centre for a location: a peg's axis, or the freest centre/outside slot."""
+    peg_xy = jnp.asarray(L.PEG_XY)[jnp.minimum(loc, 7)]
+    slots = jnp.where(
+        loc == B.LOC_CENTRE, jnp.asarray(L.CENTRE_SLOTS), jnp.asarray(L.OUTSIDE_SLOTS)
+    )
+    clear = jnp.min(jnp.linalg.norm(slots[:, None] - rings_xy[None], axis=-1), axis=1)  # (4,)
+    score = jnp.minimum(clear, 0.025) + 0.004 * (jnp.sign(slots[:, 0]) == my_side)
+    best = slots[jnp.argmax(score)]
+    return jnp.where(loc < 8, peg_xy, best)
+
+
+def choose_work(arm, op: OperatorState, env: EnvState, phase, ring_loc):
+    """Next ring and destination for an idle arm, or ring -1.
+
+    Returns:
+      (ring int32, location int32, destination ring-centre point (3,), give bool).
+    """
+    wp = jnp.minimum(phase + 1, 5)
+    pos = env.ring_pos
+    my_side = jnp.where(arm == 0, -1, 1)
+    other = 1 - arm
+    speed = jnp.linalg.norm(env.data.qvel.reshape(-1, 6)[:, :3], axis=-1)[:4]
+    settled = B.settled(pos, ring_loc, wp)
+    top = B.on_top(pos, ring_loc)
+    held = jnp.any(env.held[:, None] == jnp.arange(4)[None], axis=0)
+    claimed = (op.ring[other] == jnp.arange(4)) & (op.mode[other] != IDLE)
+    # An arm hovering over a ring (``PRE``) delivers nothing yet.
+    delivering = (op.mode[other] != IDLE) & (op.mode[other] != PRE) & (op.ring[other] >= 0)
+    # Remaining room per location: capacity minus settled rings minus the other arm's delivery.
+    cap = jnp.asarray(B.CAPACITY)[wp]
+    filled = jnp.zeros(B.N_LOC, jnp.int32).at[ring_loc].add(settled.astype(jnp.int32))
+    incoming = jnp.zeros(B.N_LOC, jnp.int32).at[op.dest_loc[other]].add(delivering)
+    room = cap - filled - incoming
+    loc = jnp.argmin(jnp.where(room > 0, op.loc_prio[wp], jnp.inf))
+    has_room = jnp.any(room > 0)
+    ring_side = side_of(pos[:, 0])
+    # Slots already promised to the other arm count as taken.
+    taken = jnp.where(delivering, op.dest[other, :2], jnp.array([1.0, 1.0]))
+    dest_xy = slot_xy(loc, jnp.concatenate([pos[:, :2], taken[None]]), my_side)
+    dest_side = side_of(dest_xy[0])
+    mine = (ring_side == my_side) | ((ring_side == 0) & (dest_side != -my_side))
+    ok = (~settled) & top & (~held) & (~claimed) & (speed < 0.02) & (ring_loc != B.LOC_AIR)
+    ok = ok & mine & has_room & (phase < 5)
+    # A handover needs the other hand: start one only when that hand is free or will be by
+    # the time this one has picked the ring up (it is carrying or putting a ring down), so
+    # the giver does not stand at the exchange point for long.
+    give_r = (dest_side == -my_side) & (ring_side != 0)  # (4,)
+    other_free = jnp.isin(op.mode[other], jnp.asarray(_FREE_SOON))
+    ok = ok & (~give_r | other_free)
+    # The ring the arm is hovering over comes first.
+    pre = (op.mode[arm] == PRE) & (op.ring[arm] == jnp.arange(4))
+    ring = jnp.argmin(jnp.where(ok, op.ring_prio[wp] - 1.0 * pre, jnp.inf))
+    ring = jnp.where(jnp.any(ok), ring, -1)
+    z = jnp.where(loc < 8, PEG_DROP_Z, SLOT_DROP_Z)
+    give = give_r[jnp.maximum(ring, 0)]
+    return ring.astype(jnp.int32), loc.astype(jnp.int32), jnp.append(dest_xy, z), give

@@ -1,0 +1,158 @@
+"""The SPARTAN operator's state: modes, their labels and grip commands, and OperatorState.
+
+Each arm runs a small state machine over ``MODES``; ``_LABEL`` maps every mode to the
+(verb, target kind) an annotator would give it (the mode's intent), ``_GRIP`` to the jaw
+command, and ``_CHAINED`` marks the transitions inside one labelled action.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from sims import board_state as B
+from sims import layout as L
+from sims import vocab as V
+
+(
+    IDLE,
+    REACH,
+    DESCEND,
+    CLOSE,
+    LIFT,
+    CARRY,
+    LOWER,
+    OPEN,
+    RETREAT,
+    MISS,
+    GIVE_GO,
+    GIVE_WAIT,
+    GIVE_OPEN,
+    GIVE_BACK,
+    RECV_GO,
+    RECV_IN,
+    RECV_CLOSE,
+    RECV_HOLD,
+    PRE,
+) = range(19)
+MODES = (
+    "idle reach descend close lift carry lower open retreat miss give_go give_wait "
+    "give_open give_back recv_go recv_in recv_close recv_hold pre"
+).split()
+N_MODES = len(MODES)
+
+# Per mode: verb id and target kind (0 null, 1 ring, 2 destination, 3 other arm).
+_R, _G, _X, _N = 0, 1, 2, V.NULL_VERB
+_LABEL = np.array(
+    [
+        (_N, 0),
+        (_R, 1),
+        (_G, 1),
+        (_G, 1),
+        (_G, 1),
+        (_R, 2),
+        (_X, 2),
+        (_X, 2),
+        (_X, 2),
+        (_X, 1),
+        (_R, 3),
+        (_R, 3),
+        (_X, 3),
+        (_X, 3),
+        (_R, 3),
+        (_G, 1),
+        (_G, 1),
+        (_G, 1),
+        (_R, 1),
+    ],
+    np.int32,
+)
+# Gripper command per mode (1 open, 0 closed).
+_GRIP = np.array([1, 1, 1, 0, 0, 0, 0, 1, 1, 1, 0, 0, 1, 1, 1, 1, 0, 0, 1], np.float32)
+
+# Transitions inside one labelled action (the hand does not stop to plan). Opening for the
+# receiver is not one of them: it is a new action and a reaction to the other hand's grasp.
+_CHAINED = np.zeros((N_MODES, N_MODES), bool)
+for _a, _b in [
+    (DESCEND, CLOSE),
+    (CLOSE, LIFT),
+    (LOWER, OPEN),
+    (OPEN, RETREAT),
+    (GIVE_OPEN, GIVE_BACK),
+    (RECV_IN, RECV_CLOSE),
+    (RECV_CLOSE, RECV_HOLD),
+]:
+    _CHAINED[_a, _b] = True
+
+# Modes after which a hand has at most one short action left: it can receive a handover.
+_FREE_SOON = np.array([IDLE, CARRY, LOWER, OPEN, RETREAT, GIVE_BACK, PRE], np.int32)
+# Modes of the other hand in which a hand with no work left in this phase pre-positions
+# over its ring of the next phase: the other hand is putting its (last) ring down or has none.
+_ENDING = np.array([IDLE, LOWER, OPEN, RETREAT, GIVE_BACK], np.int32)
+
+_LOC_TARGET = np.array(
+    [V.T_PEG[c] for c in L.PEG_COLOURS] + [V.T_INSIDE, V.T_OUTSIDE, V.NULL_TARGET, V.NULL_TARGET],
+    np.int32,
+)
+
+
+@struct.dataclass
+class OperatorState:
+    """Per arm (leading axis 2) unless noted.
+
+    mode: int32 state-machine mode. ring: int32 ring being handled (-1 none).
+    dest: (2, 3) destination ring-centre point. dest_loc: int32 location id.
+    anchor: (2, 3) a reference point fixed at mode entry (withdraw targets).
+    wait: int32 ticks left of a reaction delay or hesitation.
+    bow: (2, 3) unit lateral direction of the current path. tremor: (2, 3).
+    miss: bool, the current grasp attempt will miss. misses: int32 in a row.
+    give: bool, the ring in hand goes to the other arm (a handover).
+    ring_prio: (6, 4) per-phase ring priorities. loc_prio: (6, 12). (episode constants)
+    """
+
+    mode: jax.Array
+    ring: jax.Array
+    dest: jax.Array
+    dest_loc: jax.Array
+    anchor: jax.Array
+    wait: jax.Array
+    bow: jax.Array
+    tremor: jax.Array
+    miss: jax.Array
+    misses: jax.Array
+    give: jax.Array
+    ring_prio: jax.Array
+    loc_prio: jax.Array
+
+
+def init_operator(key: jax.Array) -> OperatorState:
+    """Both arms idle at home; per-episode ring and location priorities drawn from ``key``."""
+    k1, k2 = jax.random.split(key)
+    return OperatorState(
+        mode=jnp.zeros(2, jnp.int32),
+        ring=-jnp.ones(2, jnp.int32),
+        dest=jnp.zeros((2, 3)),
+        dest_loc=jnp.zeros(2, jnp.int32),
+        anchor=jnp.asarray(L.TIP_HOME),
+        wait=jnp.zeros(2, jnp.int32),
+        bow=jnp.zeros((2, 3)),
+        tremor=jnp.zeros((2, 3)),
+        miss=jnp.zeros(2, bool),
+        misses=jnp.zeros(2, jnp.int32),
+        give=jnp.zeros(2, bool),
+        ring_prio=jax.random.uniform(k1, (6, 4)),
+        loc_prio=jax.random.uniform(k2, (6, B.N_LOC)),
+    )
+
+
+def labels_of(op: OperatorState):
+    """(verb (2,), target (2,)) ids of the arms' current actions."""
+    lab = jnp.asarray(_LABEL)[op.mode]
+    verb, kind = lab[:, 0], lab[:, 1]
+    ring_t = jnp.asarray([V.T_RING[c] for c in L.RING_COLOURS])[jnp.maximum(op.ring, 0)]
+    dest_t = jnp.asarray(_LOC_TARGET)[op.dest_loc]
+    arm_t = jnp.asarray([V.T_ARM[1], V.T_ARM[0]])  # the *other* arm
+    target = jnp.select([kind == 0, kind == 1, kind == 2], [V.NULL_TARGET, ring_t, dest_t], arm_t)
+    return verb.astype(jnp.int32), target.astype(jnp.int32)

@@ -12,7 +12,10 @@ import jax.numpy as jnp
 from sims import board_state as B
 from sims import layout as L
 from sims.env import EnvState
-from sims.operator_modes import _FREE_SOON, IDLE, PRE, OperatorState
+from sims.operator_modes import _FREE_SOON, CARRY, IDLE, LOWER, OPEN, PRE, RETREAT, OperatorState
+
+# Modes of a hand finishing its own ring: the other hand may fetch a ring for it.
+_FINISHING = (CARRY, LOWER, OPEN, RETREAT)
 
 PEG_DROP_Z = L.PEG_HEIGHT + 0.007  # ring centre height at release over a peg
 SLOT_DROP_Z = L.RING_TUBE + 0.004  # ring centre height at release over a board slot
@@ -65,14 +68,21 @@ def choose_work(arm, op: OperatorState, env: EnvState, phase, ring_loc):
     dest_xy = slot_xy(loc, jnp.concatenate([pos[:, :2], taken[None]]), my_side)
     dest_side = side_of(dest_xy[0])
     mine = (ring_side == my_side) | ((ring_side == 0) & (dest_side != -my_side))
-    ok = (~settled) & top & (~held) & (~claimed) & (speed < 0.02) & (ring_loc != B.LOC_AIR)
-    ok = ok & mine & has_room & (phase < 5)
+    free = (~settled) & top & (~held) & (~claimed) & (speed < 0.02) & (ring_loc != B.LOC_AIR)
+    free = free & has_room & (phase < 5)
     # A handover needs the other hand: start one only when that hand is free or will be by
     # the time this one has picked the ring up (it is carrying or putting a ring down), so
     # the giver does not stand at the exchange point for long.
     give_r = (dest_side == -my_side) & (ring_side != 0)  # (4,)
     other_free = jnp.isin(op.mode[other], jnp.asarray(_FREE_SOON))
-    ok = ok & (~give_r | other_free)
+    ok = free & mine & (~give_r | other_free)
+    # Fetching (peg-transfer style): a hand with nothing of its own takes a ring from the other
+    # half that goes there too and hands it over, while the other hand finishes its own ring
+    # (it then receives and places it), instead of waiting idle while that hand does the
+    # whole phase alone. A fetched ring is a handover (``give_r``).
+    fetch = (ring_side == -my_side) & (dest_side == -my_side)
+    finishing = jnp.isin(op.mode[other], jnp.asarray(_FINISHING))
+    ok = ok | (free & fetch & finishing & ~jnp.any(ok))
     # The ring the arm is hovering over comes first.
     pre = (op.mode[arm] == PRE) & (op.ring[arm] == jnp.arange(4))
     ring = jnp.argmin(jnp.where(ok, op.ring_prio[wp] - 1.0 * pre, jnp.inf))

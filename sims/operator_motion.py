@@ -41,14 +41,15 @@ def grasp_point(arm, ring_pos, miss, normal=None):
     return ring_pos + r * u
 
 
-def move_velocity(tip, goal, speed, bow, curvature, slow_radius=0.008, fitts_d=None):
+def move_velocity(tip, goal, speed, bow, curvature, slow_radius=0.008, fitts_d=None, floor=0.25):
     """Velocity toward goal with a bell-ish profile and a bowed path.
 
     With ``fitts_d`` (m) the hand moves faster far from the goal (speed times
     ``1 + dist / fitts_d``), so the time of a movement grows with the log of its
     length as in Fitts' law rather than linearly: a reach across the board takes
     about three times as long as a short one, not five times. ``None``: constant
-    speed (the SARAS operators).
+    speed (the SARAS operators). Inside ``slow_radius`` the speed falls in proportion to
+    the distance, down to ``floor`` of it at the goal.
 
     Args:
       tip: (3,) current tip position. goal: (3,). speed: scalar (m/s).
@@ -62,7 +63,7 @@ def move_velocity(tip, goal, speed, bow, curvature, slow_radius=0.008, fitts_d=N
     u = d / jnp.maximum(dist, 1e-9)
     if fitts_d is not None:
         speed = speed * (1.0 + dist / fitts_d)
-    mag = speed * jnp.clip(dist / slow_radius, 0.25, 1.0)
+    mag = speed * jnp.clip(dist / slow_radius, floor, 1.0)
     lateral = bow - jnp.dot(bow, u) * u
     v = mag * u + speed * curvature * jnp.clip(dist / 0.03, 0.0, 1.0) * lateral
     return jnp.where(dist > 2e-4, v, jnp.zeros(3)), dist

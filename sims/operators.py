@@ -21,16 +21,21 @@ and the receiver places it. A hand starts a handover only when the other hand
 is free or putting a ring down; that hand then takes no new work and sets off
 for the exchange point as soon as the giver lifts the ring, so neither waits
 long there; the giver holds the ring still while the receiver closes on it,
-and a receiver that misses backs off and goes straight in again. A hand with
-nothing left to do in a phase, while the other puts its last ring down, moves
-over the ring it will take in the next phase and waits there for the board to
-reach the configuration (``PRE``, reach <ring>). Both arms work at the same
+and a receiver that misses backs off and goes straight in again; a receiver
+waiting at its stand-off closes in after a short pause (it watched the giver
+come). A hand with no ring of its own while the other is finishing one
+fetches a ring from the other half that goes there too and hands it over
+(peg-transfer style), rather than waiting while the other does the phase
+alone. A hand with nothing left to do in a phase, while the other puts its
+last ring down, moves over the ring it will take in the next phase and waits
+there for the board to reach the configuration (``PRE``, reach <ring>). Both arms work at the same
 time, so two-arm activity overlaps. Grasp points are on the rim in the ring's
 own plane, so tilted rings are grasped where they are.
 
 Human-like motion: speed per hand (dominant hand faster), faster over long
 distances (movement time grows with the log of the distance, as in Fitts'
-law), slow-down near goals, bowed paths (a lateral component that vanishes at
+law), slow-down near goals (not below ``NEAR_FLOOR`` of the speed, so that
+the pull beats the tremor), bowed paths (a lateral component that vanishes at
 the goal), AR(1) tremor, gamma-distributed reaction delays before each new
 action (short ones between the sub-movements of one action), random
 hesitations, aim errors and grasp attempts that miss (the arm opens, lifts a
@@ -110,6 +115,8 @@ __all__ = [
     "HOVER_DZ",
     "MISS_OFFSET",
     "MODES",
+    "NEAR_FLOOR",
+    "NEAR_SPEED",
     "N_MODES",
     "OperatorState",
     "PEG_DROP_Z",
@@ -117,6 +124,7 @@ __all__ = [
     "TOL_COARSE",
     "TOL_FINE",
     "TOL_RECV",
+    "RECV_STANDOFF",
     "choose_work",
     "grasp_point",
     "init_operator",
@@ -130,10 +138,17 @@ LIFT_SLACK = 0.007  # the lift ends this far below CARRY_Z (ring centre 1 cm abo
 # The receiver closes on a ring that the giver's tremor keeps moving: chasing it to within
 # TOL_FINE took up to 7 s; the env grasps within 3.5 mm (``grasp_tol``).
 TOL_RECV = 0.0024
-NEAR_SPEED = 0.7  # speed close to a goal, fraction of the user's speed (far: faster, _move)
+# The receiver waits this far outside the rim for the giver (then closes in: recv_in).
+RECV_STANDOFF = 0.01
+NEAR_SPEED = 0.8  # speed close to a goal, fraction of the user's speed (far: faster, _move)
+# Slowest approach at a goal, fraction of that speed (the SARAS operators: 0.25). The tremor
+# (AR(1), up to 2.5 mm/s) is as fast as a 0.25 approach of a slow user: homing in on a 1.6 mm
+# tolerance became a random chase (descend p95 3.9 s against 1.8 s without tremor for
+# user 2 of seed 0, simulated); at 0.4 the pull dominates (2.5 s).
+NEAR_FLOOR = 0.4
 # SPARTAN-only pace (``sims.users`` is shared with the SARAS task): reaction delays are this
 # times the user's; with NEAR_SPEED it sets the default episodes to about 5-6 minutes.
-REACT_SCALE = 1.1
+REACT_SCALE = 1.0
 REACT_SHAPE = 4.0  # gamma shape of reaction delays (exponential = 1: too long a tail)
 WAIT_MAX_S = 2.0  # longest single pause (a reaction delay or a hesitation)
 CHAIN_REACT = 0.3  # delay between sub-movements of one action, fraction of a reaction time
@@ -167,7 +182,9 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     ring_c = jnp.where(at_exch, rpos, exch)
     side_gp = jnp.where(at_exch, recv_gp, grasp_point(arm, exch, False))
     out = side_gp[:2] - ring_c[:2]
-    standoff = side_gp + 0.015 * jnp.append(out / jnp.maximum(jnp.linalg.norm(out), 1e-6), 0.0)
+    standoff = side_gp + RECV_STANDOFF * jnp.append(
+        out / jnp.maximum(jnp.linalg.norm(out), 1e-6), 0.0
+    )
     home = jnp.asarray(L.TIP_HOME)[arm]
     goals = jnp.stack(
         [
@@ -196,7 +213,13 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     fine = jnp.isin(mode, jnp.array([DESCEND, LOWER]))
     idle_speed = jnp.where(mode == IDLE, 0.4, 1.0)
     v, dist = move_velocity(
-        tip, goal, speed * idle_speed, op.bow[arm], user.curvature, fitts_d=FITTS_D
+        tip,
+        goal,
+        speed * idle_speed,
+        op.bow[arm],
+        user.curvature,
+        fitts_d=FITTS_D,
+        floor=NEAR_FLOOR,
     )
     tol = jnp.where(fine, TOL_FINE, jnp.where(mode == RECV_IN, TOL_RECV, TOL_COARSE))
     reached = dist < tol
@@ -353,6 +376,8 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     chained = jnp.asarray(_CHAINED)[mode, nxt]
     # From hovering over a ring to taking it: the hand was waiting for this moment.
     chained = chained | ((mode == PRE) & (nxt == REACH) & (new_ring == ring))
+    # A receiver waiting at the stand-off has watched the giver come: it closes in at once.
+    chained = chained | ((mode == RECV_GO) & (nxt == RECV_IN))
     react = jnp.where(chained, CHAIN_REACT * react, react)
     wait = jnp.where(
         changed, react, jnp.where(hes & moving & (op.wait[arm] <= 0), hes_len, op.wait[arm] - 1)

@@ -1,6 +1,6 @@
 """One scripted arm of the SARAS task: its state and the shared per-tick motion update.
 
-:func:`tick` moves an arm toward its mode's goal (:func:`sims.operator_motion.move_velocity`,
+``_tick`` moves an arm toward its mode's goal (:func:`sims.operator_motion.move_velocity`,
 constant speed), spends a reaction delay before each transition, adds hesitations and AR(1)
 tremor; the surgeon and the assistant (:mod:`sims.saras_operators`) differ only in their
 modes, goals and transition conditions.

@@ -44,10 +44,14 @@ def test_far_movement_time_follows_the_log_law():
 
 def test_without_fitts_d_the_speed_is_constant_far_from_the_goal():
     """The SARAS operators call ``_move`` without ``fitts_d``: |v| = speed outside the
-    slow-down radius, a quarter of it at the goal (hand-worked from the profile)."""
+    slow-down radius, a quarter of it at the goal (hand-worked from the profile); the SPARTAN
+    operator's ``NEAR_FLOOR`` sets that fraction (1 mm from the goal: the floor, 4 mm: half)."""
     goal = jnp.array([0.1, 0.0, 0.0])
     for x, want in ((0.0, 0.015), (0.05, 0.015), (0.099, 0.015 * 0.25)):
         v, _ = O._move(jnp.array([x, 0.0, 0.0]), goal, 0.015, jnp.zeros(3), 0.0)
+        assert abs(float(jnp.linalg.norm(v)) - want) < 1e-6
+    for x, want in ((0.099, 0.015 * O.NEAR_FLOOR), (0.096, 0.015 * 0.5)):
+        v, _ = O._move(jnp.array([x, 0.0, 0.0]), goal, 0.015, jnp.zeros(3), 0.0, floor=O.NEAR_FLOOR)
         assert abs(float(jnp.linalg.norm(v)) - want) < 1e-6
 
 
@@ -101,6 +105,29 @@ def test_handover_waits_for_a_free_receiver():
     op = _op(O.IDLE).replace(mode=jnp.zeros(2, jnp.int32))
     ring, *_ = O._choose_work(1, op, env, phase, ring_loc)
     assert int(ring) == -1
+
+
+def test_a_hand_with_nothing_of_its_own_fetches_for_the_other_hand():
+    """The left-only board mirrored onto the right half, phase 1 -> 2 (red and blue pegs, right
+    half): the right arm's work only. The left arm fetches a ring for it (a handover, destination
+    one of those pegs) while the right arm is finishing its own ring (carrying, lowering,
+    withdrawing), not while it is idle (it takes the ring itself) or still picking one up."""
+    env = _left_only_board()
+    env = SimpleNamespace(**{**vars(env), "ring_pos": env.ring_pos * jnp.array([-1.0, 1.0, 1.0])})
+    ring_loc = O.B.ring_location(env.ring_pos)
+    phase = jnp.int32(1)
+    pegs = (L.PEG_OF_COLOUR["red"], L.PEG_OF_COLOUR["blue"])
+    for finishing in (O.CARRY, O.LOWER, O.RETREAT):
+        ring, loc, _, give = O._choose_work(0, _op(finishing), env, phase, ring_loc)
+        assert int(ring) >= 0 and bool(give) and int(loc) in pegs, O.MODES[finishing]
+        assert float(env.ring_pos[int(ring), 0]) > 0.015  # from the other half
+    for other in (O.IDLE, O.REACH, O.DESCEND, O.LIFT, O.RECV_GO):
+        ring, *_ = O._choose_work(0, _op(other), env, phase, ring_loc)
+        assert int(ring) == -1, O.MODES[other]
+    # The right arm takes its own rings, no handover.
+    op = _op(O.IDLE).replace(mode=jnp.zeros(2, jnp.int32))
+    ring, _, _, give = O._choose_work(1, op, env, phase, ring_loc)
+    assert int(ring) >= 0 and not bool(give)
 
 
 def test_grasp_point_lies_on_the_rim_of_a_tilted_ring():
@@ -267,3 +294,40 @@ def test_the_receivers_closing_tolerance_is_inside_the_envs_grasp_tolerance():
 
     grasp_tol = inspect.signature(E.PegRingEnv.__init__).parameters["grasp_tol"].default
     assert O.TOL_FINE < O.TOL_RECV <= grasp_tol - 0.001
+
+
+def test_a_receiver_waiting_at_the_stand_off_closes_in_after_a_short_pause():
+    """Hand-built handover, the right arm holding ring 0 still at the exchange point. A left
+    arm ``RECV_STANDOFF`` outside the rim point (hand-worked: rim point plus that distance
+    along the horizontal outward direction) counts as arrived and goes in (``recv_in``); at
+    1.5 cm (the stand-off of before) it does not. Its pause before closing in is
+    ``CHAIN_REACT`` of the reaction delay drawn with the same key for a non-chained exit
+    (the giver gave up: ``recv_go`` -> ``idle``), within the one tick of integer rounding."""
+    user = _still_user()
+    exch = jnp.asarray(L.EXCHANGE_POINT)
+    rim = O._grasp_point(0, exch, False)
+    out = np.asarray(rim[:2] - exch[:2]) / np.linalg.norm(np.asarray(rim[:2] - exch[:2]))
+    giver_tip = exch + jnp.array([0.008, 0.0, 0.0])
+    phase = jnp.int32(1)
+    for i in range(4):
+        key = jax.random.PRNGKey(10 + i)
+        waits = {}
+        for dist, giver_mode in ((O.RECV_STANDOFF, O.GIVE_WAIT), (0.015, O.GIVE_WAIT)):
+            tip = jnp.stack([rim + dist * jnp.append(jnp.asarray(out), 0.0), giver_tip])
+            op = _ops(
+                [O.RECV_GO, giver_mode],
+                ring=jnp.array([0, 0], jnp.int32),
+                give=jnp.array([False, True]),
+                anchor=tip,
+            )
+            op1, _, _ = O._arm_update(0, user, op, _handover_env(1.0, tip), phase, key, 0.1)
+            want = O.RECV_IN if dist == O.RECV_STANDOFF else O.RECV_GO
+            assert int(op1.mode[0]) == want, dist
+            waits[dist] = int(op1.wait[0])
+        # Same key, the giver no longer giving: the receiver stands down after a full delay.
+        tip = jnp.stack([rim + O.RECV_STANDOFF * jnp.append(jnp.asarray(out), 0.0), giver_tip])
+        op = _ops([O.RECV_GO, O.IDLE], ring=jnp.array([0, -1], jnp.int32), anchor=tip)
+        op1, _, _ = O._arm_update(0, user, op, _handover_env(1.0, tip), phase, key, 0.1)
+        assert int(op1.mode[0]) == O.IDLE
+        full = int(op1.wait[0])
+        assert full > 3 and abs(waits[O.RECV_STANDOFF] - O.CHAIN_REACT * full) <= 1, (full, waits)

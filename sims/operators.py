@@ -117,6 +117,7 @@ __all__ = [
     "MODES",
     "NEAR_FLOOR",
     "NEAR_SPEED",
+    "TRANSPORT_SPEED",
     "N_MODES",
     "OperatorState",
     "PEG_DROP_Z",
@@ -146,6 +147,7 @@ NEAR_SPEED = 0.8  # speed close to a goal, fraction of the user's speed (far: fa
 # tolerance became a random chase (descend p95 3.9 s against 1.8 s without tremor for
 # user 2 of seed 0, simulated); at 0.4 the pull dominates (2.5 s).
 NEAR_FLOOR = 0.4
+TRANSPORT_SPEED = 0.8  # own reach and carry moves, fraction of the hand's speed
 # SPARTAN-only pace (``sims.users`` is shared with the SARAS task): reaction delays are this
 # times the user's; with NEAR_SPEED it sets the default episodes to about 5-6 minutes.
 REACT_SCALE = 1.0
@@ -212,6 +214,9 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     goal = goals[mode]
     fine = jnp.isin(mode, jnp.array([DESCEND, LOWER]))
     idle_speed = jnp.where(mode == IDLE, 0.4, 1.0)
+    # Own free-space transports (reach a ring, carry it) go at TRANSPORT_SPEED: they were the
+    # short actions (p95 4.5 s against 6-8 s for grasps and handovers in the session-3 runs).
+    idle_speed = jnp.where(jnp.isin(mode, jnp.array([REACH, CARRY])), TRANSPORT_SPEED, idle_speed)
     v, dist = move_velocity(
         tip,
         goal,

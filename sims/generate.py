@@ -68,6 +68,21 @@ def _task_module(task):
     return saras_task
 
 
+def chunk_size(cfg, platform: str, n_devices: int) -> int:
+    """Episodes per vmapped call: a function of the config and the machine only.
+
+    CPU: ``sim.chunk`` (small: XLA deadlock with large MJX batches, SIM-NOTES);
+    accelerators: ``sim.chunk_gpu``; never more than the dataset's episodes (a
+    4-episode CPU run does not pad to 16 scenes). It does not depend on how many
+    episodes are left, so a resumed run compiles the same batch shape and writes
+    the same bytes as an uninterrupted one. Rounded up to a multiple of the
+    device count, so that episodes shard evenly.
+    """
+    chunk = int(cfg.sim.chunk) if platform == "cpu" else int(cfg.sim.chunk_gpu)
+    chunk = min(chunk, int(cfg.episodes))
+    return -(-chunk // n_devices) * n_devices
+
+
 def generate(cfg, out: str, progress: bool = True) -> dict:
     """Generates (or completes) the dataset of ``cfg`` in ``out``; returns a summary."""
     from tqdm import tqdm
@@ -105,12 +120,7 @@ def generate(cfg, out: str, progress: bool = True) -> dict:
     t0 = time.time()
     if todo:
         run_chunk = task.make_chunk_runner(cfg)
-        # CPU: small chunks (XLA deadlock with large MJX batches, SIM-NOTES); accelerators:
-        # the whole remaining set up to chunk_gpu in one vmapped call.
-        on_cpu = jax.devices()[0].platform == "cpu"
-        chunk = int(cfg.sim.chunk) if on_cpu else min(int(cfg.sim.chunk_gpu), len(todo))
-        nd = jax.device_count()
-        chunk = -(-chunk // nd) * nd  # a multiple of the device count: episodes shard evenly
+        chunk = chunk_size(cfg, jax.devices()[0].platform, jax.device_count())
         bar = tqdm(total=len(todo), desc=f"generate {cfg.task}", unit="ep", disable=not progress)
         for s in range(0, len(todo), chunk):
             idx = todo[s : s + chunk]

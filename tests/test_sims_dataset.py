@@ -20,7 +20,7 @@ from jspartan.data.stats import dataset_stats
 from jspartan.errors import UserError
 from sims import board_state as B
 from sims import vocab
-from sims.generate import generate
+from sims.generate import chunk_size, generate
 
 
 @pytest.fixture(scope="module")
@@ -89,6 +89,17 @@ def test_same_seed_same_bytes_and_resume(tiny, tmp_path):
     with open(os.path.join(other, m["episodes"][1]["file"]), "wb") as f:
         f.write(b"corrupt")
     assert generate(cfg, other, progress=False)["generated"] == 1
+
+
+def test_chunk_depends_on_config_and_machine_only():
+    """Batch shape per vmapped call (hand-worked): capped by the dataset's episodes, rounded
+    up to the device count; a resumed run has no say in it (same shape, same bytes)."""
+    cfg = load_config("configs/spartan.py", ["episodes=4"])
+    assert chunk_size(cfg, "cpu", 1) == 4  # not padded to sim.chunk = 16
+    assert chunk_size(cfg, "gpu", 1) == 4
+    cfg = load_config("configs/spartan.py", [])
+    assert chunk_size(cfg, "cpu", 1) == 16 and chunk_size(cfg, "gpu", 1) == 46
+    assert chunk_size(cfg, "gpu", 4) == 48 and chunk_size(cfg, "cpu", 3) == 18
 
 
 def test_refuses_dataset_of_another_config(tiny):

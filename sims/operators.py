@@ -20,19 +20,21 @@ other arm takes it from the opposite side, the giver opens and withdraws,
 and the receiver places it. A hand starts a handover only when the other hand
 is free or putting a ring down; that hand then takes no new work and sets off
 for the exchange point as soon as the giver lifts the ring, so neither waits
-long there; the giver holds the ring still while the receiver closes on it,
-and a receiver that misses backs off and goes straight in again; a receiver
+long there; the giver holds the ring still while the receiver closes on it and
+lets go ``HANDOFF_S`` after reacting to the closing (it feels the receiver take
+the ring), and a receiver that misses backs off and goes straight in again; a receiver
 waiting at its stand-off closes in after a short pause (it watched the giver
 come). A hand with no ring of its own while the other is finishing one
 fetches a ring from the other half that goes there too and hands it over
 (peg-transfer style), rather than waiting while the other does the phase
-alone. A hand with nothing left to do in a phase, while the other puts its
-last ring down, moves over the ring it will take in the next phase and waits
+alone. A hand with nothing left to do in a phase, while the other puts down
+the phase's last ring, moves over the ring it will take in the next phase and waits
 there for the board to reach the configuration (``PRE``, reach <ring>). Both arms work at the same
 time, so two-arm activity overlaps. Grasp points are on the rim in the ring's
 own plane, so tilted rings are grasped where they are.
 
-Human-like motion: speed per hand (dominant hand faster), faster over long
+Human-like motion: speed per hand (dominant hand faster; the users' spread of
+speed and reaction time narrowed by ``PACE_SPREAD``, SPARTAN only), faster over long
 distances (movement time grows with the log of the distance, as in Fitts'
 law), slow-down near goals (not below ``NEAR_FLOOR`` of the speed, so that
 the pull beats the tremor), bowed paths (a lateral component that vanishes at
@@ -98,7 +100,7 @@ from sims.operator_motion import (
     grasp_point,
     move_velocity,
 )
-from sims.users import UserParams
+from sims.users import UserParams, compress_pace
 
 # Older names (tests and the SARAS operators used them from here).
 _grasp_point, _move, _choose_work, _side, _slot_xy = (
@@ -117,6 +119,8 @@ __all__ = [
     "MODES",
     "NEAR_FLOOR",
     "NEAR_SPEED",
+    "HANDOFF_S",
+    "PACE_SPREAD",
     "TRANSPORT_SPEED",
     "N_MODES",
     "OperatorState",
@@ -154,6 +158,15 @@ REACT_SCALE = 1.0
 REACT_SHAPE = 4.0  # gamma shape of reaction delays (exponential = 1: too long a tail)
 WAIT_MAX_S = 2.0  # longest single pause (a reaction delay or a hesitation)
 CHAIN_REACT = 0.3  # delay between sub-movements of one action, fraction of a reaction time
+# The giver lets go this long after it would react to the receiver's closing: it feels the
+# receiver take the ring first. Receiver grasps of quick users took under 1.5 s without it
+# (7 of the 34 segments under 1.5 s in the session-3 runs).
+HANDOFF_S = 0.5
+# SPARTAN-only spread of pace (``sims.users.compress_pace``): each user's speed and reaction
+# time keep this fraction of their log-distance from the population's midpoint. With the
+# full spread the slowest users' actions ran past 6 s (user 2 of seed 0: 18 of the 27
+# segments over 6 s in 4 episodes) while the quickest finished in under 4 minutes.
+PACE_SPREAD = 0.5
 
 
 # ----------------------------------------------------------------- one arm
@@ -253,9 +266,14 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     wp = jnp.minimum(phase + 1, 5)
     pr = jnp.maximum(pre_ring, 0)
     other_busy = op.mode[other] != IDLE
+    # "Last": every ring but the one the other hand is putting down is in place for this
+    # phase (else the other hand takes up new work at once and the hover lasted under 1.5 s:
+    # 7 of the 34 segments under 1.5 s in the session-3 runs).
+    last = ~jnp.any(~B.settled(pos, ring_loc, wp) & (jnp.arange(4) != op.ring[other]))
     pre_ok = (
         (pre_ring >= 0)
         & ~pre_give
+        & last
         & B.settled(pos, ring_loc, wp)[pr]
         & ~(other_busy & (ring_loc[pr] == op.dest_loc[other]))
         & jnp.isin(op.mode[other], jnp.asarray(_ENDING))
@@ -384,6 +402,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     # A receiver waiting at the stand-off has watched the giver come: it closes in at once.
     chained = chained | ((mode == RECV_GO) & (nxt == RECV_IN))
     react = jnp.where(chained, CHAIN_REACT * react, react)
+    react = react + jnp.where((mode == GIVE_WAIT) & (nxt == GIVE_OPEN), HANDOFF_S / ctrl_dt, 0.0)
     wait = jnp.where(
         changed, react, jnp.where(hes & moving & (op.wait[arm] <= 0), hes_len, op.wait[arm] - 1)
     )
@@ -429,6 +448,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
 
 def operator_step(user: UserParams, op: OperatorState, env: EnvState, phase, key, ctrl_dt=0.1):
     """One tick of both arms: returns (op, action (2, 5), (verb (2,), target (2,)))."""
+    user = compress_pace(user, PACE_SPREAD)
     first = user.dominant
     k1, k2 = jax.random.split(key)
     op, v1, g1 = _arm_update(first, user, op, env, phase, k1, ctrl_dt)

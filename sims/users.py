@@ -4,7 +4,8 @@ A dataset draws ``n_users`` users from a seed; each episode is performed by
 one of them. The ranges are chosen so that the default users complete the
 six SPARTAN phases in about five minutes with actions of 2-6 s (checked
 with ``jspartan stats``; figures and commands in ``docs/bench/operator.md``). The
-SARAS operators (:mod:`sims.saras_operators`) draw from the same population.
+SARAS operators (:mod:`sims.saras_operators`) draw from the same population; the
+SPARTAN operator narrows its spread of pace with :func:`compress_pace`.
 """
 
 from __future__ import annotations
@@ -28,6 +29,12 @@ class UserParams:
     curvature: jax.Array  # lateral bow of paths, fraction of the distance
     grasp_fail: jax.Array  # probability that a grasp attempt misses
     precision: jax.Array  # aim error std at grasp/release (m)
+    speed_scale: jax.Array  # the population's speed multiplier the user was drawn with
+
+
+# Geometric midpoints of the drawn speed and reaction ranges (before ``speed_scale``).
+SPEED_MID = (0.012 * 0.024) ** 0.5
+REACTION_MID = (0.3 * 1.2) ** 0.5
 
 
 def sample_user(key: jax.Array, speed_scale: float = 1.0) -> UserParams:
@@ -45,9 +52,27 @@ def sample_user(key: jax.Array, speed_scale: float = 1.0) -> UserParams:
         curvature=u(7, 0.0, 0.35),
         grasp_fail=u(8, 0.03, 0.25),
         precision=u(9, 0.0002, 0.0008),
+        speed_scale=jnp.asarray(speed_scale, jnp.float32),
     )
 
 
 def sample_users(key: jax.Array, n: int, speed_scale: float = 1.0) -> UserParams:
     """``n`` users, stacked on a leading axis."""
     return jax.vmap(lambda k: sample_user(k, speed_scale))(jax.random.split(key, n))
+
+
+def compress_pace(user: UserParams, spread) -> UserParams:
+    """The user with speed and reaction time pulled toward the population's midpoints.
+
+    In log space: ``x -> mid * (x / mid) ** spread`` with ``mid`` the geometric midpoint of
+    the drawn range times the user's ``speed_scale`` (divided, for the reaction), so
+    ``spread`` 1 keeps the user, 0 gives every user the midpoint pace, and 0.5 halves each
+    user's log-distance from it. The other fields (handedness, tremor, hesitations, misses)
+    are kept. Works on one user or a stack.
+    """
+    s = user.speed_scale
+    v_mid, r_mid = SPEED_MID * s, REACTION_MID / s
+    return user.replace(
+        speed=v_mid * (user.speed / v_mid) ** spread,
+        reaction=r_mid * (user.reaction / r_mid) ** spread,
+    )

@@ -331,3 +331,103 @@ def test_a_receiver_waiting_at_the_stand_off_closes_in_after_a_short_pause():
         assert int(op1.mode[0]) == O.IDLE
         full = int(op1.wait[0])
         assert full > 3 and abs(waits[O.RECV_STANDOFF] - O.CHAIN_REACT * full) <= 1, (full, waits)
+
+
+def test_compress_pace_pulls_the_pace_toward_the_midpoint_in_log_space():
+    """Hand-worked from the formula ``mid * (x / mid) ** spread``: spread 1 keeps the user,
+    0 gives the midpoint (the geometric midpoint of the drawn range, times ``speed_scale`` for
+    the speed and divided by it for the reaction), 0.5 the geometric mean of the user and
+    the midpoint (speed, reaction); the other fields are kept, and ``speed_scale`` records
+    the multiplier."""
+    from sims import users as U
+
+    for scale in (1.0, 3.0):
+        user = U.sample_users(jax.random.PRNGKey(5), 6, scale)
+        np.testing.assert_allclose(np.asarray(user.speed_scale), scale)
+        v_mid = np.sqrt(0.012 * 0.024) * scale
+        r_mid = np.sqrt(0.3 * 1.2) / scale
+        same = U.compress_pace(user, 1.0)
+        np.testing.assert_allclose(np.asarray(same.speed), np.asarray(user.speed), rtol=1e-6)
+        mid = U.compress_pace(user, 0.0)
+        np.testing.assert_allclose(np.asarray(mid.speed), v_mid, rtol=1e-6)
+        np.testing.assert_allclose(np.asarray(mid.reaction), r_mid, rtol=1e-6)
+        half = U.compress_pace(user, 0.5)
+        want_v = np.sqrt(np.asarray(user.speed) * v_mid)
+        want_r = np.sqrt(np.asarray(user.reaction) * r_mid)
+        np.testing.assert_allclose(np.asarray(half.speed), want_v, rtol=1e-5)
+        np.testing.assert_allclose(np.asarray(half.reaction), want_r, rtol=1e-5)
+        for f in ("offhand", "tremor", "hesitation_s", "grasp_fail", "dominant"):
+            np.testing.assert_array_equal(
+                np.asarray(getattr(half, f)), np.asarray(getattr(user, f))
+            )
+    # The draws themselves are those of the documented ranges (the SARAS task uses them as is).
+    k = jax.random.split(jax.random.PRNGKey(7), 10)
+    u = U.sample_user(jax.random.PRNGKey(7), 2.0)
+    want = jax.random.uniform(k[0], (), minval=0.012, maxval=0.024) * 2.0
+    assert float(u.speed) == float(want)
+    assert float(u.reaction) == float(jax.random.uniform(k[3], (), minval=0.3, maxval=1.2) / 2.0)
+
+
+def test_the_giver_lets_go_handoff_s_after_its_reaction_to_the_receivers_grasp():
+    """Hand-built handover: both jaws on ring 0 at the exchange point. The giver (right arm)
+    opens (``give_open``) after a delay of ``HANDOFF_S`` more than the full reaction delay
+    drawn with the same key for another non-chained transition (its arrival at the exchange
+    point: ``give_go`` -> ``give_wait``), within the one tick of integer rounding."""
+    user = _still_user()
+    exch = jnp.asarray(L.EXCHANGE_POINT)
+    tip = jnp.stack([exch + jnp.array([-0.008, 0.0, 0.0]), exch + jnp.array([0.008, 0.0, 0.0])])
+    env = _handover_env(0.0, tip)
+    env = SimpleNamespace(**{**vars(env), "held": jnp.array([0, 0], jnp.int32)})
+    phase = jnp.int32(1)
+    for i in range(4):
+        key = jax.random.PRNGKey(20 + i)
+        waits = {}
+        for mode, want in ((O.GIVE_WAIT, O.GIVE_OPEN), (O.GIVE_GO, O.GIVE_WAIT)):
+            op = _ops(
+                [O.RECV_HOLD, mode],
+                ring=jnp.array([0, 0], jnp.int32),
+                give=jnp.array([False, True]),
+                anchor=tip,
+            )
+            op1, _, _ = O._arm_update(1, user, op, env, phase, key, 0.1)
+            assert int(op1.mode[1]) == want, O.MODES[mode]
+            waits[mode] = int(op1.wait[1])
+        assert waits[O.GIVE_GO] + O.HANDOFF_S / 0.1 < O.WAIT_MAX_S / 0.1  # not clipped
+        assert abs(waits[O.GIVE_WAIT] - waits[O.GIVE_GO] - O.HANDOFF_S / 0.1) <= 1, waits
+
+
+def test_no_pre_positioning_while_a_ring_other_than_the_last_one_is_out_of_place():
+    """The pre-positioning board of the test above, but ring 2 is off the blue peg, on the
+    board and still rolling (so no hand can take it yet): the left arm's ring is not the last
+    of the phase, the left arm will take up new work after it, and the right arm stays idle
+    (such hovers stood down within 1.5 s in the session-3 runs)."""
+    user = _still_user()
+    t = L.RING_TUBE + 1e-4
+    red, blue = L.PEG_XY[L.PEG_OF_COLOUR["red"]], L.PEG_XY[L.PEG_OF_COLOUR["blue"]]
+    pos = jnp.array([(*red, t), (*red, 3 * t), (0.0, -0.05, t), (*blue, 0.04)], jnp.float32)
+    qvel = jnp.zeros(36).at[12].set(0.05)  # ring 2 moving at 5 cm/s
+    env = SimpleNamespace(
+        ring_pos=pos,
+        ring_quat=jnp.tile(jnp.array([1.0, 0.0, 0.0, 0.0]), (4, 1)),
+        data=SimpleNamespace(qvel=qvel),
+        held=jnp.array([3, -1], jnp.int32),
+        grip=jnp.array([0.0, 1.0]),
+        tip=jnp.concatenate([jnp.asarray(L.TIP_HOME), jnp.zeros((2, 1))], 1),
+    )
+    op = _ops(
+        [O.LOWER, O.IDLE],
+        ring=jnp.array([3, -1], jnp.int32),
+        dest_loc=jnp.array([L.PEG_OF_COLOUR["blue"], 0], jnp.int32),
+    )
+    op1, _, _ = O._arm_update(1, user, op, env, jnp.int32(1), jax.random.PRNGKey(4), 0.1)
+    assert int(op1.mode[1]) == O.IDLE
+    # With ring 2 back on the blue peg the same hand pre-positions (as in the test above).
+    env2 = SimpleNamespace(
+        **{
+            **vars(env),
+            "ring_pos": pos.at[2].set(jnp.array([*blue, t])),
+            "data": SimpleNamespace(qvel=jnp.zeros(36)),
+        }
+    )
+    op2, _, _ = O._arm_update(1, user, op, env2, jnp.int32(1), jax.random.PRNGKey(4), 0.1)
+    assert int(op2.mode[1]) == O.PRE

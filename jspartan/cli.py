@@ -12,10 +12,23 @@ import importlib
 import os
 import sys
 
-# Headless OpenGL for MuJoCo's renderer (video export); must be set before mujoco loads.
-os.environ.setdefault("MUJOCO_GL", "egl")
-
 from jspartan.errors import UserError
+
+
+def _default_gl() -> None:
+    """Headless OpenGL for MuJoCo's renderer (video export), set before mujoco loads.
+
+    Only where libEGL exists: with ``MUJOCO_GL=egl`` and no libEGL, ``import mujoco``
+    itself fails, which would break every command, not just video export (seen on a
+    GPU machine without EGL).
+    """
+    import ctypes.util
+
+    if "MUJOCO_GL" not in os.environ and ctypes.util.find_library("EGL"):
+        os.environ["MUJOCO_GL"] = "egl"
+
+
+_default_gl()
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {

@@ -75,6 +75,24 @@ def _time(fn, repeats: int) -> float:
     return float(np.median(ts))
 
 
+def _reference_solver(ref):
+    """CVXPY/Clarabel (interior point) when installed (the ``dev`` extra), else OSQP
+    at eps 1e-9 with polishing (the GPU image has no CVXPY)."""
+    try:
+        import cvxpy  # noqa: F401
+
+        return "cvxpy-clarabel", lambda d: ref.solve_cvxpy(d, "inf")
+    except ImportError:
+        solvers = {}
+
+        def solve(d):
+            if "s" not in solvers:
+                solvers["s"] = ref.OSQPSolver(d, eps=1e-9, polish=True)
+            return solvers["s"].solve(d)[0]
+
+        return "osqp-polished-1e-9", solve
+
+
 def bench(args) -> dict:
     from mpc import reference as ref
     from mpc.admm import admm_convex_batched
@@ -138,9 +156,10 @@ def bench(args) -> dict:
     t_osqp = (time.perf_counter() - t0) / n_osqp
     n_ref = min(64 if args.quick else 256, n_osqp)
     gaps, ogaps, viols, vviols = [], [], [], []
+    reference, ref_solve = _reference_solver(ref)
     for i in range(n_ref):
         d = datas[i]
-        u_ref = ref.solve_cvxpy(d, "inf")
+        u_ref = ref_solve(d)
         f_ref = ref.qp_objective(d, u_ref)
         denom = max(abs(f_ref), 1e-12)
         gaps.append(abs(ref.qp_objective(d, u_jax[i]) - f_ref) / denom)
@@ -154,7 +173,7 @@ def bench(args) -> dict:
     wgaps, wviols = [], []
     for x_t, u_t in seq:
         d = ref.qp_data(cfg, prm, x_t, *[pr[k][0] for k in keys[1:]])
-        f_ref = ref.qp_objective(d, ref.solve_cvxpy(d, "inf"))
+        f_ref = ref.qp_objective(d, ref_solve(d))
         wgaps.append(abs(ref.qp_objective(d, u_t) - f_ref) / max(abs(f_ref), 1e-12))
         wviols.append(float(halfspace_violation(
             jnp.asarray(x_t), jnp.asarray(u_t), cfg.dt,
@@ -189,6 +208,7 @@ def bench(args) -> dict:
         "warm_objective_gap": float(np.max(wgaps)),
         "warm_max_violation": float(np.max(wviols)),
         "reference_problems": n_ref,
+        "reference_solver": reference,
     }
     gpus = [d for d in jax.devices() if d.platform == "gpu"]
     if gpus:

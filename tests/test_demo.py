@@ -20,3 +20,22 @@ def test_demo_quick(tmp_path):
     assert "SPARTAN dataset" in report
     for name in ("contact_sheet.png", "episode0.mp4"):
         assert (out / name).stat().st_size > 1000, name
+
+
+def test_gl_default_only_where_egl_exists(monkeypatch):
+    """MUJOCO_GL defaults to egl only when libEGL is found (with egl set and no libEGL,
+    ``import mujoco`` fails and every command with it); a value the user set is kept."""
+    import ctypes.util
+
+    from jspartan import cli
+
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    monkeypatch.setattr(ctypes.util, "find_library", lambda name: None)
+    cli._default_gl()
+    assert "MUJOCO_GL" not in os.environ
+    monkeypatch.setattr(ctypes.util, "find_library", lambda name: f"lib{name}.so.1")
+    cli._default_gl()
+    assert os.environ["MUJOCO_GL"] == "egl"
+    monkeypatch.setenv("MUJOCO_GL", "osmesa")
+    cli._default_gl()
+    assert os.environ["MUJOCO_GL"] == "osmesa"

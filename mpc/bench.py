@@ -75,22 +75,16 @@ def _time(fn, repeats: int) -> float:
     return float(np.median(ts))
 
 
-def _reference_solver(ref):
+def _reference_solver(ref, data):
     """CVXPY/Clarabel (interior point) when installed (the ``dev`` extra), else OSQP
-    at eps 1e-9 with polishing (the GPU image has no CVXPY)."""
+    at eps 1e-9 with polishing, set up on ``data``'s pattern (the GPU image has no CVXPY)."""
     try:
         import cvxpy  # noqa: F401
 
         return "cvxpy-clarabel", lambda d: ref.solve_cvxpy(d, "inf")
     except ImportError:
-        solvers = {}
-
-        def solve(d):
-            if "s" not in solvers:
-                solvers["s"] = ref.OSQPSolver(d, eps=1e-9, polish=True)
-            return solvers["s"].solve(d)[0]
-
-        return "osqp-polished-1e-9", solve
+        tight = ref.OSQPSolver(data, eps=1e-9, polish=True)
+        return "osqp-polished-1e-9", lambda d: tight.solve(d)[0]
 
 
 def bench(args) -> dict:
@@ -156,7 +150,7 @@ def bench(args) -> dict:
     t_osqp = (time.perf_counter() - t0) / n_osqp
     n_ref = min(64 if args.quick else 256, n_osqp)
     gaps, ogaps, viols, vviols = [], [], [], []
-    reference, ref_solve = _reference_solver(ref)
+    reference, ref_solve = _reference_solver(ref, datas[0])
     for i in range(n_ref):
         d = datas[i]
         u_ref = ref_solve(d)

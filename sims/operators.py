@@ -269,12 +269,13 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     # "Last": every ring but the one the other hand is putting down is in place for this
     # phase (else the other hand takes up new work at once and the hover lasted under 1.5 s:
     # 7 of the 34 segments under 1.5 s in the session-3 runs).
-    last = ~jnp.any(~B.settled(pos, ring_loc, wp) & (jnp.arange(4) != op.ring[other]))
+    settled_next = B.settled(pos, ring_loc, wp)
+    last = ~jnp.any(~settled_next & (jnp.arange(4) != op.ring[other]))
     pre_ok = (
         (pre_ring >= 0)
         & ~pre_give
         & last
-        & B.settled(pos, ring_loc, wp)[pr]
+        & settled_next[pr]
         & ~(other_busy & (ring_loc[pr] == op.dest_loc[other]))
         & jnp.isin(op.mode[other], jnp.asarray(_ENDING))
     )

@@ -158,7 +158,8 @@ def admm_core(config: MPCConfig, sp, alpha, v0, y1, y2, halfspaces):
 
     v0 = proj(v0)
     carry = (v0, _cumsum(v0), y1 / rho_v, y2 / rho_c, halfspaces(v0))
-    z1, _, u1, u2, _ = jax.lax.fori_loop(0, config.iterations, body, carry)
+    unroll = min(config.unroll, config.iterations)
+    z1, _, u1, u2, _ = jax.lax.fori_loop(0, config.iterations, body, carry, unroll=unroll)
     return z1, u1 * rho_v, u2 * rho_c
 
 

@@ -23,7 +23,9 @@ constraints linearised into half-spaces; p = 10 by default). Figures:
   shifted by one), with ``warm_objective_gap``/``warm_max_violation`` of every
   solve of the sequence against CVXPY/Clarabel;
 * ``gpu_batch_ms``: the batched call on the first GPU, when there is one
-  (the whole batch at once, no groups).
+  (the whole batch at once, no groups); ``gpu_unroll_ms`` the same call per
+  loop unroll factor (``--gpu-unroll``), with the largest difference of its
+  plans from the unroll-1 plans, and ``gpu_batch_ms_best`` the fastest.
 """
 
 from __future__ import annotations
@@ -60,6 +62,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=40,
         help="iterations of each warm-started solve of the closed-loop sequence",
+    )
+    parser.add_argument(
+        "--gpu-unroll",
+        default="1,10,50,200",
+        help="GPU batched call: comma-separated loop unroll factors to time (MPCConfig.unroll)",
     )
     parser.add_argument("--seed", type=int, default=0)
 
@@ -210,6 +217,18 @@ def bench(args) -> dict:
         t_gpu = _time(lambda: batched_gpu(*data_gpu).block_until_ready(), repeats * 3)
         out["gpu_batch_ms"] = t_gpu * 1e3
         out["gpu"] = gpus[0].device_kind
+        # The same iterates with the loop unrolled (fewer loop steps, each a host round trip).
+        u_gpu = np.asarray(batched_gpu(*data_gpu))
+        by_unroll, diffs = {}, {}
+        for k in sorted({int(x) for x in str(args.gpu_unroll).split(",") if x.strip()}):
+            ucfg = cfg.replace(unroll=k)
+            fn = jax.jit(lambda *a, c=ucfg: admm_convex_batched(c, prm, *a))
+            by_unroll[str(k)] = _time(lambda: fn(*data_gpu).block_until_ready(), repeats * 3) * 1e3
+            diffs[str(k)] = float(np.max(np.abs(np.asarray(fn(*data_gpu)) - u_gpu)))
+        out["gpu_unroll_ms"] = by_unroll
+        out["gpu_unroll_max_abs_diff"] = diffs
+        if by_unroll:
+            out["gpu_batch_ms_best"] = min(by_unroll.values())
     return out
 
 

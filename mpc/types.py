@@ -50,6 +50,11 @@ class MPCConfig:
       waypoints: replace the goal by the paper's waypoint when the path is blocked.
       n_circle, n_path: waypoint circle and path sample counts.
       waypoint_margin: circle radius = margin * (radii + d_s).
+      unroll: solver iterations per step of the compiled loop (``fori_loop``
+        ``unroll``). Same iterates; on a GPU each loop step costs a kernel
+        launch chain and a host round trip of the loop predicate, so
+        unrolling cuts the batched solve time (``jspartan bench mpc``
+        ``gpu_unroll_ms``); on CPU 1 is best.
     """
 
     horizon: int = struct.field(pytree_node=False, default=10)
@@ -75,6 +80,7 @@ class MPCConfig:
     n_circle: int = struct.field(pytree_node=False, default=16)
     n_path: int = struct.field(pytree_node=False, default=8)
     waypoint_margin: float = struct.field(pytree_node=False, default=1.25)
+    unroll: int = struct.field(pytree_node=False, default=1)
 
     def __post_init__(self):
         if self.objective not in OBJECTIVES:
@@ -83,8 +89,8 @@ class MPCConfig:
             raise ValueError("method must be 'admm' or 'fista'")
         if self.velocity_norm not in VELOCITY_NORMS:
             raise ValueError(f"velocity_norm must be one of {VELOCITY_NORMS}")
-        if self.horizon < 1 or self.iterations < 1 or self.dual_every < 1:
-            raise ValueError("horizon, iterations and dual_every must be >= 1")
+        if self.horizon < 1 or self.iterations < 1 or self.dual_every < 1 or self.unroll < 1:
+            raise ValueError("horizon, iterations, dual_every and unroll must be >= 1")
         if not self.dt > 0:
             raise ValueError("dt must be > 0")
 

@@ -212,18 +212,25 @@ def _cast(groups, pos, mat, size, rgb, obj, o, d, params):
     tt = jnp.concatenate(
         [RC.intersect(g, o, d, pos[a:b], mat[a:b], size[a:b]) for g, a, b in groups]
     )
-    k = jnp.argmin(tt, 0)
-    t = jnp.min(tt, 0)
+    if tt.shape[0] == 1:
+        # One primitive: broadcast instead of gathering at a constant k = 0. (XLA
+        # constant-folds a gather of constant tables at constant indices into a
+        # (batch x pixels x 3) constant: seconds of compile and a huge executable.)
+        k, t = None, tt[0]
+        pick = lambda a: jnp.broadcast_to(jnp.asarray(a)[0], t.shape + jnp.shape(a)[1:])
+    else:
+        k, t = jnp.argmin(tt, 0), jnp.min(tt, 0)
+        pick = lambda a: jnp.asarray(a)[k]
     hit = jnp.isfinite(t)
     tz = jnp.where(hit, t, 0.0)
     p = tuple(oi + tz * di for oi, di in zip(o, d))
-    pk, mk, sk = pos[k], mat[k], size[k]
+    pk, mk, sk = pick(pos), pick(mat), pick(size)
     n = RC.normal(groups[0][0], p, pk, mk, sk)
     for g, a, b in groups[1:]:
         sel = (k >= a) & (k < b)
         n = tuple(jnp.where(sel, x, y) for x, y in zip(RC.normal(g, p, pk, mk, sk), n))
-    col = _shade(jnp.asarray(rgb)[k], n, d, params)
-    return t, jnp.where(hit[:, None], col, 0.0), jnp.where(hit, jnp.asarray(obj)[k], 0)
+    col = _shade(pick(rgb), n, d, params)
+    return t, jnp.where(hit[:, None], col, 0.0), jnp.where(hit, pick(obj), 0)
 
 
 def _cast_prims(prims, pos, mat, o, d, params):

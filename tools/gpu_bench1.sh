@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # GPU lease, call 1: MPC, model, simulator and closed-loop benchmarks, then the 46-episode
-# dataset (one H100/H200; the surest figures first, the longest run last).
+# dataset, then the closed loop (one H100/H200; issue figures first).
 # Run on the device machine from the repo root: bash tools/gpu_bench1.sh  (writes under $OUT)
 set -u
 export PYTHONUNBUFFERED=1 JSPARTAN_CACHE_DIR=/tmp/xla MUJOCO_GL=disable  # the device image has no libEGL
@@ -15,10 +15,12 @@ run() {  # name timeout cmd...: each step gets at most what is left before the d
   local t0=$(date +%s); timeout $t "$@" > $OUT/$name.json 2> $OUT/$name.err
   echo "$name rc=$? $(( $(date +%s) - t0 ))s"; tail -c 700 $OUT/$name.json; echo
 }
-run bench_mpc 90 python3 -m jspartan.cli bench mpc --json
-run bench_model 80 python3 -m jspartan.cli bench model --json
-run bench_sim 160 python3 -m jspartan.cli bench sim --json
-run bench_loop 200 python3 -m jspartan.cli bench loop --episode-s 10 --json
-run generate 180 python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 0 --out /tmp/spartan46 --quiet
-run stats 20 python3 -m jspartan.cli stats /tmp/spartan46 --json
+STEPS=" ${STEPS:-mpc model sim loop generate stats} "  # e.g. STEPS="sim loop" to run only those
+want() { [[ "$STEPS" == *" $1 "* ]]; }
+want mpc && run bench_mpc 90 python3 -m jspartan.cli bench mpc --json
+want model && run bench_model 80 python3 -m jspartan.cli bench model --json
+want sim && run bench_sim 150 python3 -m jspartan.cli bench sim --json
+want generate && run generate 240 python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 0 --out /tmp/spartan46 --quiet
+want stats && run stats 20 python3 -m jspartan.cli stats /tmp/spartan46 --json
+want loop && run bench_loop 180 python3 -m jspartan.cli bench loop --episode-s 10 --json
 for f in $OUT/*.err; do echo "== $f"; grep -v -i "warp\|warning" $f | tail -n 4; done > $OUT/errors.txt 2>/dev/null

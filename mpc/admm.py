@@ -38,7 +38,7 @@ import jax.numpy as jnp
 
 from mpc.types import MPCConfig, MPCParams
 
-__all__ = ["admm_solve", "admm_core", "admm_convex_batched"]
+__all__ = ["admm_solve", "admm_core", "admm_convex_batched", "batched_scaled"]
 
 _RELAX = 1.6
 
@@ -187,23 +187,12 @@ def admm_solve(
     return v * sp.vmax, jnp.concatenate([y1, y2], axis=-1)
 
 
-def admm_convex_batched(config, params, x0, x_w, alpha, normals, offsets, chunk=None):
-    """Many convex problems in one call, laid out batch-minor for CPU vector units.
-
-    Equivalent to ``jax.vmap(mpc.solve_convex)`` from a zero warm start (same
-    iterates), but the batch is the last axis inside, so every operation runs
-    over contiguous batch vectors. Shapes: x0, x_w (B, 4); alpha (B,);
-    normals (B, p, 3); offsets (B, p). Returns u_plan (B, p, 4).
-
-    ``chunk``: solve the batch in sequential groups of this many problems
-    (``lax.map``), so that one group's iterates stay in the CPU's L2 cache
-    (a (p, 4, 4096) float32 iterate is 655 kB, a dozen of them per
-    iteration spill to L3 and the kernel becomes bandwidth-bound). None:
-    the whole batch at once (the GPU layout).
-    """
+def batched_scaled(config, params, x0, x_w, normals, offsets):
+    """Scaled batch of convex problems: per-problem ``ScaledProblem`` sp (batch-major),
+    the shared-factor problem spt (tw, eff: (4, 1)), unit normals n_hat (B, p, 3) and
+    scaled offsets c (B, p) of the half-spaces n_hat . (S V) >= c."""
     from mpc.qp import scaled_problem
 
-    p, b = config.horizon, x0.shape[0]
     sp = jax.vmap(
         lambda a, w: scaled_problem(config, params, a, w, None)._replace(halfspaces=None)
     )(x0, x_w)
@@ -219,6 +208,25 @@ def admm_convex_batched(config, params, x0, x_w, alpha, normals, offsets, chunk=
     spt = sp0._replace(
         tw=sp0.tw[:, None], eff=sp0.eff[:, None], halfspaces=None, vmax=None, sc=None, wc=None
     )
+    return sp, spt, n_hat, c
+
+
+def admm_convex_batched(config, params, x0, x_w, alpha, normals, offsets, chunk=None):
+    """Many convex problems in one call, laid out batch-minor for CPU vector units.
+
+    Equivalent to ``jax.vmap(mpc.solve_convex)`` from a zero warm start (same
+    iterates), but the batch is the last axis inside, so every operation runs
+    over contiguous batch vectors. Shapes: x0, x_w (B, 4); alpha (B,);
+    normals (B, p, 3); offsets (B, p). Returns u_plan (B, p, 4).
+
+    ``chunk``: solve the batch in sequential groups of this many problems
+    (``lax.map``), so that one group's iterates stay in the CPU's L2 cache
+    (a (p, 4, 4096) float32 iterate is 655 kB, a dozen of them per
+    iteration spill to L3 and the kernel becomes bandwidth-bound). None:
+    the whole batch at once (the GPU layout).
+    """
+    p, b = config.horizon, x0.shape[0]
+    sp, spt, n_hat, c = batched_scaled(config, params, x0, x_w, normals, offsets)
 
     def group(g, a, nh, cc):
         # g (n, 4), a (n,), nh (n, p, 3), cc (n, p) -> V (n, p, 4), batch-minor inside.

@@ -24,8 +24,10 @@ constraints linearised into half-spaces; p = 10 by default). Figures:
   solve of the sequence against CVXPY/Clarabel;
 * ``gpu_batch_ms``: the batched call on the first GPU, when there is one
   (the whole batch at once, no groups); ``gpu_unroll_ms`` the same call per
-  loop unroll factor (``--gpu-unroll``), with the largest difference of its
-  plans from the unroll-1 plans, and ``gpu_batch_ms_best`` the fastest.
+  loop unroll factor (``--gpu-unroll``) and ``gpu_pallas_ms`` as one Pallas
+  kernel (``mpc.pallas_admm``, ``--gpu-pallas`` settings), each with the
+  largest difference of its plans from the unroll-1 plans in units of the
+  speed limits; ``gpu_batch_ms_best``/``gpu_batch_best``: the fastest.
 """
 
 from __future__ import annotations
@@ -38,6 +40,8 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from mpc.admm import admm_convex_batched
 
 __all__ = ["add_arguments", "run", "bench"]
 
@@ -68,7 +72,38 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="1,10,50,200",
         help="GPU batched call: comma-separated loop unroll factors to time (MPCConfig.unroll)",
     )
+    parser.add_argument(
+        "--gpu-pallas",
+        default="32x1x1,64x2x1,128x4x1,32x1x4",
+        help="GPU: Pallas kernel settings to time, BLOCKxWARPSxUNROLL, comma-separated",
+    )
     parser.add_argument("--seed", type=int, default=0)
+
+
+def _ints(spec):
+    def variants(cfg, prm):
+        for k in sorted({int(x) for x in str(spec).split(",") if x.strip()}):
+            c = cfg.replace(unroll=k)
+            yield str(k), jax.jit(lambda *a, c=c: admm_convex_batched(c, prm, *a))
+
+    return variants
+
+
+def _pallas(args):
+    from mpc.pallas_admm import admm_convex_batched_pallas
+
+    def variants(cfg, prm):
+        for spec in str(args.gpu_pallas).split(","):
+            if not spec.strip():
+                continue
+            blk, warps, unroll = (int(x) for x in spec.split("x"))
+            kw = dict(block=blk, num_warps=warps, unroll=unroll)
+            yield (
+                spec.strip(),
+                jax.jit(lambda *a, kw=kw: admm_convex_batched_pallas(cfg, prm, *a, **kw)),
+            )
+
+    return variants
 
 
 def _time(fn, repeats: int) -> float:
@@ -217,18 +252,33 @@ def bench(args) -> dict:
         t_gpu = _time(lambda: batched_gpu(*data_gpu).block_until_ready(), repeats * 3)
         out["gpu_batch_ms"] = t_gpu * 1e3
         out["gpu"] = gpus[0].device_kind
-        # The same iterates with the loop unrolled (fewer loop steps, each a host round trip).
+        # The same iteration with the loop unrolled (fewer loop steps, each a host round trip),
+        # and as one Pallas kernel (mpc.pallas_admm) per (block, warps) setting.
         u_gpu = np.asarray(batched_gpu(*data_gpu))
-        by_unroll, diffs = {}, {}
-        for k in sorted({int(x) for x in str(args.gpu_unroll).split(",") if x.strip()}):
-            ucfg = cfg.replace(unroll=k)
-            fn = jax.jit(lambda *a, c=ucfg: admm_convex_batched(c, prm, *a))
-            by_unroll[str(k)] = _time(lambda: fn(*data_gpu).block_until_ready(), repeats * 3) * 1e3
-            diffs[str(k)] = float(np.max(np.abs(np.asarray(fn(*data_gpu)) - u_gpu)))
-        out["gpu_unroll_ms"] = by_unroll
-        out["gpu_unroll_max_abs_diff"] = diffs
-        if by_unroll:
-            out["gpu_batch_ms_best"] = min(by_unroll.values())
+        scale = np.asarray(jnp.stack([prm.u_max] * 3 + [prm.rot_max]))
+
+        def timed(fn):
+            ms = _time(lambda: fn(*data_gpu).block_until_ready(), repeats * 3) * 1e3
+            return ms, float(np.max(np.abs(np.asarray(fn(*data_gpu)) - u_gpu) / scale))
+
+        for key, variants in (
+            ("gpu_unroll", _ints(args.gpu_unroll)),
+            ("gpu_pallas", _pallas(args)),
+        ):
+            ms, diffs = {}, {}
+            for name, fn in variants(cfg, prm):
+                try:
+                    ms[name], diffs[name] = timed(fn)
+                except Exception as e:  # a variant that does not lower: report, keep the rest
+                    diffs[name] = f"{type(e).__name__}: {str(e).splitlines()[0][:200]}"
+            out[key + "_ms"], out[key + "_max_scaled_diff"] = ms, diffs
+        best = {
+            **out["gpu_unroll_ms"],
+            **{"pallas " + k: v for k, v in out["gpu_pallas_ms"].items()},
+        }
+        if best:
+            out["gpu_batch_ms_best"] = min(best.values())
+            out["gpu_batch_best"] = min(best, key=best.get)
     return out
 
 

@@ -51,7 +51,7 @@ class MPCConfig:
       n_circle, n_path: waypoint circle and path sample counts.
       waypoint_margin: circle radius = margin * (radii + d_s).
       unroll: solver iterations per step of the compiled loop (``fori_loop``
-        ``unroll``). Same iterates; on a GPU each loop step costs a kernel
+        ``unroll``). The same iteration (plans equal to float rounding); on a GPU each loop step costs a kernel
         launch chain and a host round trip of the loop predicate, so
         unrolling cuts the batched solve time (``jspartan bench mpc``
         ``gpu_unroll_ms``); on CPU 1 is best.

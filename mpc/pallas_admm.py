@@ -160,8 +160,15 @@ def admm_convex_batched_pallas(
     sp, spt, n_hat, c = batched_scaled(config, params, x0, x_w, normals, offsets)
     f = shared_factors(config, spt)
     baked = None
-    if _concrete(f):
-        baked = tuple(float(v) for v in np.asarray(f))
+    if all(_concrete(leaf) for leaf in jax.tree_util.tree_leaves(params)):
+        # The factors depend on params only: evaluate them now, even under jit.
+        from mpc.qp import scaled_problem
+
+        with jax.ensure_compile_time_eval():
+            zero = jnp.zeros(4, x0.dtype)
+            sp0 = scaled_problem(config, params, zero, zero, None)
+            sp0 = sp0._replace(tw=sp0.tw[:, None], eff=sp0.eff[:, None])
+            baked = tuple(float(v) for v in np.asarray(shared_factors(config, sp0)))
     rows = [sp.g.T, alpha.astype(x0.dtype)[None], n_hat.reshape(b, 3 * p).T, c.T]
     f_row = 5 + 4 * p
     if baked is None:

@@ -2,7 +2,9 @@
 
 :func:`choose_work` reads the board (ring positions, their locations, what each hand holds)
 and both arms' state; it returns the ring, the destination location and ring-centre point,
-and whether the ring is handed over to the other arm. Pure and jittable, for one arm.
+and whether the ring is handed over to the other arm. :func:`placed` is the check a hand
+makes after putting a ring down: is the ring where it was meant to go (a peg through its
+hole, not perched on the peg top or lying beside it)? Pure and jittable, for one arm.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import jax.numpy as jnp
 
 from sims import board_state as B
 from sims import layout as L
+from sims import rotations as R
 from sims.env import EnvState
 from sims.operator_modes import _FREE_SOON, CARRY, IDLE, LOWER, OPEN, PRE, RETREAT, OperatorState
 
@@ -19,6 +22,39 @@ _FINISHING = (CARRY, LOWER, OPEN, RETREAT)
 
 PEG_DROP_Z = L.PEG_HEIGHT + 0.007  # ring centre height at release over a peg
 SLOT_DROP_Z = L.RING_TUBE + 0.004  # ring centre height at release over a board slot
+
+
+def encircles(ring_pos, ring_quat, peg_xy):
+    """True when the peg's axis passes through the ring's hole below the peg's top.
+
+    The axis (vertical line through ``peg_xy``) meets the ring's plane at one point; the ring
+    encircles the peg when that point lies inside the hole (closer to the centre than the
+    inner radius ``RING_RADIUS - RING_TUBE``) and between the board and the peg top. A ring
+    perched on the top, or lying or leaning beside the peg, fails; a ring jammed tilted on
+    the peg passes. A ring standing on edge (axis within 6 degrees of horizontal) fails.
+
+    Args:
+      ring_pos: (3,) ring centre. ring_quat: (4,) orientation. peg_xy: (2,) the peg's axis.
+    """
+    n = R.rotate(ring_quat, jnp.array([0.0, 0.0, 1.0]))
+    d = peg_xy - ring_pos[:2]
+    nz = jnp.where(jnp.abs(n[2]) > 0.1, n[2], 1.0)
+    z = ring_pos[2] - (n[0] * d[0] + n[1] * d[1]) / nz
+    r = jnp.linalg.norm(jnp.append(d, z - ring_pos[2]))
+    inner = L.RING_RADIUS - L.RING_TUBE
+    return (jnp.abs(n[2]) > 0.1) & (r < inner) & (z > 0.0) & (z < L.PEG_HEIGHT)
+
+
+def placed(env: EnvState, ring, loc, ring_loc):
+    """Whether ring ``ring`` lies at location ``loc`` as the state shows (pegs: encircled).
+
+    Read from the simulated state, not the hand's intent: a release aimed beside the peg and
+    one that bounced off both fail.
+    """
+    r = jnp.maximum(ring, 0)
+    peg_xy = jnp.asarray(L.PEG_XY)[jnp.minimum(loc, 7)]
+    on_peg = encircles(env.ring_pos[r], env.ring_quat[r], peg_xy)
+    return (ring_loc[r] == loc) & ((loc >= 8) | on_peg)
 
 
 def side_of(x):

@@ -109,6 +109,8 @@ class OperatorState:
     bow: (2, 3) unit lateral direction of the current path. tremor: (2, 3).
     miss: bool, the current grasp attempt will miss. misses: int32 in a row.
     give: bool, the ring in hand goes to the other arm (a handover).
+    place_off: (2, 3) lateral error of the current release (zero unless misaimed).
+    place_misses: int32 misaimed releases of the current ring in a row.
     ring_prio: (6, 4) per-phase ring priorities. loc_prio: (6, 12). (episode constants)
     """
 
@@ -123,6 +125,8 @@ class OperatorState:
     miss: jax.Array
     misses: jax.Array
     give: jax.Array
+    place_off: jax.Array
+    place_misses: jax.Array
     ring_prio: jax.Array
     loc_prio: jax.Array
 
@@ -142,6 +146,8 @@ def init_operator(key: jax.Array) -> OperatorState:
         miss=jnp.zeros(2, bool),
         misses=jnp.zeros(2, jnp.int32),
         give=jnp.zeros(2, bool),
+        place_off=jnp.zeros((2, 3)),
+        place_misses=jnp.zeros(2, jnp.int32),
         ring_prio=jax.random.uniform(k1, (6, 4)),
         loc_prio=jax.random.uniform(k2, (6, B.N_LOC)),
     )

@@ -60,7 +60,15 @@ from sims import board_state as B
 from sims import layout as L
 from sims import rotations as R
 from sims.env import EnvState
-from sims.operator_choice import PEG_DROP_Z, SLOT_DROP_Z, choose_work, side_of, slot_xy
+from sims.operator_choice import (
+    PEG_DROP_Z,
+    SLOT_DROP_Z,
+    choose_work,
+    encircles,
+    placed,
+    side_of,
+    slot_xy,
+)
 from sims.operator_modes import (
     _CHAINED,
     _ENDING,
@@ -130,12 +138,15 @@ __all__ = [
     "TOL_FINE",
     "TOL_RECV",
     "RECV_STANDOFF",
+    "PLACE_MISS_MAX",
     "choose_work",
+    "encircles",
     "grasp_point",
     "init_operator",
     "labels_of",
     "move_velocity",
     "operator_step",
+    "placed",
 ] + [m.upper() for m in MODES]
 
 CARRY_Z = 0.048  # ring centre height while carrying (clears the pegs)
@@ -167,12 +178,20 @@ HANDOFF_S = 0.5
 # full spread the slowest users' actions ran past 6 s (user 2 of seed 0: 18 of the 27
 # segments over 6 s in 4 episodes) while the quickest finished in under 4 minutes.
 PACE_SPREAD = 0.5
+# Misaimed releases (``UserParams.place_miss``, ``place_err``): at most this many in a row
+# for one ring (then the hand takes more care and the release is aimed right).
+PLACE_MISS_MAX = 2
+# The lateral error of a misaimed release lies mostly along the view (depth, y): its x part
+# is shrunk by this factor before the error is scaled to its size.
+PLACE_DEPTH_X = 0.6
 
 
 # ----------------------------------------------------------------- one arm
 def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, key, ctrl_dt):
     """Advances arm ``arm``'s state machine one tick; returns (op, velocity (4,), grip)."""
     k_react, k_hes, k_hlen, k_trem, k_bow, k_miss, k_aim = jax.random.split(key, 7)
+    # Keys of the placement draws from a separate fold (the seven above are those of before).
+    k_pmiss, k_pang, k_psize = jax.random.split(jax.random.fold_in(key, 7), 3)
     other = 1 - arm
     mode, ring = op.mode[arm], op.ring[arm]
     tip = env.tip[arm, :3]
@@ -189,7 +208,10 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     above = lambda p, dz: p + jnp.array([0.0, 0.0, dz])
     exch = jnp.asarray(L.EXCHANGE_POINT)
     dest = op.dest[arm]
-    carry_goal = jnp.append(dest[:2], CARRY_Z) - off
+    # A misaimed release is aimed beside the peg from the carry on (the hand believes it is
+    # over the peg): ``place_off`` is zero otherwise.
+    aim = dest + op.place_off[arm]
+    carry_goal = jnp.append(aim[:2], CARRY_Z) - off
     recv_gp = gp
     # Until the giver is at the exchange point the receiver heads for where the ring will be
     # (the giver brings the ring's centre to EXCHANGE_POINT), not after the moving ring.
@@ -209,7 +231,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
             gp,  # CLOSE
             jnp.append(tip[:2], CARRY_Z),  # LIFT (ring rises with tip)
             carry_goal,  # CARRY
-            dest - off,  # LOWER
+            aim - off,  # LOWER
             tip,  # OPEN
             op.anchor[arm],  # RETREAT
             op.anchor[arm],  # MISS
@@ -296,6 +318,16 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     # The lift flows into the carry once the ring is well clear of the pegs (the carry
     # finishes the climb), instead of homing in on the carry height.
     lifted = tip[2] >= CARRY_Z - LIFT_SLACK - off[2]
+    # After putting a ring down and withdrawing, the hand looks: once the ring is at rest, is
+    # it where it was meant to go (read from the simulated state: a peg through its hole, see
+    # ``placed``)? If not, and it can be taken, the hand goes back for it (reach <ring>,
+    # grasp <ring>, release <dest>: the ordinary labels) and places it again.
+    r = jnp.maximum(ring, 0)
+    ring_speed = jnp.linalg.norm(env.data.qvel.reshape(-1, 6)[:, :3], axis=-1)[:4]
+    ring_rest = ring_speed[r] < 0.02
+    ok_placed = placed(env, ring, op.dest_loc[arm], ring_loc)
+    retry = ring_rest & ~ok_placed & B.on_top(pos)[r] & ~jnp.any(env.held == ring)
+    look_done = ok_placed | ring_rest
 
     nxt = jnp.select(
         [
@@ -313,7 +345,8 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
             (mode == CARRY) & reached,
             (mode == LOWER) & reached,
             (mode == OPEN) & opened,
-            (mode == RETREAT) & reached,
+            (mode == RETREAT) & reached & retry,
+            (mode == RETREAT) & reached & look_done,
             (mode == MISS) & reached & other_holds,  # a receiver's miss: in again
             (mode == MISS) & reached,
             (mode == GIVE_GO) & reached,
@@ -343,6 +376,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
             LOWER,
             OPEN,
             RETREAT,
+            REACH,
             IDLE,
             RECV_IN,
             DESCEND,
@@ -388,6 +422,19 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     misses = jnp.where(changed & jnp.isin(nxt, jnp.array([LIFT, RECV_HOLD])), 0, misses)
     draw = (jax.random.uniform(k_miss) < user.grasp_fail) & (misses < 2)
     miss = jnp.where(new_attempt, draw, op.miss[arm])
+    # Releases: a misaimed one (over a peg only: a slot is wide) with the user's probability,
+    # no more than PLACE_MISS_MAX in a row for one ring; the error is drawn when the carry
+    # starts (the hand aims for where it believes the peg is).
+    retrying = changed & (mode == RETREAT) & (nxt == REACH)
+    p_misses = jnp.where(start_recv | start_work | start_pre, 0, op.place_misses[arm])
+    p_misses = p_misses + retrying.astype(jnp.int32)
+    p_draw = (jax.random.uniform(k_pmiss) < user.place_miss) & (p_misses < PLACE_MISS_MAX)
+    p_draw = p_draw & (op.dest_loc[arm] < 8)
+    ang = jax.random.uniform(k_pang, maxval=2 * jnp.pi)
+    p_dir = jnp.array([PLACE_DEPTH_X * jnp.cos(ang), jnp.sin(ang), 0.0])
+    p_err = user.place_err * jax.random.uniform(k_psize, minval=0.8, maxval=1.25)
+    p_off = jnp.where(p_draw, p_err * p_dir / jnp.linalg.norm(p_dir), jnp.zeros(3))
+    place_off = jnp.where(changed & (nxt == CARRY), p_off, op.place_off[arm])
     # Reaction delay at every new sub-movement; hesitations while moving.
     # Gamma-distributed (not exponential) so that a delay is rarely several times its mean.
     react = jax.random.gamma(k_react, REACT_SHAPE) / REACT_SHAPE * user.reaction / ctrl_dt
@@ -436,6 +483,8 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
         miss=op.miss.at[arm].set(pick(miss, op.miss[arm])),
         misses=op.misses.at[arm].set(pick(misses, op.misses[arm])),
         give=op.give.at[arm].set(pick(role_give, op.give[arm])),
+        place_off=op.place_off.at[arm].set(pick(place_off, op.place_off[arm])),
+        place_misses=op.place_misses.at[arm].set(pick(p_misses, op.place_misses[arm])),
     )
     # Roll: turn the jaws across the rim while approaching a ring, else hold.
     u = gp[:2] - rpos[:2]

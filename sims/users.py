@@ -5,7 +5,8 @@ one of them. The ranges are chosen so that the default users complete the
 six SPARTAN phases in about five minutes with actions of 2-6 s (checked
 with ``jspartan stats``; figures and commands in ``docs/bench/operator.md``). The
 SARAS operators (:mod:`sims.saras_operators`) draw from the same population; the
-SPARTAN operator narrows its spread of pace with :func:`compress_pace`.
+SPARTAN operator narrows its spread of pace with :func:`compress_pace` and alone reads the
+placement fields (``place_miss``, ``place_err``: releases beside the peg, then retried).
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ class UserParams:
     grasp_fail: jax.Array  # probability that a grasp attempt misses
     precision: jax.Array  # aim error std at grasp/release (m)
     speed_scale: jax.Array  # the population's speed multiplier the user was drawn with
+    place_miss: jax.Array  # probability that a release over a peg is misaimed sideways
+    place_err: jax.Array  # size of such a misaimed release's lateral error (m)
 
 
 # Geometric midpoints of the drawn speed and reaction ranges (before ``speed_scale``).
@@ -37,9 +40,25 @@ SPEED_MID = (0.012 * 0.024) ** 0.5
 REACTION_MID = (0.3 * 1.2) ** 0.5
 
 
-def sample_user(key: jax.Array, speed_scale: float = 1.0) -> UserParams:
-    """Draws one user from the population."""
+# A misaimed release (depth misjudged through the endoscope) puts the ring's hole this far
+# beside the peg. Dropped from the release height in MJX: up to 5 mm the ring slides onto the
+# peg (hole radius 6.5 mm, peg 2.5 mm), 6 mm jams it tilted on the peg or tips it off, 7-12 mm
+# drops it beside the peg (scratch drops, docs/bench/operator.md session 4).
+PLACE_ERR_RANGE = (0.006, 0.011)
+PLACE_MISS_RANGE = (0.15, 0.5)
+
+
+def sample_user(
+    key: jax.Array, speed_scale: float = 1.0, place_miss_scale: float = 1.0
+) -> UserParams:
+    """Draws one user from the population.
+
+    The placement fields come from a separate fold of ``key``, so every other field is the
+    draw of before (the SARAS operators, which do not read them, see the same users).
+    ``place_miss_scale`` multiplies the probability of a misaimed release (0: none).
+    """
     k = jax.random.split(key, 10)
+    kp = jax.random.split(jax.random.fold_in(key, 1), 2)
     u = lambda i, lo, hi: jax.random.uniform(k[i], (), minval=lo, maxval=hi)
     return UserParams(
         speed=u(0, 0.012, 0.024) * speed_scale,
@@ -53,12 +72,23 @@ def sample_user(key: jax.Array, speed_scale: float = 1.0) -> UserParams:
         grasp_fail=u(8, 0.03, 0.25),
         precision=u(9, 0.0002, 0.0008),
         speed_scale=jnp.asarray(speed_scale, jnp.float32),
+        place_miss=jax.random.uniform(
+            kp[0], (), minval=PLACE_MISS_RANGE[0], maxval=PLACE_MISS_RANGE[1]
+        )
+        * place_miss_scale,
+        place_err=jax.random.uniform(
+            kp[1], (), minval=PLACE_ERR_RANGE[0], maxval=PLACE_ERR_RANGE[1]
+        ),
     )
 
 
-def sample_users(key: jax.Array, n: int, speed_scale: float = 1.0) -> UserParams:
+def sample_users(
+    key: jax.Array, n: int, speed_scale: float = 1.0, place_miss_scale: float = 1.0
+) -> UserParams:
     """``n`` users, stacked on a leading axis."""
-    return jax.vmap(lambda k: sample_user(k, speed_scale))(jax.random.split(key, n))
+    return jax.vmap(lambda k: sample_user(k, speed_scale, place_miss_scale))(
+        jax.random.split(key, n)
+    )
 
 
 def compress_pace(user: UserParams, spread) -> UserParams:

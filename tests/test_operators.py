@@ -431,3 +431,145 @@ def test_no_pre_positioning_while_a_ring_other_than_the_last_one_is_out_of_place
     )
     op2, _, _ = O._arm_update(1, user, op, env2, jnp.int32(1), jax.random.PRNGKey(4), 0.1)
     assert int(op2.mode[1]) == O.PRE
+
+
+def test_encircles_is_the_peg_axis_through_the_rings_hole():
+    """Hand-worked boards around the green peg: a flat ring centred on the peg or 4 mm off
+    its axis (the peg inside the 6.5 mm hole) encircles it; one 12 mm beside it, one lying flat
+    on the peg top (centre above ``PEG_HEIGHT``) and one standing on edge next to it do not.
+    Tilted rings, centre off the axis along x by ``off``, plane tilted by ``a`` about y: the
+    axis meets the plane ``off * tan(a)`` above the centre, ``off / cos(a)`` from it. 45
+    degrees, 3 mm off, centre at 10 mm: 4.2 mm from the centre at 13 mm (inside the hole,
+    below the top: jammed on the peg). 75 degrees, 1.9 mm off, centre at 23.8 mm (where a
+    6 mm misaimed drop left a ring in MJX): 7.3 mm from the centre at 30.9 mm, outside the
+    hole and above the top: the ring hangs by its tube from the peg top, beside the peg."""
+    from sims import rotations as R
+
+    g = jnp.asarray(L.PEG_XY[L.PEG_OF_COLOUR["green"]])
+    flat = jnp.array([1.0, 0.0, 0.0, 0.0])
+    t = L.RING_TUBE
+    tilt = lambda deg: R.axis_angle(jnp.array([0.0, 1.0, 0.0]), jnp.float32(np.deg2rad(deg)))
+    cases = [
+        (jnp.append(g, t), flat, True),
+        (jnp.append(g + jnp.array([0.0, 0.004]), t), flat, True),
+        (jnp.append(g + jnp.array([0.012, 0.0]), t), flat, False),
+        (jnp.append(g + jnp.array([0.003, 0.0]), L.PEG_HEIGHT + t), flat, False),
+        (jnp.append(g + jnp.array([0.004, 0.0]), L.RING_RADIUS + t), tilt(90), False),
+        (jnp.append(g + jnp.array([0.003, 0.0]), 0.010), tilt(45), True),
+        (jnp.append(g + jnp.array([0.0019, 0.0]), 0.0238), tilt(75), False),
+    ]
+    for pos, q, want in cases:
+        assert bool(O.encircles(pos, q, g)) == want, (pos, q)
+
+
+def _placement_env(ring0, moving=False):
+    """Rings 1-3 stacked on the green peg; ring 0 where given, free; the left tip above."""
+    g = L.PEG_XY[L.PEG_OF_COLOUR["green"]]
+    t = L.RING_TUBE + 1e-4
+    pos = jnp.array([ring0, (*g, t), (*g, 3.05 * t), (*g, 5.1 * t)], jnp.float32)
+    tip = jnp.array([(g[0], g[1], 0.06), tuple(L.TIP_HOME[1])], jnp.float32)
+    return SimpleNamespace(
+        ring_pos=pos,
+        ring_quat=jnp.tile(jnp.array([1.0, 0.0, 0.0, 0.0]), (4, 1)),
+        data=SimpleNamespace(qvel=jnp.zeros(36).at[0].set(0.05 if moving else 0.0)),
+        held=-jnp.ones(2, jnp.int32),
+        grip=jnp.ones(2),
+        tip=jnp.concatenate([tip, jnp.zeros((2, 1))], 1),
+    )
+
+
+def test_a_ring_that_missed_its_peg_is_seen_from_the_board_and_taken_again():
+    """Hand-built end of a withdraw (``retreat`` at its anchor) after putting ring 0 onto the
+    green peg, with an aim that was right (``place_off`` zero: the hand believes the ring is
+    placed). What it does next depends on the board only: ring 0 encircling the peg (on top of
+    the stack) -> idle; lying beside the peg, or perched flat on the peg top, at rest ->
+    back for it (``reach``, labelled reach <ring 0>, same destination, one misaimed release
+    counted); still rolling -> it keeps looking (``retreat``)."""
+    user = _still_user()
+    g = L.PEG_XY[L.PEG_OF_COLOUR["green"]]
+    green = L.PEG_OF_COLOUR["green"]
+    t = L.RING_TUBE + 1e-4
+    boards = [
+        ((*g, 7.15 * t), False, O.IDLE),
+        ((g[0] + 0.014, g[1] + 0.004, t), False, O.REACH),
+        ((g[0] + 0.002, g[1], L.PEG_HEIGHT + t), False, O.REACH),
+        ((g[0] + 0.014, g[1] + 0.004, t), True, O.RETREAT),
+    ]
+    for ring0, moving, want in boards:
+        env = _placement_env(ring0, moving)
+        op = _ops(
+            [O.RETREAT, O.IDLE],
+            ring=jnp.array([0, -1], jnp.int32),
+            dest_loc=jnp.array([green, 0], jnp.int32),
+            dest=jnp.array([(g[0], g[1], O.PEG_DROP_Z), (0.0, 0.0, 0.0)], jnp.float32),
+            anchor=env.tip[:, :3],
+        )
+        op1, _, _ = O._arm_update(0, user, op, env, jnp.int32(0), jax.random.PRNGKey(6), 0.1)
+        assert int(op1.mode[0]) == want, (ring0, moving)
+        if want == O.REACH:
+            verb, target = O.labels_of(op1)
+            assert int(verb[0]) == V.VERBS.index("reach") and int(target[0]) == V.T_RING["red"]
+            assert int(op1.dest_loc[0]) == green and int(op1.place_misses[0]) == 1
+
+
+def test_a_forced_placement_miss_is_recovered_in_mjx(monkeypatch):
+    """MJX physics, 20 s: rings 1-3 on the green peg, ring 0 on the board, a user whose every
+    release is misaimed by 9 mm (``place_miss`` 1, at most one in a row). Compared against the
+    board (``board_state``, the source of the phase labels) and hand-worked geometry: the
+    first release is aimed beside the peg (tip over 5 mm from its axis: the hole leaves
+    4 mm), and when the left hand goes back for the ring the board does not have it on the
+    peg; the left arm's labelled segments are reach <ring>, grasp <ring>, reach <green peg>,
+    release <green peg> twice over; ring 0 ends flat within 4 mm of the peg axis, below its
+    top, and the phase turns 1 only after the second release."""
+    from sims import board_state as B
+    from sims.env import PegRingEnv
+    from sims.users import sample_user
+
+    monkeypatch.setattr(O, "PLACE_MISS_MAX", 1)
+    env = PegRingEnv("spartan", substeps=50)
+    g = L.PEG_XY[L.PEG_OF_COLOUR["green"]]
+    t = L.RING_TUBE + 1e-4
+    pos = jnp.array([(-0.05, 0.0, t), (*g, t), (*g, 3.05 * t), (*g, 5.1 * t)], jnp.float32)
+    user = sample_user(jax.random.PRNGKey(0)).replace(
+        place_miss=jnp.float32(1.0),
+        place_err=jnp.float32(0.009),
+        tremor=jnp.float32(0.0),
+        hesitation_rate=jnp.float32(0.0),
+        grasp_fail=jnp.float32(0.0),
+        speed=jnp.float32(0.03),
+        reaction=jnp.float32(0.3),
+    )
+
+    def run(key):
+        s = env.reset(pos, jnp.zeros(4))
+
+        def tick(c, k):
+            s, op, ph = c
+            op, a, (verb, target) = O.operator_step(user, op, s, ph, k, env.ctrl_dt)
+            out = (op.mode[0], verb[0], target[0], s.ring_pos[0], s.ring_quat[0], s.tip[0], ph)
+            s = env.step(s, a)
+            sp = jnp.linalg.norm(s.data.qvel.reshape(-1, 6)[:, :3], axis=-1)[:4]
+            done = B.configuration_holds(s.ring_pos, sp, s.held >= 0, ph + 1) & (ph < 1)
+            return (s, op, ph + done), out
+
+        c0 = (s, O.init_operator(key), jnp.int32(0))
+        return jax.lax.scan(tick, c0, jax.random.split(key, 200))[1]
+
+    mode, verb, target, rp, rq, tip, ph = map(np.asarray, jax.jit(run)(jax.random.PRNGKey(3)))
+    segs = [(int(verb[0]), int(target[0]))]
+    for v_, t_ in zip(verb[1:], target[1:]):
+        if (int(v_), int(t_)) != segs[-1]:
+            segs.append((int(v_), int(t_)))
+    vi = V.VERBS.index
+    ring, peg = V.T_RING["red"], V.T_PEG["green"]
+    once = [(vi("reach"), ring), (vi("grasp"), ring), (vi("reach"), peg), (vi("release"), peg)]
+    assert segs[:8] == once + once, segs
+    opens = np.flatnonzero(mode == O.OPEN)
+    assert np.linalg.norm(tip[opens[0], :2] - g) > 0.005  # the first release: aimed beside
+    retry = np.flatnonzero((mode[:-1] == O.RETREAT) & (mode[1:] == O.REACH))[0] + 1
+    assert int(B.ring_location(jnp.asarray(rp[retry : retry + 1].repeat(4, 0)))[0]) != 5
+    assert ph[retry] == 0 and ph[-1] == 1
+    turn = np.argmax(ph == 1)
+    assert turn > opens[-1]  # the phase turned after the second release only
+    assert np.linalg.norm(rp[-1, :2] - g) < 0.004 and rp[-1, 2] < L.PEG_HEIGHT
+    assert abs(rq[-1, 0]) > 0.99  # flat (quaternion within 16 degrees of identity)

@@ -68,6 +68,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="iterations of each warm-started solve of the closed-loop sequence",
     )
     parser.add_argument(
+        "--unroll",
+        type=int,
+        default=10,
+        help="solver iterations per compiled loop step of the JAX solves (MPCConfig.unroll)",
+    )
+    parser.add_argument(
         "--gpu-unroll",
         default="1,10,50,200",
         help="GPU batched call: comma-separated loop unroll factors to time (MPCConfig.unroll)",
@@ -131,20 +137,19 @@ def _reference_solver(ref, data):
 
 def bench(args) -> dict:
     from mpc import reference as ref
-    from mpc.admm import admm_convex_batched
     from mpc.qp import halfspace_violation, solve_convex
     from mpc.solver import init, solve
     from mpc.types import MPCConfig
 
-    if args.batch < 1 or args.horizon < 1 or args.iterations < 1:
+    if min(args.batch, args.horizon, args.iterations, args.unroll) < 1:
         from jspartan.errors import UserError
 
-        raise UserError("--batch, --horizon and --iterations must be >= 1")
+        raise UserError("--batch, --horizon, --iterations and --unroll must be >= 1")
     repeats = args.repeats or (3 if args.quick else 10)
     n_osqp = min(args.osqp_problems or (512 if args.quick else args.batch), args.batch)
     cfg = MPCConfig(
         horizon=args.horizon, iterations=args.iterations, objective="squared",
-        velocity_norm="inf", relinearize=False, waypoints=False,
+        velocity_norm="inf", relinearize=False, waypoints=False, unroll=args.unroll,
     )  # fmt: skip
     prm = cfg.params()
     pr = ref.random_problems(args.seed, cfg, prm, args.batch)
@@ -177,7 +182,7 @@ def bench(args) -> dict:
         u_prev, y_prev = warm(*args_t)
         seq.append((np.asarray(x_t), np.asarray(u_prev)))
 
-    full_cfg = MPCConfig(horizon=args.horizon, iterations=args.iterations)
+    full_cfg = MPCConfig(horizon=args.horizon, iterations=args.iterations, unroll=args.unroll)
     state = init(full_cfg, d0[0])
     obstacle = jnp.array([[0.05, 0.05, 0.1], [0.0, 0.01, 0.0]])
     full = jax.jit(lambda s, x, g, a: solve(full_cfg, s, x, g, a, obstacle, jnp.zeros(3) + 0.1))
@@ -222,6 +227,7 @@ def bench(args) -> dict:
         "batch": args.batch,
         "horizon": args.horizon,
         "iterations": args.iterations,
+        "unroll": args.unroll,
         "chunk": args.chunk,
         "jax_batch_us_per_problem": t_batch / args.batch * 1e6,
         "jax_vmap_us_per_problem": t_vmap / args.batch * 1e6,

@@ -68,6 +68,7 @@ from sims.operator_choice import (
     placed,
     side_of,
     slot_xy,
+    uncovered,
 )
 from sims.operator_modes import (
     _CHAINED,
@@ -308,7 +309,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
         ~jnp.isin(op.mode[other], jnp.append(jnp.asarray(_ENDING), PRE))
         | jnp.any(env.held == ring)
         | ((op.ring[other] == ring) & other_busy)
-        | ~B.on_top(pos)[jnp.maximum(ring, 0)]
+        | ~uncovered(pos)[jnp.maximum(ring, 0)]
         | (ring_loc[jnp.maximum(ring, 0)] == B.LOC_AIR)
     )
     closed = grip < 0.08
@@ -326,7 +327,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     ring_speed = jnp.linalg.norm(env.data.qvel.reshape(-1, 6)[:, :3], axis=-1)[:4]
     ring_rest = ring_speed[r] < 0.02
     ok_placed = placed(env, ring, op.dest_loc[arm], ring_loc)
-    retry = ring_rest & ~ok_placed & B.on_top(pos)[r] & ~jnp.any(env.held == ring)
+    retry = ring_rest & ~ok_placed & uncovered(pos)[r] & ~jnp.any(env.held == ring)
     look_done = ok_placed | ring_rest
 
     nxt = jnp.select(

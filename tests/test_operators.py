@@ -489,11 +489,12 @@ def test_a_ring_that_missed_its_peg_is_seen_from_the_board_and_taken_again():
     g = L.PEG_XY[L.PEG_OF_COLOUR["green"]]
     green = L.PEG_OF_COLOUR["green"]
     t = L.RING_TUBE + 1e-4
+    beside = (g[0] + 0.016, g[1] + 0.012, t)  # 20 mm from the axis (the stack is higher)
     boards = [
         ((*g, 7.15 * t), False, O.IDLE),
-        ((g[0] + 0.014, g[1] + 0.004, t), False, O.REACH),
+        (beside, False, O.REACH),
         ((g[0] + 0.002, g[1], L.PEG_HEIGHT + t), False, O.REACH),
-        ((g[0] + 0.014, g[1] + 0.004, t), True, O.RETREAT),
+        (beside, True, O.RETREAT),
     ]
     for ring0, moving, want in boards:
         env = _placement_env(ring0, moving)

@@ -520,7 +520,7 @@ def test_a_forced_placement_miss_is_recovered_in_mjx(monkeypatch):
     first release is aimed beside the peg (tip over 5 mm from its axis: the hole leaves
     4 mm), and when the left hand goes back for the ring the board does not have it on the
     peg; the left arm's labelled segments are reach <ring>, grasp <ring>, reach <green peg>,
-    release <green peg> twice over; ring 0 ends flat within 4 mm of the peg axis, below its
+    release <green peg> twice over; ring 0 ends flat round the peg (within 4 mm of its axis, plus contact), below its
     top, and the phase turns 1 only after the second release."""
     from sims import board_state as B
     from sims.env import PegRingEnv
@@ -572,5 +572,9 @@ def test_a_forced_placement_miss_is_recovered_in_mjx(monkeypatch):
     assert ph[retry] == 0 and ph[-1] == 1
     turn = np.argmax(ph == 1)
     assert turn > opens[-1]  # the phase turned after the second release only
-    assert np.linalg.norm(rp[-1, :2] - g) < 0.004 and rp[-1, 2] < L.PEG_HEIGHT
-    assert abs(rq[-1, 0]) > 0.99  # flat (quaternion within 16 degrees of identity)
+    # Round the peg: centre at most hole minus peg radius (4 mm) off its axis, plus contact.
+    reach = L.RING_RADIUS - L.RING_TUBE - L.PEG_RADIUS + 3e-4
+    assert np.linalg.norm(rp[-1, :2] - g) < reach and rp[-1, 2] < L.PEG_HEIGHT
+    # Flat (either face up: the drop beside the peg may have turned it over).
+    qx, qy = rq[-1, 1], rq[-1, 2]
+    assert abs(1 - 2 * (qx**2 + qy**2)) > 0.96  # |normal_z|: within 16 degrees of vertical

@@ -328,6 +328,13 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     ring_rest = ring_speed[r] < 0.02
     ok_placed = placed(env, ring, op.dest_loc[arm], ring_loc)
     retry = ring_rest & ~ok_placed & uncovered(pos)[r] & ~jnp.any(env.held == ring)
+    # ... unless the other hand is bringing this one a ring: it takes that first (the missed
+    # ring waits on the board for whichever hand is free). Retrying first kept givers at the
+    # exchange point for 12-31 s (6 of the 28 segments over 6 s in the first 4-episode run).
+    handover_due = op.give[other] & jnp.isin(
+        op.mode[other], jnp.array([REACH, DESCEND, CLOSE, MISS, LIFT, GIVE_GO, GIVE_WAIT])
+    )
+    retry = retry & ~handover_due
     look_done = ok_placed | ring_rest
 
     nxt = jnp.select(

@@ -484,7 +484,8 @@ def test_a_ring_that_missed_its_peg_is_seen_from_the_board_and_taken_again():
     placed). What it does next depends on the board only: ring 0 encircling the peg (on top of
     the stack) -> idle; lying beside the peg, or perched flat on the peg top, at rest ->
     back for it (``reach``, labelled reach <ring 0>, same destination, one misaimed release
-    counted); still rolling -> it keeps looking (``retreat``)."""
+    counted); still rolling -> it keeps looking (``retreat``); while the other arm is handing it
+    a ring -> idle (it receives first)."""
     user = _still_user()
     g = L.PEG_XY[L.PEG_OF_COLOUR["green"]]
     green = L.PEG_OF_COLOUR["green"]
@@ -511,6 +512,19 @@ def test_a_ring_that_missed_its_peg_is_seen_from_the_board_and_taken_again():
             verb, target = O.labels_of(op1)
             assert int(verb[0]) == V.VERBS.index("reach") and int(target[0]) == V.T_RING["red"]
             assert int(op1.dest_loc[0]) == green and int(op1.place_misses[0]) == 1
+    # The same missed ring while the right arm brings the left one a ring (a handover under
+    # way): the left hand takes that first and leaves the missed ring for later (idle).
+    for giver_mode in (O.DESCEND, O.GIVE_WAIT):
+        env = _placement_env(beside)
+        op = _ops(
+            [O.RETREAT, giver_mode],
+            ring=jnp.array([0, 2], jnp.int32),
+            give=jnp.array([False, True]),
+            dest_loc=jnp.array([green, 0], jnp.int32),
+            anchor=env.tip[:, :3],
+        )
+        op1, _, _ = O._arm_update(0, user, op, env, jnp.int32(0), jax.random.PRNGKey(6), 0.1)
+        assert int(op1.mode[0]) == O.IDLE, O.MODES[giver_mode]
 
 
 def test_a_forced_placement_miss_is_recovered_in_mjx(monkeypatch):

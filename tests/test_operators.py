@@ -366,6 +366,15 @@ def test_compress_pace_pulls_the_pace_toward_the_midpoint_in_log_space():
     want = jax.random.uniform(k[0], (), minval=0.012, maxval=0.024) * 2.0
     assert float(u.speed) == float(want)
     assert float(u.reaction) == float(jax.random.uniform(k[3], (), minval=0.3, maxval=1.2) / 2.0)
+    # The placement fields come from a separate fold of the key, in their documented ranges,
+    # the miss probability times ``place_miss_scale``.
+    kp = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(7), 1), 2)
+    lo, hi = U.PLACE_MISS_RANGE
+    assert float(u.place_miss) == float(jax.random.uniform(kp[0], (), minval=lo, maxval=hi))
+    lo, hi = U.PLACE_ERR_RANGE
+    assert float(u.place_err) == float(jax.random.uniform(kp[1], (), minval=lo, maxval=hi))
+    u0 = U.sample_user(jax.random.PRNGKey(7), 2.0, place_miss_scale=0.0)
+    assert float(u0.place_miss) == 0.0 and float(u0.speed) == float(u.speed)
 
 
 def test_the_giver_lets_go_handoff_s_after_its_reaction_to_the_receivers_grasp():

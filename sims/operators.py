@@ -29,7 +29,13 @@ fetches a ring from the other half that goes there too and hands it over
 (peg-transfer style), rather than waiting while the other does the phase
 alone. A hand with nothing left to do in a phase, while the other puts down
 the phase's last ring, moves over the ring it will take in the next phase and waits
-there for the board to reach the configuration (``PRE``, reach <ring>). Both arms work at the same
+there for the board to reach the configuration (``PRE``, reach <ring>). Some releases are
+misaimed (per user: ``place_miss``, ``place_err``): the ring is carried and lowered beside the
+peg, and MJX decides whether it slides on, hangs on the top or falls beside it. After each
+put-down the hand waits for the ring to rest and checks the board (``placed``: the peg through
+the ring's hole); a ring that is not where it should be is taken and placed again (reach
+<ring>, grasp <ring>, release <peg>), after any handover the other hand is making to this
+one. Both arms work at the same
 time, so two-arm activity overlaps. Grasp points are on the rim in the ring's
 own plane, so tilted rings are grasped where they are.
 

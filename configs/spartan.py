@@ -15,6 +15,7 @@ def sim_config() -> ml_collections.ConfigDict:
     c.episode_s_max = 480.0  # rollout length cap; episodes end hold_s after phase 5 starts
     c.hold_s = 5.0
     c.speed_scale = 1.0  # operators' speed multiplier (demo episodes are faster)
+    c.place_miss_scale = 1.0  # scales each user's chance of a misaimed release (0: none)
     c.chunk = 16  # scenes per vmapped call on CPU (keep <= 16: SIM-NOTES deadlock)
     c.chunk_gpu = 1024  # scenes per vmapped call on an accelerator
     return c

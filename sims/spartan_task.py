@@ -37,7 +37,10 @@ def n_ticks(cfg) -> int:
 
 def users_of(cfg):
     return sample_users(
-        jax.random.fold_in(jax.random.PRNGKey(cfg.seed), 10**6), cfg.users, cfg.sim.speed_scale
+        jax.random.fold_in(jax.random.PRNGKey(cfg.seed), 10**6),
+        cfg.users,
+        cfg.sim.speed_scale,
+        place_miss_scale=cfg.sim.get("place_miss_scale", 1.0),
     )
 
 

@@ -33,6 +33,10 @@ from sims import layout as L
 from sims import rotations as R
 from sims import scene
 
+# ``reset`` called eagerly (outside jit) would run ``mjx.forward`` op by op: ~45 s on CPU.
+# Jitted here it compiles once per model shape; inside an outer jit it is simply inlined.
+_forward = jax.jit(mjx.forward)
+
 GRASP_CLOSE = 0.3
 GRASP_OPEN = 0.55
 N_RINGS = len(L.RING_COLOURS)
@@ -169,7 +173,7 @@ class PegRingEnv:
             jnp.concatenate([jnp.asarray(L.TIP_HOME), jnp.zeros((2, 1))], 1) if tip is None else tip
         )
         data = self._place_tools(data, tip, jnp.ones(2))
-        data = mjx.forward(self.model, data)
+        data = _forward(self.model, data)
         return EnvState(
             data=data,
             tip=tip,

@@ -91,7 +91,7 @@ def test_chaotic_drops_reach_the_same_end_state():
 
 def _env_and_state(ring_pos):
     env = PegRingEnv(substeps=25)
-    state = env.reset(jnp.asarray(ring_pos, jnp.float32), jnp.zeros(4))
+    state = jax.jit(env.reset)(jnp.asarray(ring_pos, jnp.float32), jnp.zeros(4))
     return env, state
 
 

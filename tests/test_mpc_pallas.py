@@ -71,3 +71,21 @@ def test_unroll_gives_same_plans():
         mpc.MPCConfig(unroll=0)
     with pytest.raises(ValueError, match="squared"):
         admm_convex_batched_pallas(cfg.replace(objective="smooth"), prm, *args, interpret=True)
+
+
+@pytest.mark.parametrize("traced", [False, True])
+def test_kernel_lowers_to_triton_for_cuda(traced):
+    """Pallas' Triton lowering of the kernel runs here too (cross-platform export for CUDA):
+    every op and ref access has a Triton rule; both factor modes (baked, input rows)."""
+    from jax import export
+
+    cfg, prm, _, args = _problems("l2", 64, seed=0, iterations=8)
+    kw = dict(block=32, num_warps=1, interpret=False)
+    if traced:
+        f, args = jax.jit(lambda q, *a: admm_convex_batched_pallas(cfg, q, *a, **kw)), [prm, *args]
+    else:
+        f = jax.jit(lambda *a: admm_convex_batched_pallas(cfg, prm, *a, **kw))
+    triton = "__gpu$xla.gpu.triton"
+    checks = [export.DisabledSafetyCheck.custom_call(triton)]
+    exp = export.export(f, platforms=["cuda"], disabled_checks=checks)(*args)
+    assert triton in exp.mlir_module()

@@ -63,17 +63,29 @@ def settled(pos, loc, phase):
     return stack_rank(pos, loc) < cap
 
 
-def on_top(pos, loc=None):
-    """(4,) bool: no other ring overlaps this one from above.
+# Horizontal distance under which a higher ring lies over another (``on_top``): two flat
+# rings' footprints touch at 2 * (RING_RADIUS + RING_TUBE) = 19 mm.
+COVER_XY = 2.05 * (L.RING_RADIUS + L.RING_TUBE)
+
+
+def on_top(pos):
+    """(4,) bool: no other ring lies over this one (lifting it would not drag another).
 
     Judged from geometry, not location classes: a tilted ring in a stack can sit
-    off the peg axis, and lifting the ring under it would drag it along.
+    off the peg axis (at most 6 mm), and lifting the ring under it would drag it along.
+    The reach is the footprints' own (``COVER_XY``, 19.5 mm), not more: a ring fallen
+    beside a peg lies 18-22 mm from its axis (MJX drops), and with a wider reach
+    (2.2 times the outer radius, 20.9 mm, before) a ring stacked on that peg held it
+    covered, so no hand would take it again.
     """
-    del loc
     dxy = jnp.linalg.norm(pos[:, None, :2] - pos[None, :, :2], axis=-1)
     higher = pos[None, :, 2] > pos[:, None, 2] + 1e-3
-    over = (dxy < 2.2 * (L.RING_RADIUS + L.RING_TUBE)) & higher
-    return ~jnp.any(over, axis=1)
+    return ~jnp.any((dxy < COVER_XY) & higher, axis=1)
+
+
+def ring_speeds(qvel):
+    """(4,) linear speeds of the rings from MJX ``qvel`` (the rings' free joints come first)."""
+    return jnp.linalg.norm(qvel.reshape(-1, 6)[:, :3], axis=-1)[:4]
 
 
 def configuration_holds(pos, speed, held_any, phase):

@@ -45,24 +45,6 @@ def encircles(ring_pos, ring_quat, peg_xy):
     return (jnp.abs(n[2]) > 0.1) & (r < inner) & (z > 0.0) & (z < L.PEG_HEIGHT)
 
 
-# Horizontal distance under which a higher ring lies over another (``uncovered``): two flat
-# rings' footprints touch at 2 * (RING_RADIUS + RING_TUBE) = 19 mm.
-COVER_XY = 2.05 * (L.RING_RADIUS + L.RING_TUBE)
-
-
-def uncovered(pos):
-    """(4,) bool: no other ring lies over this one (lifting it would not drag another).
-
-    As ``board_state.on_top`` but with the footprints' own reach (``COVER_XY``, 19.5 mm)
-    instead of 2.2 times the outer radius (20.9 mm): a ring fallen beside a peg lies 18-22 mm
-    from its axis (MJX drops), and with rings stacked on that peg ``on_top`` held it covered,
-    so no hand would take it again. A tilted ring in a stack sits at most 6 mm off the axis.
-    """
-    dxy = jnp.linalg.norm(pos[:, None, :2] - pos[None, :, :2], axis=-1)
-    higher = pos[None, :, 2] > pos[:, None, 2] + 1e-3
-    return ~jnp.any((dxy < COVER_XY) & higher, axis=1)
-
-
 def placed(env: EnvState, ring, loc, ring_loc):
     """Whether ring ``ring`` lies at location ``loc`` as the state shows (pegs: encircled).
 
@@ -102,9 +84,9 @@ def choose_work(arm, op: OperatorState, env: EnvState, phase, ring_loc):
     pos = env.ring_pos
     my_side = jnp.where(arm == 0, -1, 1)
     other = 1 - arm
-    speed = jnp.linalg.norm(env.data.qvel.reshape(-1, 6)[:, :3], axis=-1)[:4]
+    speed = B.ring_speeds(env.data.qvel)
     settled = B.settled(pos, ring_loc, wp)
-    top = uncovered(pos)
+    top = B.on_top(pos)
     held = jnp.any(env.held[:, None] == jnp.arange(4)[None], axis=0)
     claimed = (op.ring[other] == jnp.arange(4)) & (op.mode[other] != IDLE)
     # An arm hovering over a ring (``PRE``) delivers nothing yet.

@@ -74,7 +74,6 @@ from sims.operator_choice import (
     placed,
     side_of,
     slot_xy,
-    uncovered,
 )
 from sims.operator_modes import (
     _CHAINED,
@@ -315,7 +314,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
         ~jnp.isin(op.mode[other], jnp.append(jnp.asarray(_ENDING), PRE))
         | jnp.any(env.held == ring)
         | ((op.ring[other] == ring) & other_busy)
-        | ~uncovered(pos)[jnp.maximum(ring, 0)]
+        | ~B.on_top(pos)[jnp.maximum(ring, 0)]
         | (ring_loc[jnp.maximum(ring, 0)] == B.LOC_AIR)
     )
     closed = grip < 0.08
@@ -330,10 +329,9 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     # ``placed``)? If not, and it can be taken, the hand goes back for it (reach <ring>,
     # grasp <ring>, release <dest>: the ordinary labels) and places it again.
     r = jnp.maximum(ring, 0)
-    ring_speed = jnp.linalg.norm(env.data.qvel.reshape(-1, 6)[:, :3], axis=-1)[:4]
-    ring_rest = ring_speed[r] < 0.02
+    ring_rest = B.ring_speeds(env.data.qvel)[r] < 0.02
     ok_placed = placed(env, ring, op.dest_loc[arm], ring_loc)
-    retry = ring_rest & ~ok_placed & uncovered(pos)[r] & ~jnp.any(env.held == ring)
+    retry = ring_rest & ~ok_placed & B.on_top(pos)[r] & ~jnp.any(env.held == ring)
     # ... unless the other hand is bringing this one a ring: it takes that first (the missed
     # ring waits on the board for whichever hand is free). Retrying first kept givers at the
     # exchange point for 12-31 s (6 of the 28 segments over 6 s in the first 4-episode run).

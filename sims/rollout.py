@@ -94,7 +94,7 @@ def rollout(env: PegRingEnv, user: UserParams, key, n_ticks: int, hold_s: float 
             mode=op.mode,
         )
         state = env.step(state, action)
-        speed = jnp.linalg.norm(state.data.qvel.reshape(-1, 6)[:, :3], axis=-1)[:4]
+        speed = B.ring_speeds(state.data.qvel)
         nxt = jnp.minimum(phase + 1, 5)
         done = B.configuration_holds(state.ring_pos, speed, state.held >= 0, nxt) & (phase < 5)
         return (state, op, phase + done.astype(jnp.int32)), frame

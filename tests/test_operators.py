@@ -572,7 +572,7 @@ def test_a_forced_placement_miss_is_recovered_in_mjx(monkeypatch):
             op, a, (verb, target) = O.operator_step(user, op, s, ph, k, env.ctrl_dt)
             out = (op.mode[0], verb[0], target[0], s.ring_pos[0], s.ring_quat[0], s.tip[0], ph)
             s = env.step(s, a)
-            sp = jnp.linalg.norm(s.data.qvel.reshape(-1, 6)[:, :3], axis=-1)[:4]
+            sp = B.ring_speeds(s.data.qvel)
             done = B.configuration_holds(s.ring_pos, sp, s.held >= 0, ph + 1) & (ph < 1)
             return (s, op, ph + done), out
 

@@ -26,8 +26,8 @@ constraints linearised into half-spaces; p = 10 by default). Figures:
   (the whole batch at once, no groups); ``gpu_unroll_ms`` the same call per
   loop unroll factor (``--gpu-unroll``) and ``gpu_pallas_ms`` as one Pallas
   kernel (``mpc.pallas_admm``, ``--gpu-pallas`` settings), each with the
-  largest difference of its plans from the unroll-1 plans in units of the
-  speed limits; ``gpu_batch_ms_best``/``gpu_batch_best``: the fastest.
+  largest difference of its plans from those of the batched call (``--unroll``)
+  in units of the speed limits; ``gpu_batch_ms_best``/``gpu_batch_best``: the fastest.
 """
 
 from __future__ import annotations
@@ -86,7 +86,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
 
 
-def _ints(spec):
+def _unroll_variants(spec):
     def variants(cfg, prm):
         for k in sorted({int(x) for x in str(spec).split(",") if x.strip()}):
             c = cfg.replace(unroll=k)
@@ -95,17 +95,17 @@ def _ints(spec):
     return variants
 
 
-def _pallas(args):
+def _pallas_variants(spec):
     from mpc.pallas_admm import admm_convex_batched_pallas
 
     def variants(cfg, prm):
-        for spec in str(args.gpu_pallas).split(","):
-            if not spec.strip():
+        for s in str(spec).split(","):
+            if not s.strip():
                 continue
-            blk, warps, unroll = (int(x) for x in spec.split("x"))
+            blk, warps, unroll = (int(x) for x in s.split("x"))
             kw = dict(block=blk, num_warps=warps, unroll=unroll)
             yield (
-                spec.strip(),
+                s.strip(),
                 jax.jit(lambda *a, kw=kw: admm_convex_batched_pallas(cfg, prm, *a, **kw)),
             )
 
@@ -259,7 +259,7 @@ def bench(args) -> dict:
         out["gpu_batch_ms"] = t_gpu * 1e3
         out["gpu"] = gpus[0].device_kind
         # The same iteration with the loop unrolled (fewer loop steps, each a host round trip),
-        # and as one Pallas kernel (mpc.pallas_admm) per (block, warps) setting.
+        # and as one Pallas kernel (mpc.pallas_admm) per (block, warps, unroll) setting.
         u_gpu = np.asarray(batched_gpu(*data_gpu))
         scale = np.asarray(jnp.stack([prm.u_max] * 3 + [prm.rot_max]))
 
@@ -268,8 +268,8 @@ def bench(args) -> dict:
             return ms, float(np.max(np.abs(np.asarray(fn(*data_gpu)) - u_gpu) / scale))
 
         for key, variants in (
-            ("gpu_unroll", _ints(args.gpu_unroll)),
-            ("gpu_pallas", _pallas(args)),
+            ("gpu_unroll", _unroll_variants(args.gpu_unroll)),
+            ("gpu_pallas", _pallas_variants(args.gpu_pallas)),
         ):
             ms, diffs = {}, {}
             for name, fn in variants(cfg, prm):

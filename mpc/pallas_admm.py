@@ -36,14 +36,18 @@ def _pow2(n: int) -> int:
     return 1 << max(int(n) - 1, 0).bit_length()
 
 
-def shared_factors(config, spt) -> jax.Array:
-    """The scalars of the V-system, shared by the batch: rho_c (4), rho_v (4),
-    off (4), Thomas cps (p * 4) and invs (p * 4), rho; one flat vector."""
+def shared_factors(config, params, dtype=jnp.float32) -> jax.Array:
+    """The scalars of the V-system, shared by the batch (they depend on ``params`` only):
+    rho_c (4), rho_v (4), off (4), Thomas cps (p * 4) and invs (p * 4), rho; one flat vector."""
+    from mpc.qp import scaled_problem
+
+    zero = jnp.zeros(4, dtype)
+    sp0 = scaled_problem(config, params, zero, zero, None)
     p = config.horizon
-    rho = jnp.asarray(config.rho, spt.tw.dtype)
-    rho_c = rho * spt.tw[:, 0]
+    rho = jnp.asarray(config.rho, dtype)
+    rho_c = rho * sp0.tw
     rho_v = config.rho_velocity * rho_c
-    b = spt.eff[:, 0] + rho_v
+    b = sp0.eff + rho_v
     off = -b
     cps, invs = [], []
     for i in range(p):
@@ -157,21 +161,16 @@ def admm_convex_batched_pallas(
     if block < 1 or block & (block - 1):
         raise ValueError(f"block must be a power of two, got {block}")
     p, b = config.horizon, x0.shape[0]
-    sp, spt, n_hat, c = batched_scaled(config, params, x0, x_w, normals, offsets)
-    f = shared_factors(config, spt)
+    sp, _, n_hat, c = batched_scaled(config, params, x0, x_w, normals, offsets)
+    rows = [sp.g.T, alpha.astype(x0.dtype)[None], n_hat.reshape(b, 3 * p).T, c.T]
+    f_row = 5 + 4 * p
     baked = None
     if all(_concrete(leaf) for leaf in jax.tree_util.tree_leaves(params)):
         # The factors depend on params only: evaluate them now, even under jit.
-        from mpc.qp import scaled_problem
-
         with jax.ensure_compile_time_eval():
-            zero = jnp.zeros(4, x0.dtype)
-            sp0 = scaled_problem(config, params, zero, zero, None)
-            sp0 = sp0._replace(tw=sp0.tw[:, None], eff=sp0.eff[:, None])
-            baked = tuple(float(v) for v in np.asarray(shared_factors(config, sp0)))
-    rows = [sp.g.T, alpha.astype(x0.dtype)[None], n_hat.reshape(b, 3 * p).T, c.T]
-    f_row = 5 + 4 * p
-    if baked is None:
+            baked = tuple(float(v) for v in np.asarray(shared_factors(config, params, x0.dtype)))
+    else:
+        f = shared_factors(config, params, x0.dtype)
         rows.append(jnp.broadcast_to(f[:, None], (f.shape[0], b)))
     x = jnp.concatenate(rows, 0).astype(jnp.float32)
     b_pad = -(-b // block) * block

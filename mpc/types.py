@@ -51,10 +51,11 @@ class MPCConfig:
       n_circle, n_path: waypoint circle and path sample counts.
       waypoint_margin: circle radius = margin * (radii + d_s).
       unroll: solver iterations per step of the compiled loop (``fori_loop``
-        ``unroll``). The same iteration (plans equal to float rounding); on a GPU each loop step costs a kernel
-        launch chain and a host round trip of the loop predicate, so
-        unrolling cuts the batched solve time (``jspartan bench mpc``
-        ``gpu_unroll_ms``); on CPU 1 is best.
+        ``unroll``). The same iteration (plans equal to float rounding) at a
+        larger compile; each loop step costs a fixed overhead (on a GPU a host
+        round trip of the loop predicate), so unrolling speeds the solve: on
+        the 2-core CPU 10 cut one solve by 30% and the batched call by 12-16%
+        (``jspartan bench mpc --unroll``; GPU: ``gpu_unroll_ms``).
     """
 
     horizon: int = struct.field(pytree_node=False, default=10)

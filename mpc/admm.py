@@ -35,32 +35,75 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from mpc.types import MPCConfig, MPCParams
 
-__all__ = ["admm_solve", "admm_core", "admm_convex_batched", "batched_scaled"]
+__all__ = [
+    "admm_solve",
+    "admm_core",
+    "admm_convex_batched",
+    "batched_scaled",
+    "concrete",
+    "thomas_factors",
+]
 
 _RELAX = 1.6
 
 
-def _cumsum(a: jax.Array) -> jax.Array:
-    """Cumulative sum over axis 0, unrolled (static p): fuses with its neighbours on CPU."""
-    out = [a[0]]
-    for i in range(1, a.shape[0]):
-        out.append(out[-1] + a[i])
-    return jnp.stack(out)
+def concrete(*trees) -> bool:
+    """True when no leaf of ``trees`` is a tracer (their values are known while tracing)."""
+    try:
+        for leaf in jax.tree_util.tree_leaves(trees):
+            np.asarray(leaf)
+    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
+        return False
+    return True
 
 
-def _thomas(d, off, cps, invs):
-    """Thomas sweep of T x = d along axis 0 with precomputed factors."""
-    p = d.shape[0]
-    dp = [d[0] * invs[0]]
+def _cumsum(a: jax.Array, axis: int = 0) -> jax.Array:
+    """Cumulative sum along ``axis``, unrolled (static p): fuses with its neighbours on CPU."""
+    take = lambda i: jax.lax.index_in_dim(a, i, axis, keepdims=False)
+    out = [take(0)]
+    for i in range(1, a.shape[axis]):
+        out.append(out[-1] + take(i))
+    return jnp.stack(out, axis=axis)
+
+
+def thomas_factors(rho_c, b, p: int):
+    """Thomas factors of T = rho_c I + b D^T D (p x p per coordinate, D the difference
+    operator): off-diagonal ``off`` and per step ``cps``, ``invs`` (lists of p)."""
+    off = -b
+    cps, invs = [], []
+    for i in range(p):
+        diag = rho_c + (2.0 if i < p - 1 else 1.0) * b
+        denom = diag - (off * cps[-1] if cps else 0.0)
+        invs.append(1.0 / denom)
+        cps.append(off / denom)
+    return off, cps, invs
+
+
+def _thomas(d, off, cps, invs, axis: int = 0):
+    """Thomas sweep of T x = d along ``axis`` with precomputed factors."""
+    p = d.shape[axis]
+    take = lambda i: jax.lax.index_in_dim(d, i, axis, keepdims=False)
+    dp = [take(0) * invs[0]]
     for i in range(1, p):
-        dp.append((d[i] - off * dp[-1]) * invs[i])
+        dp.append((take(i) - off * dp[-1]) * invs[i])
     x = [dp[-1]]
     for i in range(p - 2, -1, -1):
         x.append(dp[i] - cps[i] * x[-1])
-    return jnp.stack(x[::-1])
+    return jnp.stack(x[::-1], axis=axis)
+
+
+def _dense_solve_operator(rho_c, b, p: int) -> jax.Array:
+    """[T^-1; D T^-1] per coordinate, (4, 2p, p), for shared factors (rho_c, b: (4,)):
+    one batched matmul gives both W = T^-1 r and V = D W."""
+    off, cps, invs = thomas_factors(rho_c[:, None], b[:, None], p)
+    eye = jnp.broadcast_to(jnp.eye(p, dtype=b.dtype), (4, p, p))
+    t_inv = _thomas(eye, off, cps, invs, axis=1)  # [c, i, j] = (T_c^-1)_ij
+    d_t_inv = jnp.concatenate([t_inv[:, :1], t_inv[:, 1:] - t_inv[:, :-1]], axis=1)
+    return jnp.concatenate([t_inv, d_t_inv], axis=1).astype(b.dtype)
 
 
 def admm_core(config: MPCConfig, sp, alpha, v0, y1, y2, halfspaces):
@@ -76,91 +119,97 @@ def admm_core(config: MPCConfig, sp, alpha, v0, y1, y2, halfspaces):
 
     Returns:
       (V (p, 4, *batch) in C, y1, y2).
+
+    Inside, the layout is coordinate-major, (4, p, *batch), and the four iterates
+    travel through the loop as one (4, 4, p, *batch) array: the shared V-system is
+    then one batched matmul with no transposes, and XLA emits ~7 kernels per
+    iteration instead of ~14 (1.5x faster on CPU, docs/bench/mpc.md, session 5).
     """
     from mpc.qp import project_velocity_axis
 
     p = config.horizon
-    g, tw, eff = sp.g[None], sp.tw[None], sp.eff[None]
+    cm = lambda a: jnp.swapaxes(a, 0, 1)  # (p, 4, ...) <-> (4, p, ...)
+    g, tw, eff = sp.g[:, None], sp.tw[:, None], sp.eff[:, None]  # (4, 1, *batch)
 
     def weights(z):
-        # IRLS weights of the tracking terms; 1 for the squared objective.
+        # IRLS weights of the tracking terms (1, p, *batch); 1 for the squared objective.
         if config.objective == "squared":
-            return jnp.ones_like(z[:, :1])
+            return jnp.ones_like(z[:1])
         e = g - z
-        r2 = sp.wc_p * jnp.sum(tw * e * e, axis=1, keepdims=True)
+        r2 = sp.wc_p * jnp.sum(tw * e * e, axis=0, keepdims=True)
         if config.objective == "smooth":
             return 1.0 / jnp.sqrt(r2 + config.smooth_delta**2)
         floor = 1e-3 * sp.step_len  # a thousandth of a step
         return 1.0 / jnp.sqrt(jnp.maximum(r2, floor * floor))
 
+    v0 = cm(v0)
     if config.objective == "squared":
-        rho = jnp.asarray(config.rho, g.dtype)  # unit weights: no per-problem step
+        rho = config.rho  # unit weights: no per-problem step
     else:
-        rho = config.rho * jnp.mean(weights(_cumsum(v0)), axis=(0, 1))  # (*batch)
+        rho = config.rho * jnp.mean(weights(_cumsum(v0, 1)), axis=(0, 1))  # (*batch)
     rho_c = rho * tw  # per coordinate, so the state prox stays isotropic
     rho_v = config.rho_velocity * rho_c  # velocity block
     # The V-system (b I + rho_c S^T S) V = rhs, b = eff + rho_v, is solved in
     # state form: with D = S^-1 (differences), W = S V solves the tridiagonal
-    # T W = D^T rhs, T = rho_c I + b D^T D, and V = D W. Thomas factors once.
-    b = (eff + rho_v)[0]
-    off = -b
-    cps, invs = [], []
-    for i in range(p):
-        diag = rho_c[0] + (2.0 if i < p - 1 else 1.0) * b
-        denom = diag - (off * cps[-1] if cps else 0.0)
-        invs.append(1.0 / denom)
-        cps.append(off / denom)
-
+    # T W = D^T rhs, T = rho_c I + b D^T D, and V = D W.
+    b = eff + rho_v
     if all(n == 1 for n in b.shape[1:]):
         # The factors are shared by the whole batch (or there is one problem):
-        # T^-1 as a dense (p, 4, p) operator, applied by one batched matmul per
-        # iteration instead of 2p dependent sweep steps.
-        eye = jnp.broadcast_to(jnp.eye(p, dtype=b.dtype)[:, None, :], (p, 4, p))
-        col = lambda a: a.reshape(4)[:, None]
-        t_inv = _thomas(eye, col(off), [col(a) for a in cps], [col(a) for a in invs])
-        t_inv = t_inv.astype(b.dtype)
+        # [T^-1; D T^-1] as a dense (4, 2p, p) operator, applied by one batched
+        # matmul per iteration instead of 2p dependent sweep steps; formed while
+        # tracing when the parameters are known (no set-up per call).
+        flat = lambda a: jnp.broadcast_to(a, b.shape).reshape(4)
+        if concrete(rho_c, b):
+            with jax.ensure_compile_time_eval():
+                op = _dense_solve_operator(flat(rho_c), flat(b), p)
+        else:
+            op = _dense_solve_operator(flat(rho_c), flat(b), p)
 
-        def tri_solve(d):
-            return jnp.einsum("icj,jc...->ic...", t_inv, d)
+        def solve_wv(d):
+            wv = jnp.einsum("cij,cj...->ci...", op, d)
+            return wv[:, :p], wv[:, p:]
     else:
+        off, cps, invs = thomas_factors(rho_c, b, p)
 
-        def tri_solve(d):
-            return _thomas(d, off, cps, invs)
+        def solve_wv(d):
+            w = _thomas(d, off, cps, invs, axis=1)
+            return w, jnp.concatenate([w[:, :1], w[:, 1:] - w[:, :-1]], axis=1)
 
-    def diff(w):  # D w
-        return jnp.concatenate([w[:1], w[1:] - w[:-1]], axis=0)
-
-    def diff_t(r):  # D^T r
-        return jnp.concatenate([r[:-1] - r[1:], r[-1:]], axis=0)
+    def diff_t(r):  # D^T r along the steps
+        return jnp.concatenate([r[:, :-1] - r[:, 1:], r[:, -1:]], axis=1)
 
     def prox_states(w, om, hs):
-        n_hat, c = hs
+        n_hat, c = hs  # (3, p, *batch), (p, *batch)
         z = (om * g + rho * w) / (om + rho)
-        zx = z[:, :3]
-        zx = zx + jnp.maximum(c - jnp.sum(n_hat * zx, axis=1), 0.0)[:, None] * n_hat
-        return jnp.concatenate([zx, z[:, 3:]], axis=1)
+        # The half-space row product as explicit adds (fuses; a reduce would not).
+        push = jnp.maximum(c - (n_hat[0] * z[0] + n_hat[1] * z[1] + n_hat[2] * z[2]), 0.0)
+        return jnp.concatenate([z[:3] + push[None] * n_hat, z[3:]], axis=0)
 
     def proj(v):
-        return project_velocity_axis(v, alpha, alpha, config.velocity_norm, axis=1)
+        return project_velocity_axis(v, alpha, alpha, config.velocity_norm, axis=0)
+
+    def cm_halfspaces(v):
+        n_hat, c = halfspaces(cm(v))
+        return cm(n_hat), c
 
     def body(_, carry):
-        z1, z2, u1, u2, hs = carry
+        s, hs = carry
+        z1, z2, u1, u2 = s[0], s[1], s[2], s[3]
         # D^T S^T = I, so D^T rhs needs no cumulative sum; S V = W.
-        w = tri_solve(diff_t(rho_v * (z1 - u1)) + rho_c * (z2 - u2))
-        v = diff(w)
+        w, v = solve_wv(diff_t(rho_v * (z1 - u1)) + rho_c * (z2 - u2))
         if config.relinearize:
-            hs = halfspaces(v)
+            hs = cm_halfspaces(v)
         r1 = _RELAX * v + (1 - _RELAX) * z1
         r2 = _RELAX * w + (1 - _RELAX) * z2
         z1n = proj(r1 + u1)
         z2n = prox_states(r2 + u2, weights(z2), hs)
-        return z1n, z2n, u1 + r1 - z1n, u2 + r2 - z2n, hs
+        return jnp.stack([z1n, z2n, u1 + r1 - z1n, u2 + r2 - z2n]), hs
 
     v0 = proj(v0)
-    carry = (v0, _cumsum(v0), y1 / rho_v, y2 / rho_c, halfspaces(v0))
+    s0 = jnp.stack([v0, _cumsum(v0, 1), cm(y1) / rho_v, cm(y2) / rho_c])
     unroll = min(config.unroll, config.iterations)
-    z1, _, u1, u2, _ = jax.lax.fori_loop(0, config.iterations, body, carry, unroll=unroll)
-    return z1, u1 * rho_v, u2 * rho_c
+    s, _ = jax.lax.fori_loop(0, config.iterations, body, (s0, cm_halfspaces(v0)), unroll=unroll)
+    return cm(s[0]), cm(s[2] * rho_v), cm(s[3] * rho_c)
 
 
 def admm_solve(

@@ -58,7 +58,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--chunk",
         type=int,
-        default=32,
+        default=128,
         help="CPU batched call: problems per sequential group (cache-sized)",
     )
     parser.add_argument(
@@ -70,7 +70,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--unroll",
         type=int,
-        default=10,
+        default=1,
         help="solver iterations per compiled loop step of the JAX solves (MPCConfig.unroll)",
     )
     parser.add_argument(

@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mpc.admm import _RELAX, batched_scaled
+from mpc.admm import _RELAX, batched_scaled, concrete, thomas_factors
 
 __all__ = ["admm_convex_batched_pallas", "shared_factors"]
 
@@ -47,14 +47,7 @@ def shared_factors(config, params, dtype=jnp.float32) -> jax.Array:
     rho = jnp.asarray(config.rho, dtype)
     rho_c = rho * sp0.tw
     rho_v = config.rho_velocity * rho_c
-    b = sp0.eff + rho_v
-    off = -b
-    cps, invs = [], []
-    for i in range(p):
-        diag = rho_c + (2.0 if i < p - 1 else 1.0) * b
-        denom = diag - (off * cps[-1] if cps else 0.0)
-        invs.append(1.0 / denom)
-        cps.append(off / denom)
+    off, cps, invs = thomas_factors(rho_c, sp0.eff + rho_v, p)
     return jnp.concatenate([rho_c, rho_v, off, *cps, *invs, rho[None]])
 
 
@@ -128,10 +121,6 @@ def _kernel(x_ref, o_ref, *, p, iterations, norm, factors, f_row, unroll):
         o_ref[k, :] = z1[k]
 
 
-def _concrete(x) -> bool:
-    return not isinstance(x, jax.core.Tracer)
-
-
 def admm_convex_batched_pallas(
     config,
     params,
@@ -165,7 +154,7 @@ def admm_convex_batched_pallas(
     rows = [sp.g.T, alpha.astype(x0.dtype)[None], n_hat.reshape(b, 3 * p).T, c.T]
     f_row = 5 + 4 * p
     baked = None
-    if all(_concrete(leaf) for leaf in jax.tree_util.tree_leaves(params)):
+    if concrete(params):
         # The factors depend on params only: evaluate them now, even under jit.
         with jax.ensure_compile_time_eval():
             baked = tuple(float(v) for v in np.asarray(shared_factors(config, params, x0.dtype)))

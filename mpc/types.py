@@ -52,10 +52,12 @@ class MPCConfig:
       waypoint_margin: circle radius = margin * (radii + d_s).
       unroll: solver iterations per step of the compiled loop (``fori_loop``
         ``unroll``). The same iteration (plans equal to float rounding) at a
-        larger compile; each loop step costs a fixed overhead (on a GPU a host
-        round trip of the loop predicate), so unrolling speeds the solve: on
-        the 2-core CPU 10 cut one solve by 30% and the batched call by 12-16%
-        (``jspartan bench mpc --unroll``; GPU: ``gpu_unroll_ms``).
+        larger compile. Each loop step costs a fixed overhead (on a GPU a host
+        round trip of the loop predicate), but XLA fuses across unrolled
+        iterations and recomputes shared terms: on the 2-core CPU, with the
+        packed iterate of ``mpc.admm.admm_core``, 1 is fastest (10 was 1.6x
+        slower for one solve and 1.2x for the batched call; ``jspartan bench
+        mpc --unroll``). GPU: ``gpu_unroll_ms`` times 1, 10, 50, 200.
     """
 
     horizon: int = struct.field(pytree_node=False, default=10)

@@ -33,6 +33,8 @@ evaluation per predicted state.
 
 from __future__ import annotations
 
+import contextlib
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -44,6 +46,7 @@ __all__ = [
     "admm_core",
     "admm_convex_batched",
     "batched_scaled",
+    "at_trace_time",
     "concrete",
     "thomas_factors",
 ]
@@ -59,6 +62,12 @@ def concrete(*trees) -> bool:
     except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
         return False
     return True
+
+
+def at_trace_time(*trees):
+    """``jax.ensure_compile_time_eval()`` when ``trees`` are concrete, else no-op: values
+    that depend on known parameters only become constants of the compiled solve."""
+    return jax.ensure_compile_time_eval() if concrete(*trees) else contextlib.nullcontext()
 
 
 def _cumsum(a: jax.Array, axis: int = 0) -> jax.Array:
@@ -129,7 +138,10 @@ def admm_core(config: MPCConfig, sp, alpha, v0, y1, y2, halfspaces):
 
     p = config.horizon
     cm = lambda a: jnp.swapaxes(a, 0, 1)  # (p, 4, ...) <-> (4, p, ...)
-    g, tw, eff = sp.g[:, None], sp.tw[:, None], sp.eff[:, None]  # (4, 1, *batch)
+    g = sp.g[:, None]  # (4, 1, *batch)
+    # The V-system is formed while tracing when the parameters are known (no set-up per call).
+    with at_trace_time(sp.tw, sp.eff):
+        tw, eff = sp.tw[:, None], sp.eff[:, None]
 
     def weights(z):
         # IRLS weights of the tracking terms (1, p, *batch); 1 for the squared objective.
@@ -147,29 +159,28 @@ def admm_core(config: MPCConfig, sp, alpha, v0, y1, y2, halfspaces):
         rho = config.rho  # unit weights: no per-problem step
     else:
         rho = config.rho * jnp.mean(weights(_cumsum(v0, 1)), axis=(0, 1))  # (*batch)
-    rho_c = rho * tw  # per coordinate, so the state prox stays isotropic
-    rho_v = config.rho_velocity * rho_c  # velocity block
-    # The V-system (b I + rho_c S^T S) V = rhs, b = eff + rho_v, is solved in
-    # state form: with D = S^-1 (differences), W = S V solves the tridiagonal
-    # T W = D^T rhs, T = rho_c I + b D^T D, and V = D W.
-    b = eff + rho_v
-    if all(n == 1 for n in b.shape[1:]):
-        # The factors are shared by the whole batch (or there is one problem):
-        # [T^-1; D T^-1] as a dense (4, 2p, p) operator, applied by one batched
-        # matmul per iteration instead of 2p dependent sweep steps; formed while
-        # tracing when the parameters are known (no set-up per call).
-        flat = lambda a: jnp.broadcast_to(a, b.shape).reshape(4)
-        if concrete(rho_c, b):
-            with jax.ensure_compile_time_eval():
-                op = _dense_solve_operator(flat(rho_c), flat(b), p)
-        else:
+    with at_trace_time(rho, tw, eff):
+        rho_c = rho * tw  # per coordinate, so the state prox stays isotropic
+        rho_v = config.rho_velocity * rho_c  # velocity block
+        # The V-system (b I + rho_c S^T S) V = rhs, b = eff + rho_v, is solved in
+        # state form: with D = S^-1 (differences), W = S V solves the tridiagonal
+        # T W = D^T rhs, T = rho_c I + b D^T D, and V = D W.
+        b = eff + rho_v
+        shared = all(n == 1 for n in b.shape[1:])
+        if shared:
+            # The factors are shared by the whole batch (or there is one problem):
+            # [T^-1; D T^-1] as a dense (4, 2p, p) operator, applied by one batched
+            # matmul per iteration instead of 2p dependent sweep steps.
+            flat = lambda a: jnp.broadcast_to(a, b.shape).reshape(4)
             op = _dense_solve_operator(flat(rho_c), flat(b), p)
+        else:
+            off, cps, invs = thomas_factors(rho_c, b, p)
+    if shared:
 
         def solve_wv(d):
             wv = jnp.einsum("cij,cj...->ci...", op, d)
             return wv[:, :p], wv[:, p:]
     else:
-        off, cps, invs = thomas_factors(rho_c, b, p)
 
         def solve_wv(d):
             w = _thomas(d, off, cps, invs, axis=1)
@@ -254,9 +265,9 @@ def batched_scaled(config, params, x0, x_w, normals, offsets):
     # tw and eff depend on the shared params only: unbatched, so the V-system
     # is factored once for the whole batch.
     sp0 = scaled_problem(config, params, x0[0], x_w[0], None)
-    spt = sp0._replace(
-        tw=sp0.tw[:, None], eff=sp0.eff[:, None], halfspaces=None, vmax=None, sc=None, wc=None
-    )
+    with at_trace_time(sp0.tw, sp0.eff):
+        tw, eff = sp0.tw[:, None], sp0.eff[:, None]
+    spt = sp0._replace(tw=tw, eff=eff, halfspaces=None, vmax=None, sc=None, wc=None)
     return sp, spt, n_hat, c
 
 

@@ -151,11 +151,18 @@ class ScaledProblem(NamedTuple):
 def scaled_problem(config, params, x0, x_w, halfspaces) -> ScaledProblem:
     """Scales the problem so that every instance has the same conditioning."""
     dtype = x0.dtype
-    vmax = _vmax(params)
-    sc = config.dt * vmax
-    wc = _state_weights(params) * sc * sc
-    wc_p = jnp.maximum(wc[0], jnp.finfo(dtype).tiny)
-    tw = jnp.maximum(wc / wc_p, 1e-6)
+    # The scales depend on params only: evaluated while tracing when params are known,
+    # so that the solver's factors become compile-time constants (no set-up per call).
+    from mpc.admm import at_trace_time
+
+    with at_trace_time(params):
+        vmax = _vmax(params)
+        sc = config.dt * vmax
+        wc = _state_weights(params) * sc * sc
+        wc_p = jnp.maximum(wc[0], jnp.finfo(dtype).tiny)
+        tw = jnp.maximum(wc / wc_p, 1e-6)
+        eff = params.w_effort * vmax * vmax / wc_p
+        step_len = jnp.sqrt(wc_p)
 
     def scaled_halfspaces(v):
         # v: (p, 4); the ADMM core passes the same layout for one problem.
@@ -174,8 +181,8 @@ def scaled_problem(config, params, x0, x_w, halfspaces) -> ScaledProblem:
         wc=wc,
         wc_p=wc_p,
         tw=tw,
-        eff=params.w_effort * vmax * vmax / wc_p,
-        step_len=jnp.sqrt(wc_p),
+        eff=eff,
+        step_len=step_len,
         halfspaces=scaled_halfspaces,
     )
 

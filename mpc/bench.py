@@ -35,6 +35,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import sys
 import time
 
 import jax
@@ -75,12 +76,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--gpu-unroll",
-        default="1,10,50,200",
+        default="1,10",
         help="GPU batched call: comma-separated loop unroll factors to time (MPCConfig.unroll)",
     )
     parser.add_argument(
         "--gpu-pallas",
-        default="32x1x1,64x2x1,128x4x1,32x1x4",
+        default="32x1x1,64x2x1,128x4x1",
         help="GPU: Pallas kernel settings to time, BLOCKxWARPSxUNROLL, comma-separated",
     )
     parser.add_argument("--seed", type=int, default=0)
@@ -257,6 +258,7 @@ def bench(args) -> dict:
         data_gpu = [jax.device_put(a, gpus[0]) for a in data_cpu]
         t_gpu = _time(lambda: batched_gpu(*data_gpu).block_until_ready(), repeats * 3)
         out["gpu_batch_ms"] = t_gpu * 1e3
+        print(f"gpu_batch_ms {out['gpu_batch_ms']}", file=sys.stderr)
         out["gpu"] = gpus[0].device_kind
         # The same iteration with the loop unrolled (fewer loop steps, each a host round trip),
         # and as one Pallas kernel (mpc.pallas_admm) per (block, warps, unroll) setting.
@@ -277,6 +279,8 @@ def bench(args) -> dict:
                     ms[name], diffs[name] = timed(fn)
                 except Exception as e:  # a variant that does not lower: report, keep the rest
                     diffs[name] = f"{type(e).__name__}: {str(e).splitlines()[0][:200]}"
+                # As they come (stderr), in case a later variant's compile outlives the run.
+                print(f"{key} {name}: {ms.get(name)} ms, diff {diffs[name]}", file=sys.stderr)
             out[key + "_ms"], out[key + "_max_scaled_diff"] = ms, diffs
         best = {
             **out["gpu_unroll_ms"],

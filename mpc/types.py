@@ -57,7 +57,7 @@ class MPCConfig:
         iterations and recomputes shared terms: on the 2-core CPU, with the
         packed iterate of ``mpc.admm.admm_core``, 1 is fastest (10 was 1.6x
         slower for one solve and 1.2x for the batched call; ``jspartan bench
-        mpc --unroll``). GPU: ``gpu_unroll_ms`` times 1, 10, 50, 200.
+        mpc --unroll``). GPU: ``gpu_unroll_ms`` (``--gpu-unroll``, default 1,10).
     """
 
     horizon: int = struct.field(pytree_node=False, default=10)

@@ -17,7 +17,7 @@ run() {  # name timeout cmd...: each step gets at most what is left before the d
 }
 STEPS=" ${STEPS:-mpc model sim loop generate stats} "  # e.g. STEPS="sim loop" to run only those
 want() { [[ "$STEPS" == *" $1 "* ]]; }
-want mpc && run bench_mpc 120 python3 -m jspartan.cli bench mpc --json
+want mpc && run bench_mpc 150 python3 -m jspartan.cli bench mpc --json
 want model && run bench_model 80 python3 -m jspartan.cli bench model --json
 want sim && run bench_sim 150 python3 -m jspartan.cli bench sim --json
 want generate && run generate 240 python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 0 --out /tmp/spartan46 --quiet

@@ -15,6 +15,7 @@ Compile time is excluded (one warm-up call) and reported separately.
 from __future__ import annotations
 
 import json
+import sys
 import time
 
 import jax
@@ -104,13 +105,19 @@ def run(args):
         "platform": jax.devices()[0].platform,
         "jax": jax.__version__,
     }
+    # Each part is also written to stderr as it finishes: a run stopped by a time limit
+    # (GPU leases) keeps the figures it reached.
+    progress = lambda: print(json.dumps(out), file=sys.stderr, flush=True)
     out.update(bench_physics(env, n_envs, n_steps, chunk=n_envs if gpu else 16))
+    progress()
     out.update(bench_rollout(env, r_envs, r_s))
+    progress()
     rb = 256 if gpu else 16
     out["render_batch"] = rb
     for hw in (64, 128):
         out[f"render_fps_{hw}"] = RD.bench_render(rb, hw, hw)
         out[f"render_fps_{hw}_randomised"] = RD.bench_render(rb, hw, hw, shared_params=False)
+        progress()
     if args.json:
         print(json.dumps(out))
     else:

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # GPU lease, call 1: MPC, model, simulator and closed-loop benchmarks, then the 46-episode
-# dataset, then the closed loop (one H100/H200; issue figures first).
+# dataset and the closed loop (one H100/H200; STEPS picks the steps and their order).
 # Run on the device machine from the repo root: bash tools/gpu_bench1.sh  (writes under $OUT)
 set -u
 export PYTHONUNBUFFERED=1 JSPARTAN_CACHE_DIR=/tmp/xla MUJOCO_GL=disable  # the device image has no libEGL
@@ -15,12 +15,16 @@ run() {  # name timeout cmd...: each step gets at most what is left before the d
   local t0=$(date +%s); timeout $t "$@" > $OUT/$name.json 2> $OUT/$name.err
   echo "$name rc=$? $(( $(date +%s) - t0 ))s"; tail -c 700 $OUT/$name.json; echo
 }
-STEPS=" ${STEPS:-mpc model sim loop generate stats} "  # e.g. STEPS="sim loop" to run only those
-want() { [[ "$STEPS" == *" $1 "* ]]; }
-want mpc && run bench_mpc 150 python3 -m jspartan.cli bench mpc --json
-want model && run bench_model 80 python3 -m jspartan.cli bench model --json
-want sim && run bench_sim 150 python3 -m jspartan.cli bench sim --json
-want generate && run generate 240 python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 0 --out /tmp/spartan46 --quiet
-want stats && run stats 20 python3 -m jspartan.cli stats /tmp/spartan46 --json
-want loop && run bench_loop 180 python3 -m jspartan.cli bench loop --episode-s 10 --json
+# Steps run in the order given, e.g. STEPS="mpc generate stats sim" (the default: below).
+for step in ${STEPS:-mpc model sim generate stats loop}; do
+  case $step in
+    mpc) run bench_mpc 150 python3 -m jspartan.cli bench mpc --json ;;
+    model) run bench_model 80 python3 -m jspartan.cli bench model --json ;;
+    sim) run bench_sim 150 python3 -m jspartan.cli bench sim --json ;;
+    generate) run generate 300 python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 0 --out /tmp/spartan46 --quiet ;;
+    stats) run stats 20 python3 -m jspartan.cli stats /tmp/spartan46 --json ;;
+    loop) run bench_loop 180 python3 -m jspartan.cli bench loop --episode-s 10 --json ;;
+    *) echo "unknown step $step (mpc model sim generate stats loop)"; exit 2 ;;
+  esac
+done
 for f in $OUT/*.err; do echo "== $f"; grep -v -i "warp\|warning" $f | tail -n 4; done > $OUT/errors.txt 2>/dev/null

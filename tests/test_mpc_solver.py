@@ -75,6 +75,24 @@ def test_convex_box_matches_osqp_and_batched_kernel():
     np.testing.assert_allclose(np.asarray(uc), u, atol=2e-6 * float(prm.u_max) * 100)
 
 
+def test_params_known_at_trace_time_give_the_same_plans():
+    # Known params: the V-system operator is formed while tracing (constants of the
+    # compiled solve); traced params: formed at run time. Same plans, one solve and batched,
+    # and the non-shared path (a per-problem rho, "smooth") as well.
+    cfg, prm, pr, u = _convex("inf", 4, seed=5)
+    args = [jnp.asarray(pr[k]) for k in KEYS]
+    traced = jax.jit(jax.vmap(lambda q, *a: mpc.solve_convex(cfg, q, *a)[0], (None,) + (0,) * 5))
+    scale = 1e-4 * float(prm.u_max)  # float rounding (constants folded vs run time)
+    np.testing.assert_allclose(np.asarray(traced(prm, *args)), u, atol=scale)
+    batched = jax.jit(lambda q, *a: admm_convex_batched(cfg, q, *a))
+    np.testing.assert_allclose(np.asarray(batched(prm, *args)), u, atol=scale)
+    smooth = cfg.replace(objective="smooth")
+    one = lambda q, *a: mpc.solve_convex(smooth, q, *a)[0]
+    u_known = jax.jit(jax.vmap(lambda *a: one(prm, *a)))(*args)
+    u_traced = jax.jit(jax.vmap(one, (None,) + (0,) * 5))(prm, *args)
+    np.testing.assert_allclose(np.asarray(u_known), np.asarray(u_traced), atol=scale)
+
+
 def _cvxpy_norm(cfg, prm, pr, i, delta):
     p, dt = cfg.horizon, cfg.dt
     x0, xw = pr["x0"][i].astype(float), pr["x_w"][i].astype(float)

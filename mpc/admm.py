@@ -19,9 +19,10 @@ tridiagonal in state form (W = S V, D = S^-1 the difference operator):
 (rho I + b D^T D) W = D^T rhs; since D^T S^T = I and S V = W, an iteration
 needs no cumulative sum. The factors depend on the weights and rho only, so
 when they are shared (one problem, or a batch with common params and the
-squared objective) T^-1 is formed once (p x p per coordinate, by Thomas
-sweeps on the identity) and applied as one small batched matmul per
-iteration; per-problem factors use an unrolled Thomas sweep instead.
+squared objective) [T^-1; D T^-1] is formed once (by Thomas sweeps on the
+identity; while tracing, when the parameters are known) and applied as one
+small batched matmul per iteration, giving W and V together; per-problem
+factors use an unrolled Thomas sweep instead.
 
 The non-quadratic objectives ("smooth", "norm") enter through iteratively
 reweighted least squares inside the prox: state i gets weight 1 / r_i with

@@ -87,11 +87,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
 
 
-def _unroll_variants(spec):
+def _unroll_variants(spec, compiled):
+    """``compiled``: the batched call at ``cfg.unroll``, reused (no second compile)."""
+
     def variants(cfg, prm):
         for k in sorted({int(x) for x in str(spec).split(",") if x.strip()}):
             c = cfg.replace(unroll=k)
-            yield str(k), jax.jit(lambda *a, c=c: admm_convex_batched(c, prm, *a))
+            yield (
+                str(k),
+                compiled
+                if k == cfg.unroll
+                else jax.jit(lambda *a, c=c: admm_convex_batched(c, prm, *a)),
+            )
 
     return variants
 
@@ -270,7 +277,7 @@ def bench(args) -> dict:
             return ms, float(np.max(np.abs(np.asarray(fn(*data_gpu)) - u_gpu) / scale))
 
         for key, variants in (
-            ("gpu_unroll", _unroll_variants(args.gpu_unroll)),
+            ("gpu_unroll", _unroll_variants(args.gpu_unroll, batched_gpu)),
             ("gpu_pallas", _pallas_variants(args.gpu_pallas)),
         ):
             ms, diffs = {}, {}

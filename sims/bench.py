@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 from mujoco import mjx
 
+from jspartan.errors import UserError
 from sims import render as RD
 from sims.env import PegRingEnv
 from sims.rollout import initial_rings, rollout
@@ -37,6 +38,11 @@ def add_arguments(p):
     p.add_argument("--rollout-envs", type=int, default=None)
     p.add_argument("--rollout-s", type=float, default=None, help="simulated seconds per rollout")
     p.add_argument("--substeps", type=int, default=50)
+    p.add_argument(
+        "--parts",
+        default="physics,rollout,render",
+        help="comma-separated parts to run (physics, rollout, render)",
+    )
 
 
 def _timed(fn, *args, reps=3):
@@ -92,7 +98,14 @@ def bench_rollout(env: PegRingEnv, n_envs: int, sim_s: float):
     }
 
 
+PARTS = ("physics", "rollout", "render")
+
+
 def run(args):
+    parts = [x for x in args.parts.split(",") if x]
+    bad = sorted(set(parts) - set(PARTS))
+    if bad or not parts:
+        raise UserError(f"--parts {args.parts!r}: choose from {','.join(PARTS)}")
     gpu = jax.devices()[0].platform != "cpu"
     quick = args.quick
     env = PegRingEnv("spartan", substeps=args.substeps)
@@ -108,16 +121,19 @@ def run(args):
     # Each part is also written to stderr as it finishes: a run stopped by a time limit
     # (GPU leases) keeps the figures it reached.
     progress = lambda: print(json.dumps(out), file=sys.stderr, flush=True)
-    out.update(bench_physics(env, n_envs, n_steps, chunk=n_envs if gpu else 16))
-    progress()
-    out.update(bench_rollout(env, r_envs, r_s))
-    progress()
-    rb = 256 if gpu else 16
-    out["render_batch"] = rb
-    for hw in (64, 128):
-        out[f"render_fps_{hw}"] = RD.bench_render(rb, hw, hw)
-        out[f"render_fps_{hw}_randomised"] = RD.bench_render(rb, hw, hw, shared_params=False)
+    if "physics" in parts:
+        out.update(bench_physics(env, n_envs, n_steps, chunk=n_envs if gpu else 16))
         progress()
+    if "rollout" in parts:
+        out.update(bench_rollout(env, r_envs, r_s))
+        progress()
+    if "render" in parts:
+        rb = 256 if gpu else 16
+        out["render_batch"] = rb
+        for hw in (64, 128):
+            out[f"render_fps_{hw}"] = RD.bench_render(rb, hw, hw)
+            out[f"render_fps_{hw}_randomised"] = RD.bench_render(rb, hw, hw, shared_params=False)
+            progress()
     if args.json:
         print(json.dumps(out))
     else:

@@ -163,3 +163,10 @@ def test_committed_asset_is_the_builder_output():
     """``sims/assets/spartan.xml`` is exactly what ``scene.build_xml`` makes (run ``python -m sims.scene``)."""
     with open(scene.asset_path("spartan")) as f:
         assert f.read() == scene.build_xml("spartan")
+
+
+def test_bench_sim_bad_parts_exits_2(capsys):
+    from jspartan.cli import main
+
+    assert main(["bench", "sim", "--parts", "physics,gpu"]) == 2
+    assert "--parts" in capsys.readouterr().err

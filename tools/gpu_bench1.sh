@@ -15,6 +15,7 @@ run() {  # name timeout cmd...: each step gets at most what is left before the d
   local t0=$(date +%s); timeout $t "$@" > $OUT/$name.json 2> $OUT/$name.err
   echo "$name rc=$? $(( $(date +%s) - t0 ))s"; tail -c 700 $OUT/$name.json; echo
 }
+CB_FLAGS="--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE --xla_gpu_graph_min_graph_size=1"
 # Steps run in the order given, e.g. STEPS="mpc generate stats sim" (the default: below).
 for step in ${STEPS:-mpc model sim generate stats loop}; do
   case $step in
@@ -24,7 +25,12 @@ for step in ${STEPS:-mpc model sim generate stats loop}; do
     generate) run generate 300 python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 0 --out /tmp/spartan46 --quiet ;;
     stats) run stats 20 python3 -m jspartan.cli stats /tmp/spartan46 --json ;;
     loop) run bench_loop 180 python3 -m jspartan.cli bench loop --episode-s 10 --json ;;
-    *) echo "unknown step $step (mpc model sim generate stats loop)"; exit 2 ;;
+    # The dataset's regime: 46 scenes, latency-bound (physics step and operator tick), with
+    # XLA's default command buffers and with while loops captured as CUDA graphs too.
+    lat) run bench_lat 120 python3 -m jspartan.cli bench sim --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 20 --json ;;
+    lat_cb) XLA_FLAGS="${XLA_FLAGS:-} $CB_FLAGS" run bench_lat_cb 120 python3 -m jspartan.cli bench sim --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 20 --json ;;
+    generate_cb) XLA_FLAGS="${XLA_FLAGS:-} $CB_FLAGS" run generate_cb 300 python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 0 --out /tmp/spartan46cb --quiet ;;
+    *) echo "unknown step $step (mpc model sim generate stats loop lat lat_cb generate_cb)"; exit 2 ;;
   esac
 done
 for f in $OUT/*.err; do echo "== $f"; grep -v -i "warp\|warning" $f | tail -n 4; done > $OUT/errors.txt 2>/dev/null

@@ -125,7 +125,8 @@ def generate(cfg, out: str, progress: bool = True) -> dict:
         for s in range(0, len(todo), chunk):
             idx = todo[s : s + chunk]
             padded = idx + [idx[-1]] * (chunk - len(idx))  # static batch: no recompilation
-            episodes = run_chunk(np.asarray(padded))
+            simulated = lambda t: bar.set_postfix_str(f"{t / meta['fps']:.0f} s simulated")
+            episodes = run_chunk(np.asarray(padded), progress=simulated)
             for j, i in enumerate(idx):
                 arrays = {k: v[j] for k, v in episodes.items()}
                 arrays = task.finish_episode(cfg, i, arrays)

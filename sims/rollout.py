@@ -71,12 +71,17 @@ def initial_rings(key):
     return pos[i], yaw[i]
 
 
-def rollout(env: PegRingEnv, user: UserParams, key, n_ticks: int, hold_s: float = 5.0):
-    """Runs one episode; returns (Frame stacked over n_ticks, end_tick)."""
+def rollout_init(env: PegRingEnv, key, n_ticks: int):
+    """The carry of an episode before its first tick, and its per-tick keys (n_ticks, 2)."""
     k_init, k_op, k_run = jax.random.split(key, 3)
     ring_pos, ring_yaw = initial_rings(k_init)
     state = env.reset(ring_pos, ring_yaw)
-    op = init_operator(k_op)
+    carry = (state, init_operator(k_op), jnp.zeros((), jnp.int32))
+    return carry, jax.random.split(k_run, n_ticks)
+
+
+def rollout_segment(env: PegRingEnv, user: UserParams, carry, keys):
+    """Runs one tick per key from ``carry``; returns (carry, Frame stacked over the keys)."""
 
     def tick(carry, k):
         state, op, phase = carry
@@ -99,9 +104,21 @@ def rollout(env: PegRingEnv, user: UserParams, key, n_ticks: int, hold_s: float 
         done = B.configuration_holds(state.ring_pos, speed, state.held >= 0, nxt) & (phase < 5)
         return (state, op, phase + done.astype(jnp.int32)), frame
 
-    keys = jax.random.split(k_run, n_ticks)
-    _, traj = jax.lax.scan(tick, (state, op, jnp.zeros((), jnp.int32)), keys)
-    first5 = jnp.argmax(traj.phase == 5)
-    reached = jnp.any(traj.phase == 5)
-    end = jnp.where(reached, first5 + int(round(hold_s / env.ctrl_dt)), n_ticks)
-    return traj, jnp.minimum(end, n_ticks).astype(jnp.int32)
+    return jax.lax.scan(tick, carry, keys)
+
+
+def episode_end(phase, n_ticks: int, hold_ticks: int):
+    """End tick of an episode from its phase labels (..., T): ``hold_ticks`` after phase 5
+    first holds, or ``n_ticks`` if it never does (numpy or jax arrays)."""
+    xp = jnp if isinstance(phase, jax.Array) else np
+    first5 = xp.argmax(phase == 5, axis=-1)
+    reached = xp.any(phase == 5, axis=-1)
+    end = xp.where(reached, first5 + hold_ticks, n_ticks)
+    return xp.minimum(end, n_ticks).astype(xp.int32)
+
+
+def rollout(env: PegRingEnv, user: UserParams, key, n_ticks: int, hold_s: float = 5.0):
+    """Runs one episode; returns (Frame stacked over n_ticks, end_tick)."""
+    carry, keys = rollout_init(env, key, n_ticks)
+    _, traj = rollout_segment(env, user, carry, keys)
+    return traj, episode_end(traj.phase, n_ticks, int(round(hold_s / env.ctrl_dt)))

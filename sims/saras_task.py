@@ -138,7 +138,8 @@ def rollout(
 
 
 def make_chunk_runner(cfg):
-    """Returns ``run(indices (C,)) -> dict of numpy arrays (C, T, ...)`` (one compile)."""
+    """Returns ``run(indices (C,), progress=None) -> dict of numpy arrays (C, T, ...)`` (one
+    compile; ``progress(ticks)`` is called once, when the chunk is done)."""
     env = make_env(int(cfg.sim.substeps))
     ms_users, as_users = users_of(cfg)
     n, hold = n_ticks(cfg), float(cfg.sim.hold_s)
@@ -155,8 +156,10 @@ def make_chunk_runner(cfg):
 
     batched = jax.jit(jax.vmap(one))
 
-    def run(indices):
+    def run(indices, progress=None):
         traj, end, spec, seed = batched(jnp.asarray(indices, jnp.int32))
+        if progress is not None:
+            progress(n)
         out = {k: np.asarray(getattr(traj, k)) for k in traj.__dataclass_fields__}
         out.update(
             end=np.asarray(end),

@@ -18,7 +18,7 @@ import numpy as np
 
 from sims import vocab
 from sims.env import PegRingEnv
-from sims.rollout import rollout
+from sims.rollout import episode_end, rollout_init, rollout_segment
 from sims.users import sample_users
 
 
@@ -58,27 +58,65 @@ def episode_sharding():
     return NamedSharding(mesh, PartitionSpec("episodes"))
 
 
+SEGMENT_S = 60.0  # simulated seconds per device call of a chunk (progress, early stop)
+
+
+def chunk_ended(phase, n_ticks: int, hold_ticks: int) -> bool:
+    """True when the ticks run so far (``phase`` (C, t), t < n_ticks) hold every episode's
+    end: running more ticks could not change any episode's stored frames."""
+    t = phase.shape[1]
+    return bool(t < n_ticks and np.all(episode_end(phase, n_ticks, hold_ticks) <= t))
+
+
 def make_chunk_runner(cfg):
-    """Returns ``run(indices (C,)) -> dict of numpy arrays (C, T, ...)`` (one compile)."""
+    """Returns ``run(indices (C,), progress=None) -> dict of numpy arrays (C, T, ...)``.
+
+    A chunk runs in device calls of ``SEGMENT_S`` simulated seconds (two compiles: the
+    initial board and one segment) and stops after the segment in which every episode of
+    the chunk has ended (phase 5 held for ``hold_s``), so a chunk costs its longest
+    episode, not ``episode_s_max``. The frames are those of one ``rollout`` of
+    ``n_ticks`` (same keys, same tick function); ``T`` is the ticks run, at most
+    ``n_ticks``. ``progress(ticks_done)`` is called after each segment.
+    """
     env = make_env(int(cfg.sim.substeps))
     users = users_of(cfg)
-    n, hold = n_ticks(cfg), float(cfg.sim.hold_s)
+    n = n_ticks(cfg)
+    hold = int(round(float(cfg.sim.hold_s) / env.ctrl_dt))
+    seg = min(n, max(1, int(round(SEGMENT_S / env.ctrl_dt))))
+    n_seg = -(-n // seg)
 
-    def one(i):
+    def init(i):
+        carry, keys = rollout_init(env, episode_key(cfg, i), n)
+        pad = n_seg * seg - n  # ticks past n_ticks run on the last key and are dropped
+        return carry, jnp.concatenate([keys, jnp.broadcast_to(keys[-1:], (pad, 2))])
+
+    def segment(i, carry, keys, start):
         user = jax.tree_util.tree_map(lambda a: a[i % cfg.users], users)
-        traj, end = rollout(env, user, jax.random.fold_in(jax.random.PRNGKey(cfg.seed), i), n, hold)
-        return traj, end
+        return rollout_segment(env, user, carry, jax.lax.dynamic_slice_in_dim(keys, start, seg))
 
-    batched = jax.jit(jax.vmap(one))
+    init_b = jax.jit(jax.vmap(init))
+    segment_b = jax.jit(jax.vmap(segment, in_axes=(0, 0, 0, None)))
     shard = episode_sharding()
 
-    def run(indices):
+    def run(indices, progress=None):
         idx = jnp.asarray(indices, jnp.int32)
         if shard is not None and len(indices) % jax.device_count() == 0:
             idx = jax.device_put(idx, shard)  # episodes split over devices (SPMD, no comms)
-        traj, end = batched(idx)
-        out = {k: np.asarray(getattr(traj, k)) for k in traj.__dataclass_fields__}
-        out["end"] = np.asarray(end)
+        carry, keys = init_b(idx)
+        parts = []
+        for s in range(n_seg):
+            carry, frames = segment_b(idx, carry, keys, jnp.int32(s * seg))
+            parts.append(jax.device_get(frames))
+            done = min((s + 1) * seg, n)
+            if progress is not None:
+                progress(done)
+            if chunk_ended(np.concatenate([f.phase for f in parts], axis=1)[:, :done], n, hold):
+                break
+        out = {
+            k: np.concatenate([getattr(f, k) for f in parts], axis=1)[:, :done]
+            for k in parts[0].__dataclass_fields__
+        }
+        out["end"] = episode_end(out["phase"], n, hold)
         return out
 
     return run

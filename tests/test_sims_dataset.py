@@ -183,3 +183,36 @@ def test_cli_stats_json(tiny):
     r = _cli("stats", out, "--json")
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["episodes"] == 2
+
+
+def test_segmented_chunk_equals_one_rollout(tiny, monkeypatch):
+    """Compared: a chunk run in 7-tick device calls (the last one padded past n_ticks)
+    against the fixture's episodes, run as one 30-tick segment, i.e. one ``rollout``:
+    every stored array is bit-identical."""
+    from sims import spartan_task as T
+
+    cfg, out = tiny
+    monkeypatch.setattr(T, "SEGMENT_S", 0.7)
+    seen = []
+    arrays = T.make_chunk_runner(cfg)(np.arange(cfg.episodes), progress=seen.append)
+    assert seen == [7, 14, 21, 28, 30]
+    for i in range(cfg.episodes):
+        got = T.finish_episode(cfg, i, {k: v[i] for k, v in arrays.items()})
+        ref = D.read_episode(out, i)
+        assert sorted(got) == sorted(ref)
+        for k in ref:
+            assert np.array_equal(got[k], ref[k]), k
+
+
+def test_chunk_stops_once_every_episode_has_ended():
+    from sims.spartan_task import chunk_ended
+
+    n, hold = 100, 5
+    phase = np.zeros((2, 40), np.int32)
+    phase[0, 20:] = 5
+    assert not chunk_ended(phase, n, hold), "episode 1 has not reached phase 5"
+    phase[1, 36:] = 5
+    assert not chunk_ended(phase, n, hold), "episode 1 ends at tick 41, after the 40 run"
+    phase[1, 35:] = 5
+    assert chunk_ended(phase, n, hold)
+    assert not chunk_ended(np.full((2, n), 5), n, hold), "all ticks run: nothing to stop"

@@ -27,8 +27,8 @@ for step in ${STEPS:-mpc model sim generate stats loop}; do
     loop) run bench_loop 180 python3 -m jspartan.cli bench loop --episode-s 10 --json ;;
     # The dataset's regime: 46 scenes, latency-bound (physics step and operator tick), with
     # XLA's default command buffers and with while loops captured as CUDA graphs too.
-    lat) run bench_lat 120 python3 -m jspartan.cli bench sim --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 20 --json ;;
-    lat_cb) XLA_FLAGS="${XLA_FLAGS:-} $CB_FLAGS" run bench_lat_cb 120 python3 -m jspartan.cli bench sim --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 20 --json ;;
+    lat) run bench_lat 120 python3 -m jspartan.cli bench sim --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 10 --json ;;
+    lat_cb) XLA_FLAGS="${XLA_FLAGS:-} $CB_FLAGS" run bench_lat_cb 120 python3 -m jspartan.cli bench sim --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 10 --json ;;
     generate_cb) XLA_FLAGS="${XLA_FLAGS:-} $CB_FLAGS" run generate_cb 300 python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 0 --out /tmp/spartan46cb --quiet ;;
     *) echo "unknown step $step (mpc model sim generate stats loop lat lat_cb generate_cb)"; exit 2 ;;
   esac

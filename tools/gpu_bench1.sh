@@ -30,6 +30,7 @@ for step in ${STEPS:-mpc model sim generate stats loop}; do
     lat) run bench_lat 120 python3 -m jspartan.cli bench sim --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 10 --json ;;
     lat_cb) XLA_FLAGS="${XLA_FLAGS:-} $CB_FLAGS" run bench_lat_cb 120 python3 -m jspartan.cli bench sim --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 10 --json ;;
     generate_cb) XLA_FLAGS="${XLA_FLAGS:-} $CB_FLAGS" run generate_cb 300 python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 0 --out /tmp/spartan46cb --quiet ;;
+    phys*) run bench_$step 90 python3 -m jspartan.cli bench sim --parts physics --envs ${step#phys} --steps 200 --json ;;
     *) echo "unknown step $step (mpc model sim generate stats loop lat lat_cb generate_cb)"; exit 2 ;;
   esac
 done

@@ -204,21 +204,26 @@ def bench(args) -> dict:
     u_osqp = [osqp.solve(d)[0] for d in datas[:n_osqp]]
     t_osqp = (time.perf_counter() - t0) / n_osqp
     n_ref = min(64 if args.quick else 256, n_osqp)
-    gaps, ogaps, viols, vviols = [], [], [], []
     reference, ref_solve = _reference_solver(ref, datas[0])
+    refs = []  # (data, reference objective) of the first n_ref problems
     for i in range(n_ref):
         d = datas[i]
-        u_ref = ref_solve(d)
-        f_ref = ref.qp_objective(d, u_ref)
-        denom = max(abs(f_ref), 1e-12)
-        gaps.append(abs(ref.qp_objective(d, u_jax[i]) - f_ref) / denom)
-        ogaps.append(abs(ref.qp_objective(d, u_osqp[i]) - f_ref) / denom)
-        viols.append(float(halfspace_violation(
-            jnp.asarray(pr["x0"][i]), jnp.asarray(u_jax[i]), cfg.dt,
-            jnp.asarray(pr["normals"][i]), jnp.asarray(pr["offsets"][i]),
-        )))  # fmt: skip
-        bound = d.alpha * d.vmax
-        vviols.append(float(np.max(np.abs(u_jax[i]) - bound)))
+        refs.append((d, ref.qp_objective(d, ref_solve(d))))
+
+    def accuracy(u):
+        """Per problem: relative objective gap, half-space and velocity-bound violations."""
+        gaps, viols, vviols = [], [], []
+        for i, (d, f_ref) in enumerate(refs):
+            gaps.append(abs(ref.qp_objective(d, u[i]) - f_ref) / max(abs(f_ref), 1e-12))
+            viols.append(float(halfspace_violation(
+                jnp.asarray(pr["x0"][i]), jnp.asarray(u[i]), cfg.dt,
+                jnp.asarray(pr["normals"][i]), jnp.asarray(pr["offsets"][i]),
+            )))  # fmt: skip
+            vviols.append(float(np.max(np.abs(u[i]) - d.alpha * d.vmax)))
+        return np.asarray(gaps), np.asarray(viols), np.asarray(vviols)
+
+    gaps, viols, vviols = accuracy(u_jax)
+    ogaps = accuracy(u_osqp)[0]
     wgaps, wviols = [], []
     for x_t, u_t in seq:
         d = ref.qp_data(cfg, prm, x_t, *[pr[k][0] for k in keys[1:]])
@@ -270,25 +275,40 @@ def bench(args) -> dict:
         # The same iteration with the loop unrolled (fewer loop steps, each a host round trip),
         # and as one Pallas kernel (mpc.pallas_admm) per (block, warps, unroll) setting.
         u_gpu = np.asarray(batched_gpu(*data_gpu))
+        g, v, vv = accuracy(u_gpu)
+        out["gpu_batch_accuracy"] = {
+            "objective_gap": float(np.max(g)),
+            "max_constraint_violation": float(max(np.max(v), np.max(vv), 0.0)),
+        }
         scale = np.asarray(jnp.stack([prm.u_max] * 3 + [prm.rot_max]))
 
         def timed(fn):
             ms = _time(lambda: fn(*data_gpu).block_until_ready(), repeats * 3) * 1e3
-            return ms, float(np.max(np.abs(np.asarray(fn(*data_gpu)) - u_gpu) / scale))
+            u = np.asarray(fn(*data_gpu))
+            g, v, vv = accuracy(u)
+            acc[name] = {
+                "objective_gap": float(np.max(g)),
+                "max_constraint_violation": float(max(np.max(v), np.max(vv), 0.0)),
+            }
+            return ms, float(np.max(np.abs(u - u_gpu) / scale))
 
         for key, variants in (
             ("gpu_unroll", _unroll_variants(args.gpu_unroll, batched_gpu)),
             ("gpu_pallas", _pallas_variants(args.gpu_pallas)),
         ):
-            ms, diffs = {}, {}
+            ms, diffs, acc = {}, {}, {}
             for name, fn in variants(cfg, prm):
                 try:
                     ms[name], diffs[name] = timed(fn)
                 except Exception as e:  # a variant that does not lower: report, keep the rest
                     diffs[name] = f"{type(e).__name__}: {str(e).splitlines()[0][:200]}"
                 # As they come (stderr), in case a later variant's compile outlives the run.
-                print(f"{key} {name}: {ms.get(name)} ms, diff {diffs[name]}", file=sys.stderr)
+                print(
+                    f"{key} {name}: {ms.get(name)} ms, diff {diffs[name]}, {acc.get(name)}",
+                    file=sys.stderr,
+                )
             out[key + "_ms"], out[key + "_max_scaled_diff"] = ms, diffs
+            out[key + "_accuracy"] = acc  # against the reference, as for the CPU plans
         best = {
             **out["gpu_unroll_ms"],
             **{"pallas " + k: v for k, v in out["gpu_pallas_ms"].items()},

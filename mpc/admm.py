@@ -53,6 +53,10 @@ __all__ = [
 ]
 
 _RELAX = 1.6
+# float32 products in full precision: XLA:GPU's default lets cuBLAS use TF32 (10-bit
+# mantissa), which on an H100 left the batched solve with objective gaps of 0.27 against
+# the reference (1.7e-4 on CPU; measured 2026-12-15, docs/bench/mpc.md).
+_EXACT = jax.lax.Precision.HIGHEST
 
 
 def concrete(*trees) -> bool:
@@ -179,7 +183,7 @@ def admm_core(config: MPCConfig, sp, alpha, v0, y1, y2, halfspaces):
     if shared:
 
         def solve_wv(d):
-            wv = jnp.einsum("cij,cj...->ci...", op, d)
+            wv = jnp.einsum("cij,cj...->ci...", op, d, precision=_EXACT)
             return wv[:, :p], wv[:, p:]
     else:
 
@@ -261,7 +265,11 @@ def batched_scaled(config, params, x0, x_w, normals, offsets):
     ok = nn > 0
     inv = jnp.where(ok, 1.0 / jnp.where(ok, nn, 1.0), 0.0)
     n_hat = normals * inv[..., None]
-    c = (offsets - jnp.einsum("bpc,bc->bp", normals, x0[:, :3])) * inv / sp.sc[:, :1]
+    c = (
+        (offsets - jnp.einsum("bpc,bc->bp", normals, x0[:, :3], precision=_EXACT))
+        * inv
+        / sp.sc[:, :1]
+    )
     c = jnp.where(ok, c, 0.0)
     # tw and eff depend on the shared params only: unbatched, so the V-system
     # is factored once for the whole batch.

@@ -132,15 +132,30 @@ def _time(fn, repeats: int) -> float:
 
 
 def _reference_solver(ref, data):
-    """CVXPY/Clarabel (interior point) when installed (the ``dev`` extra), else OSQP
-    at eps 1e-9 with polishing, set up on ``data``'s pattern (the GPU image has no CVXPY)."""
+    """(name, solve(d) -> (u, ok)): Clarabel (interior point, a dependency) when importable,
+    else OSQP at eps 1e-9 with polishing, retried cold with more iterations when it does
+    not report "solved" (a warm-started tight OSQP returned a plan 27% off the optimum on
+    one problem on the GPU machine, 2026-12-15). ``ok`` is False where the reference did
+    not converge; those problems are counted, not compared."""
     try:
-        import cvxpy  # noqa: F401
+        import clarabel  # noqa: F401
 
-        return "cvxpy-clarabel", lambda d: ref.solve_cvxpy(d, "inf")
+        def solve(d):
+            u, status = ref.solve_clarabel(d)
+            return u, status == "Solved"
+
+        return "clarabel", solve
     except ImportError:
         tight = ref.OSQPSolver(data, eps=1e-9, polish=True)
-        return "osqp-polished-1e-9", lambda d: tight.solve(d)[0]
+
+        def solve(d):
+            u, status = tight.solve(d)
+            if status != "solved":
+                cold = ref.OSQPSolver(d, eps=1e-9, polish=True, warm_start=False, max_iter=200000)
+                u, status = cold.solve(d)
+            return u, status == "solved"
+
+        return "osqp-polished-1e-9", solve
 
 
 def bench(args) -> dict:
@@ -205,15 +220,16 @@ def bench(args) -> dict:
     t_osqp = (time.perf_counter() - t0) / n_osqp
     n_ref = min(64 if args.quick else 256, n_osqp)
     reference, ref_solve = _reference_solver(ref, datas[0])
-    refs = []  # (data, reference objective) of the first n_ref problems
+    refs = []  # (index, data, reference objective) of the first n_ref problems it solved
     for i in range(n_ref):
-        d = datas[i]
-        refs.append((d, ref.qp_objective(d, ref_solve(d))))
+        u_ref, ok = ref_solve(datas[i])
+        if ok:
+            refs.append((i, datas[i], ref.qp_objective(datas[i], u_ref)))
 
     def accuracy(u):
         """Per problem: relative objective gap, half-space and velocity-bound violations."""
         gaps, viols, vviols = [], [], []
-        for i, (d, f_ref) in enumerate(refs):
+        for i, d, f_ref in refs:
             gaps.append(abs(ref.qp_objective(d, u[i]) - f_ref) / max(abs(f_ref), 1e-12))
             viols.append(float(halfspace_violation(
                 jnp.asarray(pr["x0"][i]), jnp.asarray(u[i]), cfg.dt,
@@ -227,7 +243,7 @@ def bench(args) -> dict:
     wgaps, wviols = [], []
     for x_t, u_t in seq:
         d = ref.qp_data(cfg, prm, x_t, *[pr[k][0] for k in keys[1:]])
-        f_ref = ref.qp_objective(d, ref_solve(d))
+        f_ref = ref.qp_objective(d, ref_solve(d)[0])
         wgaps.append(abs(ref.qp_objective(d, u_t) - f_ref) / max(abs(f_ref), 1e-12))
         wviols.append(float(halfspace_violation(
             jnp.asarray(x_t), jnp.asarray(u_t), cfg.dt,
@@ -262,7 +278,8 @@ def bench(args) -> dict:
         "warm_sequence": len(seq),
         "warm_objective_gap": float(np.max(wgaps)),
         "warm_max_violation": float(np.max(wviols)),
-        "reference_problems": n_ref,
+        "reference_problems": len(refs),
+        "reference_unsolved": n_ref - len(refs),
         "reference_solver": reference,
     }
     gpus = [d for d in jax.devices() if d.platform == "gpu"]

@@ -52,8 +52,9 @@ def closest_params(
       (any point of the overlap is a minimiser; this choice is continuous).
     """
     d1, d2, r = p1 - p0, q1 - q0, p0 - q0
-    a, e = jnp.dot(d1, d1), jnp.dot(d2, d2)
-    b, c, f = jnp.dot(d1, d2), jnp.dot(d1, r), jnp.dot(d2, r)
+    dot = lambda x, y: jnp.dot(x, y, precision=jax.lax.Precision.HIGHEST)  # no TF32 on GPU
+    a, e = dot(d1, d1), dot(d2, d2)
+    b, c, f = dot(d1, d2), dot(d1, r), dot(d2, r)
     scale = jnp.maximum(jnp.maximum(a, e), jnp.finfo(p0.dtype).tiny)
     p_pt = a <= _EPS * scale  # P degenerates to a point
     q_pt = e <= _EPS * scale

@@ -13,7 +13,15 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["QPData", "qp_data", "qp_objective", "solve_cvxpy", "OSQPSolver", "random_problems"]
+__all__ = [
+    "QPData",
+    "qp_data",
+    "qp_objective",
+    "solve_clarabel",
+    "solve_cvxpy",
+    "OSQPSolver",
+    "random_problems",
+]
 
 
 class QPData:
@@ -102,16 +110,41 @@ def solve_cvxpy(data: QPData, velocity_norm: str = "l2") -> np.ndarray:
     return np.asarray(v.value) * data.vmax
 
 
+def solve_clarabel(data: QPData) -> tuple[np.ndarray, str]:
+    """Solves the box-bounded QP with Clarabel (interior point) directly, no CVXPY.
+
+    ``l <= A v <= u`` becomes ``[A; -A] v + s = [u; -l]``, s >= 0, for the finite bounds.
+    Returns (plan u (p, 4) in physical units, Clarabel's status).
+    """
+    import clarabel
+
+    hi, lo = np.isfinite(data.u), np.isfinite(data.l)
+    A = sp.vstack([data.A[hi], -data.A[lo]], format="csc")
+    b = np.concatenate([data.u[hi], -data.l[lo]])
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = 1e-10
+    sol = clarabel.DefaultSolver(
+        sp.csc_matrix(data.P), data.q, A, b, [clarabel.NonnegativeConeT(len(b))], settings
+    ).solve()
+    return np.asarray(sol.x).reshape(data.p, 4) * data.vmax, str(sol.status)
+
+
 class OSQPSolver:
     """OSQP set up once for a sparsity pattern, then updated per problem (warm-started)."""
 
-    def __init__(self, data: QPData, eps: float = 1e-5, polish: bool = False, **settings):
+    def __init__(self, data: QPData, eps: float = 1e-5, polish: bool = False,
+                 warm_start: bool = True, max_iter: int = 20000, **settings):  # fmt: skip
         import osqp
 
         self.prob = osqp.OSQP()
-        self.prob.setup(data.P, data.q, data.A, data.l, data.u, eps_abs=eps, eps_rel=eps,
-                        warm_starting=True, polishing=polish, verbose=False,
-                        max_iter=20000, **settings)  # fmt: skip
+        # Copies: OSQP's setup scales the arrays it is given in place (osqp 1.1.3 rescaled
+        # A's values of the set-up problem, which then gave every later use of that problem,
+        # its reference solution included, a different constraint matrix).
+        P, A = data.P.copy(), data.A.copy()
+        self.prob.setup(P, data.q.copy(), A, data.l.copy(), data.u.copy(), eps_abs=eps, eps_rel=eps,
+                        warm_starting=warm_start, polishing=polish, verbose=False,
+                        max_iter=max_iter, **settings)  # fmt: skip
 
     def solve(self, data: QPData) -> tuple[np.ndarray, str]:
         """Updates q, bounds and A's values, solves; returns (u (p, 4), status)."""

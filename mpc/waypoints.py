@@ -112,5 +112,5 @@ def waypoint(
     nn = safe_norm(normal)
     ok = nn > 1e-9
     n_hat = normal / jnp.where(ok, nn, 1.0)
-    w = jnp.where(ok, q - jnp.dot(q - tip, n_hat) * n_hat, q)
+    w = jnp.where(ok, q - jnp.sum((q - tip) * n_hat) * n_hat, q)
     return jnp.where(blocked, w, goal), blocked

@@ -66,6 +66,9 @@ def test_convex_box_matches_osqp_and_batched_kernel():
         u_ref, status = osqp.solve(datas[i])
         assert status == "solved"
         _check(cfg, prm, pr, u, i, u_ref)
+        u_cl, status = ref.solve_clarabel(datas[i])  # the bench's reference, direct
+        assert status == "Solved"
+        _check(cfg, prm, pr, u, i, u_cl)
         assert np.all(np.abs(u[i]) <= pr["alpha"][i] * datas[i].vmax * (1 + 1e-6))
     args = [jnp.asarray(pr[k]) for k in KEYS]
     ub = admm_convex_batched(cfg, prm, *args)
@@ -73,6 +76,36 @@ def test_convex_box_matches_osqp_and_batched_kernel():
     # Sequential groups of 3 (8 = 3 + 3 + 2 padded): the same iterates.
     uc = jax.jit(lambda *a: admm_convex_batched(cfg, prm, *a, chunk=3))(*args)
     np.testing.assert_allclose(np.asarray(uc), u, atol=2e-6 * float(prm.u_max) * 100)
+
+
+def test_osqp_setup_leaves_the_problem_untouched():
+    """OSQP scales the arrays given to its setup in place; the set-up problem is then
+    solved (and used as a reference) like any other, so its data must not change."""
+    cfg, prm, pr, _ = _convex("inf", 2)
+    datas = [ref.qp_data(cfg, prm, *[pr[k][i] for k in KEYS]) for i in range(2)]
+    before = [a.copy() for a in (datas[0].P.data, datas[0].A.data, datas[0].q, datas[0].l)]
+    osqp = ref.OSQPSolver(datas[0])
+    u1 = osqp.solve(datas[1])[0]
+    u0 = osqp.solve(datas[0])[0]
+    after = (datas[0].P.data, datas[0].A.data, datas[0].q, datas[0].l)
+    assert all(np.array_equal(a, b) for a, b in zip(before, after))
+    for i in range(2):  # both OSQP plans (of its set-up problem too) match Clarabel's
+        _check(cfg, prm, pr, np.stack([u0, u1]), i, ref.solve_clarabel(datas[i])[0])
+
+
+def test_every_float_product_asks_for_full_precision():
+    """XLA:GPU lets cuBLAS run float32 dots in TF32 by default; on an H100 that left the
+    batched solve 0.076 u_max away from the float32 plans (measured 2026-12-15). Compared:
+    the precision of every dot in the lowered batched and single solves."""
+    cfg, prm, pr, _ = _convex("inf", 2)
+    args = [jnp.asarray(pr[k]) for k in KEYS]
+    for fn, fn_args in (
+        (lambda *a: admm_convex_batched(cfg, prm, *a), args),
+        (lambda *a: mpc.solve_convex(cfg, prm, *a)[0], [x[0] for x in args]),
+    ):
+        text = jax.jit(fn).lower(*fn_args).as_text()
+        dots = [ln for ln in text.splitlines() if "dot_general" in ln]
+        assert dots and all("HIGHEST" in ln for ln in dots), dots
 
 
 def test_params_known_at_trace_time_give_the_same_plans():

@@ -39,6 +39,13 @@ def add_arguments(p):
     p.add_argument("--rollout-s", type=float, default=None, help="simulated seconds per rollout")
     p.add_argument("--substeps", type=int, default=50)
     p.add_argument(
+        "--option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="MuJoCo option for this bench, e.g. iterations=2 (repeatable)",
+    )
+    p.add_argument(
         "--parts",
         default="physics,rollout,render",
         help="comma-separated parts to run (physics, rollout, render)",
@@ -106,9 +113,15 @@ def run(args):
     bad = sorted(set(parts) - set(PARTS))
     if bad or not parts:
         raise UserError(f"--parts {args.parts!r}: choose from {','.join(PARTS)}")
+    options = {}
+    for kv in args.option:
+        k, sep, v = kv.partition("=")
+        if not sep or not k or not v:
+            raise UserError(f"--option {kv!r}: write KEY=VALUE, e.g. iterations=2")
+        options[k] = float(v)
     gpu = jax.devices()[0].platform != "cpu"
     quick = args.quick
-    env = PegRingEnv("spartan", substeps=args.substeps)
+    env = PegRingEnv("spartan", substeps=args.substeps, options=options)
     n_envs = args.envs or (4096 if gpu else (16 if quick else 32))
     n_steps = args.steps or (500 if gpu else (100 if quick else 200))
     r_envs = args.rollout_envs or (1024 if gpu else (2 if quick else 8))
@@ -117,6 +130,10 @@ def run(args):
         "device": str(jax.devices()[0].device_kind),
         "platform": jax.devices()[0].platform,
         "jax": jax.__version__,
+        "options": {
+            k: getattr(env.mj_model.opt, k)
+            for k in ("iterations", "ls_iterations", "tolerance", *options)
+        },
     }
     # Each part is also written to stderr as it finishes: a run stopped by a time limit
     # (GPU leases) keeps the figures it reached.

@@ -29,6 +29,7 @@ import mujoco
 from flax import struct
 from mujoco import mjx
 
+from jspartan.errors import UserError
 from sims import layout as L
 from sims import rotations as R
 from sims import scene
@@ -146,9 +147,16 @@ class PegRingEnv:
         roll_max: float = 3.0,
         grip_rate: float = 5.0,
         grasp_tol: float = 0.0035,
+        options: dict | None = None,
     ):
+        """``options``: ``mjOption`` fields set before the model goes to MJX, e.g.
+        ``{"iterations": 2, "ls_iterations": 4}`` (benchmarks; the dataset uses the asset's)."""
         self.task = task
         self.mj_model: mujoco.MjModel = scene.load_model(task)
+        for k, v in (options or {}).items():
+            if not hasattr(self.mj_model.opt, k):
+                raise UserError(f"unknown MuJoCo option '{k}': use a field of mjOption")
+            setattr(self.mj_model.opt, k, type(getattr(self.mj_model.opt, k))(v))
         self.model = mjx.put_model(self.mj_model)
         self.substeps = substeps
         self.dt = float(self.mj_model.opt.timestep)

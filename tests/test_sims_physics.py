@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
+import pytest
 from mujoco import mjx
 
 from sims import layout as L
@@ -170,3 +171,11 @@ def test_bench_sim_bad_parts_exits_2(capsys):
 
     assert main(["bench", "sim", "--parts", "physics,gpu"]) == 2
     assert "--parts" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("opt", ["iterations", "no_such_field=2"])
+def test_bench_sim_bad_option_exits_2(opt, capsys):
+    from jspartan.cli import main
+
+    assert main(["bench", "sim", "--parts", "physics", "--option", opt]) == 2
+    assert "option" in capsys.readouterr().err

@@ -25,7 +25,7 @@ from mujoco import mjx
 
 from jspartan.errors import UserError
 from sims import render as RD
-from sims.env import PegRingEnv
+from sims.env import PegRingEnv, full_precision
 from sims.rollout import initial_rings, rollout
 from sims.users import sample_users
 
@@ -70,6 +70,7 @@ def bench_physics(env: PegRingEnv, n_envs: int, n_steps: int, chunk: int):
     states = jax.vmap(env.reset)(pos, yaw)
     data = states.data
 
+    @full_precision  # as PegRingEnv.step
     def run(d):
         return jax.lax.scan(lambda d, _: (mjx.step(env.model, d), None), d, None, length=n_steps)[0]
 

@@ -23,6 +23,8 @@ it first.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -37,6 +39,21 @@ from sims import scene
 # ``reset`` called eagerly (outside jit) would run ``mjx.forward`` op by op: ~45 s on CPU.
 # Jitted here it compiles once per model shape; inside an outer jit it is simply inlined.
 _forward = jax.jit(mjx.forward)
+
+
+def full_precision(fn):
+    """Traces ``fn`` with float32 matmuls in full precision. XLA:GPU otherwise runs them in
+    TF32 on Ampere and later (H100), as MuJoCo Playground warns (its issue 86): physics
+    then differs between GPU generations and from MuJoCo C beyond float32 rounding. No
+    effect on CPU."""
+
+    @functools.wraps(fn)
+    def wrapped(*args, **kwargs):
+        with jax.default_matmul_precision("highest"):
+            return fn(*args, **kwargs)
+
+    return wrapped
+
 
 GRASP_CLOSE = 0.3
 GRASP_OPEN = 0.55
@@ -169,6 +186,7 @@ class PegRingEnv:
         self._qpos0 = jnp.asarray(self.mj_model.qpos0)
 
     # ----------------------------------------------------------------- reset
+    @full_precision
     def reset(self, ring_pos: jax.Array, ring_yaw: jax.Array, tip=None) -> EnvState:
         """A scene with rings at ``ring_pos`` (4, 3), flat, rotated by ``ring_yaw`` (4,)."""
         qpos = self._qpos0
@@ -230,6 +248,7 @@ class PegRingEnv:
             )
         return data.replace(qpos=qpos, qvel=qvel)
 
+    @full_precision
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
         """Advances one control tick (``substeps`` physics steps)."""
         action = jnp.nan_to_num(action)

@@ -21,7 +21,6 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
-from mujoco import mjx
 
 from jspartan.errors import UserError
 from sims import render as RD
@@ -44,6 +43,11 @@ def add_arguments(p):
         default=[],
         metavar="KEY=VALUE",
         help="MuJoCo option for this bench, e.g. iterations=2 (repeatable)",
+    )
+    p.add_argument(
+        "--unroll-solver",
+        action="store_true",
+        help="trace MJX's solver loops unrolled (sims.solver_unroll; a GPU experiment)",
     )
     p.add_argument(
         "--parts",
@@ -72,7 +76,7 @@ def bench_physics(env: PegRingEnv, n_envs: int, n_steps: int, chunk: int):
 
     @full_precision  # as PegRingEnv.step
     def run(d):
-        return jax.lax.scan(lambda d, _: (mjx.step(env.model, d), None), d, None, length=n_steps)[0]
+        return jax.lax.scan(lambda d, _: (env.physics_step(d), None), d, None, length=n_steps)[0]
 
     if n_envs > chunk:  # lax.map over vmapped chunks (CPU deadlock workaround)
         data = jax.tree_util.tree_map(
@@ -122,7 +126,9 @@ def run(args):
         options[k] = float(v)
     gpu = jax.devices()[0].platform != "cpu"
     quick = args.quick
-    env = PegRingEnv("spartan", substeps=args.substeps, options=options)
+    env = PegRingEnv(
+        "spartan", substeps=args.substeps, options=options, unroll_solver=args.unroll_solver
+    )
     n_envs = args.envs or (4096 if gpu else (16 if quick else 32))
     n_steps = args.steps or (500 if gpu else (100 if quick else 200))
     r_envs = args.rollout_envs or (1024 if gpu else (2 if quick else 8))
@@ -131,6 +137,7 @@ def run(args):
         "device": str(jax.devices()[0].device_kind),
         "platform": jax.devices()[0].platform,
         "jax": jax.__version__,
+        "unroll_solver": bool(args.unroll_solver),
         "options": {
             k: getattr(env.mj_model.opt, k)
             for k in ("iterations", "ls_iterations", "tolerance", *options)

@@ -165,9 +165,11 @@ class PegRingEnv:
         grip_rate: float = 5.0,
         grasp_tol: float = 0.0035,
         options: dict | None = None,
+        unroll_solver: bool = False,
     ):
         """``options``: ``mjOption`` fields set before the model goes to MJX, e.g.
-        ``{"iterations": 2, "ls_iterations": 4}`` (benchmarks; the dataset uses the asset's)."""
+        ``{"iterations": 2, "ls_iterations": 4}`` (benchmarks; the dataset uses the asset's).
+        ``unroll_solver``: trace MJX's solver loops unrolled (:mod:`sims.solver_unroll`)."""
         self.task = task
         self.mj_model: mujoco.MjModel = scene.load_model(task)
         for k, v in (options or {}).items():
@@ -175,6 +177,7 @@ class PegRingEnv:
                 raise UserError(f"unknown MuJoCo option '{k}': use a field of mjOption")
             setattr(self.mj_model.opt, k, type(getattr(self.mj_model.opt, k))(v))
         self.model = mjx.put_model(self.mj_model)
+        self.unroll_solver = unroll_solver
         self.substeps = substeps
         self.dt = float(self.mj_model.opt.timestep)
         self.ctrl_dt = self.dt * substeps
@@ -248,6 +251,15 @@ class PegRingEnv:
             )
         return data.replace(qpos=qpos, qvel=qvel)
 
+    def physics_step(self, data):
+        """One ``mjx.step`` (solver loops unrolled if the env asks for it)."""
+        if not self.unroll_solver:
+            return mjx.step(self.model, data)
+        from sims.solver_unroll import unrolled_solver
+
+        with unrolled_solver(self.mj_model.opt.iterations):
+            return mjx.step(self.model, data)
+
     @full_precision
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
         """Advances one control tick (``substeps`` physics steps)."""
@@ -267,7 +279,7 @@ class PegRingEnv:
             grip = grip + dg
             data = self._place_tools(data, tip, grip)
             data = self._carry(state, data, tip, eff)
-            data = _guard(data, mjx.step(self.model, data))
+            data = _guard(data, self.physics_step(data))
             return (data, tip, grip), None
 
         (data, tip, grip), _ = jax.lax.scan(

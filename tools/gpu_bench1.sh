@@ -31,8 +31,11 @@ for step in ${STEPS:-mpc model sim generate stats loop}; do
     lat) run bench_lat 120 python3 -m jspartan.cli bench sim --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 10 --json ;;
     lat_cb) XLA_FLAGS="${XLA_FLAGS:-} $CB_FLAGS" run bench_lat_cb 120 python3 -m jspartan.cli bench sim --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 10 --json ;;
     generate_cb) XLA_FLAGS="${XLA_FLAGS:-} $CB_FLAGS" run generate_cb 300 python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 0 --out /tmp/spartan46cb --quiet ;;
+    # MJX's solver loops unrolled (sims.solver_unroll): fewer host syncs and longer CUDA graphs.
+    lat_unroll) run bench_lat_unroll 150 python3 -m jspartan.cli bench sim --unroll-solver --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 10 --json ;;
+    phys_unroll) run bench_phys_unroll 120 python3 -m jspartan.cli bench sim --unroll-solver --parts physics --envs 4096 --steps 200 --json ;;
     phys*) run bench_$step 90 python3 -m jspartan.cli bench sim --parts physics --envs ${step#phys} --steps 200 --json ;;
-    *) echo "unknown step $step (mpc model sim generate stats loop lat lat_cb generate_cb)"; exit 2 ;;
+    *) echo "unknown step $step (mpc model sim generate stats loop lat lat_cb lat_unroll phys_unroll physN generate_cb)"; exit 2 ;;
   esac
 done
 for f in $OUT/*.err; do echo "== $f"; grep -v -i "warp\|warning" $f | tail -n 4; done > $OUT/errors.txt 2>/dev/null

@@ -1,0 +1,62 @@
+"""Opt-in: MJX's constraint-solver loops traced as straight-line code.
+
+MJX 3.17's Newton solver is a ``lax.while_loop`` (at most ``opt.iterations`` steps) with a
+line search in a ``lax.scan`` of ``lax.cond`` (``opt.ls_iterations`` steps). On a GPU every
+while-loop step hands its predicate to the host and each loop boundary cuts XLA's command
+buffers (CUDA graphs) short; at the dataset's 46 scenes a physics step is launch- and
+sync-bound (1.29 ms on an H100, docs/BENCHMARKS.md, session 6). Inside
+:func:`unrolled_solver` both loops become their fixed maximum of masked steps: a step runs
+only where the loop would still be running, so per scene the result is the loop's (under
+``vmap`` the loops already run every scene's body and select). The price is a larger
+program (compile time). A GPU experiment: ``PegRingEnv(unroll_solver=True)``,
+``jspartan bench sim --unroll-solver``; the dataset uses the loops.
+"""
+
+from __future__ import annotations
+
+import contextlib
+
+import jax
+import jax.numpy as jnp
+from mujoco.mjx._src import solver as _solver
+
+__all__ = ["unrolled_solver"]
+
+
+def _masked_step(cond_fun, body_fun, val):
+    go = cond_fun(val)
+    new = body_fun(val)
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(go, a, b), new, val)
+
+
+def _unrolled(cond_fun, body_fun, init_val, n: int):
+    val = init_val
+    for _ in range(n):
+        val = _masked_step(cond_fun, body_fun, val)
+    return val
+
+
+class _Forward:
+    """A module stand-in: ``overrides`` first, every other attribute from ``module``."""
+
+    def __init__(self, module, **overrides):
+        self._module, self._overrides = module, overrides
+
+    def __getattr__(self, name):
+        if name in self._overrides:
+            return self._overrides[name]
+        return getattr(self._module, name)
+
+
+@contextlib.contextmanager
+def unrolled_solver(iterations: int):
+    """While tracing inside, MJX's solver loop runs ``iterations`` masked steps (the cap its
+    own condition applies) and the line search ``ls_iterations`` masked steps."""
+    lax = _Forward(jax.lax, while_loop=lambda c, b, v: _unrolled(c, b, v, int(iterations)))
+    saved = (_solver.jax, _solver._while_loop_scan)
+    _solver.jax = _Forward(jax, lax=lax)
+    _solver._while_loop_scan = _unrolled
+    try:
+        yield
+    finally:
+        _solver.jax, _solver._while_loop_scan = saved

@@ -13,7 +13,9 @@ constraints linearised into half-spaces; p = 10 by default). Figures:
 * ``jax_vmap_us_per_problem``: the same through ``jax.vmap(mpc.solve_convex)``
   (batch-major layout; the batched figure uses the batch-minor kernel);
 * ``objective_gap`` (max relative) and ``max_constraint_violation`` of the JAX
-  plans against CVXPY/Clarabel solutions (interior point, not timed);
+  plans against the reference (``reference_solver``: Clarabel, interior point, not
+  timed; OSQP at eps 1e-9 if Clarabel is missing; ``reference_unsolved`` problems
+  where it did not converge are left out);
 * ``cpu_solve_us``: latency of one jitted single-problem convex solve, and
   ``cpu_full_solve_us`` of one ``mpc.solve`` tick (waypoint, capsules,
   relinearisation, safety filter);
@@ -21,13 +23,14 @@ constraints linearised into half-spaces; p = 10 by default). Figures:
   along a closed-loop sequence of related problems (the state advances by the
   previous plan's first step; warm start = that plan and its multipliers
   shifted by one), with ``warm_objective_gap``/``warm_max_violation`` of every
-  solve of the sequence against CVXPY/Clarabel;
+  solve of the sequence against the reference;
 * ``gpu_batch_ms``: the batched call on the first GPU, when there is one
   (the whole batch at once, no groups); ``gpu_unroll_ms`` the same call per
   loop unroll factor (``--gpu-unroll``) and ``gpu_pallas_ms`` as one Pallas
   kernel (``mpc.pallas_admm``, ``--gpu-pallas`` settings), each with the
   largest difference of its plans from those of the batched call (``--unroll``)
-  in units of the speed limits; ``gpu_batch_ms_best``/``gpu_batch_best``: the fastest.
+  in units of the speed limits and its ``*_accuracy`` (objective gap, violation)
+  against the reference; ``gpu_batch_ms_best``/``gpu_batch_best``: the fastest.
 """
 
 from __future__ import annotations

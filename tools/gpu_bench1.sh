@@ -23,14 +23,14 @@ for step in ${STEPS:-mpc model sim generate stats loop}; do
     mpc) run bench_mpc 150 python3 -m jspartan.cli bench mpc --json ;;
     model) run bench_model 80 python3 -m jspartan.cli bench model --json ;;
     sim) run bench_sim 150 python3 -m jspartan.cli bench sim --json ;;
-    generate) run generate 300 python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 0 --out /tmp/spartan46 --quiet ;;
+    generate) run generate 300 python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 0 --out /tmp/spartan46 ;;  # progress (simulated s) to generate.err
     stats) run stats 20 python3 -m jspartan.cli stats /tmp/spartan46 --json ;;
     loop) run bench_loop 180 python3 -m jspartan.cli bench loop --episode-s 10 --json ;;
     # The dataset's regime: 46 scenes, latency-bound (physics step and operator tick), with
     # XLA's default command buffers and with while loops captured as CUDA graphs too.
     lat) run bench_lat 120 python3 -m jspartan.cli bench sim --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 10 --json ;;
     lat_cb) XLA_FLAGS="${XLA_FLAGS:-} $CB_FLAGS" run bench_lat_cb 120 python3 -m jspartan.cli bench sim --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 10 --json ;;
-    generate_cb) XLA_FLAGS="${XLA_FLAGS:-} $CB_FLAGS" run generate_cb 300 python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 0 --out /tmp/spartan46cb --quiet ;;
+    generate_cb) XLA_FLAGS="${XLA_FLAGS:-} $CB_FLAGS" run generate_cb 300 python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 0 --out /tmp/spartan46cb ;;
     # MJX's solver loops unrolled (sims.solver_unroll): fewer host syncs and longer CUDA graphs.
     lat_unroll) run bench_lat_unroll 150 python3 -m jspartan.cli bench sim --unroll-solver --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 10 --json ;;
     phys_unroll) run bench_phys_unroll 120 python3 -m jspartan.cli bench sim --unroll-solver --parts physics --envs 4096 --steps 200 --json ;;

@@ -54,8 +54,8 @@ __all__ = [
 
 _RELAX = 1.6
 # float32 products in full precision: XLA:GPU's default lets cuBLAS use TF32 (10-bit
-# mantissa), which on an H100 left the batched solve with objective gaps of 0.27 against
-# the reference (1.7e-4 on CPU; measured 2026-12-15, docs/bench/mpc.md).
+# mantissa), which on an H100 put the XLA plans 0.076 u_max away from the (dot-free) Pallas
+# plans; 2.1e-5 with HIGHEST (measured 2026-12-15, docs/bench/mpc.md).
 _EXACT = jax.lax.Precision.HIGHEST
 
 

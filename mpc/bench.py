@@ -137,9 +137,8 @@ def _time(fn, repeats: int) -> float:
 def _reference_solver(ref, data):
     """(name, solve(d) -> (u, ok)): Clarabel (interior point, a dependency) when importable,
     else OSQP at eps 1e-9 with polishing, retried cold with more iterations when it does
-    not report "solved" (a warm-started tight OSQP returned a plan 27% off the optimum on
-    one problem on the GPU machine, 2026-12-15). ``ok`` is False where the reference did
-    not converge; those problems are counted, not compared."""
+    not report "solved". ``ok`` is False where the reference did not converge; those
+    problems are counted, not compared."""
     try:
         import clarabel  # noqa: F401
 
@@ -241,6 +240,13 @@ def bench(args) -> dict:
             vviols.append(float(np.max(np.abs(u[i]) - d.alpha * d.vmax)))
         return np.asarray(gaps), np.asarray(viols), np.asarray(vviols)
 
+    def accuracy_summary(u) -> dict:
+        g, v, vv = accuracy(u)
+        return {
+            "objective_gap": float(np.max(g)),
+            "max_constraint_violation": float(max(np.max(v), np.max(vv), 0.0)),
+        }
+
     gaps, viols, vviols = accuracy(u_jax)
     ogaps = accuracy(u_osqp)[0]
     wgaps, wviols = [], []
@@ -295,22 +301,13 @@ def bench(args) -> dict:
         # The same iteration with the loop unrolled (fewer loop steps, each a host round trip),
         # and as one Pallas kernel (mpc.pallas_admm) per (block, warps, unroll) setting.
         u_gpu = np.asarray(batched_gpu(*data_gpu))
-        g, v, vv = accuracy(u_gpu)
-        out["gpu_batch_accuracy"] = {
-            "objective_gap": float(np.max(g)),
-            "max_constraint_violation": float(max(np.max(v), np.max(vv), 0.0)),
-        }
+        out["gpu_batch_accuracy"] = accuracy_summary(u_gpu)
         scale = np.asarray(jnp.stack([prm.u_max] * 3 + [prm.rot_max]))
 
         def timed(fn):
             ms = _time(lambda: fn(*data_gpu).block_until_ready(), repeats * 3) * 1e3
             u = np.asarray(fn(*data_gpu))
-            g, v, vv = accuracy(u)
-            acc[name] = {
-                "objective_gap": float(np.max(g)),
-                "max_constraint_violation": float(max(np.max(v), np.max(vv), 0.0)),
-            }
-            return ms, float(np.max(np.abs(u - u_gpu) / scale))
+            return ms, float(np.max(np.abs(u - u_gpu) / scale)), accuracy_summary(u)
 
         for key, variants in (
             ("gpu_unroll", _unroll_variants(args.gpu_unroll, batched_gpu)),
@@ -319,7 +316,7 @@ def bench(args) -> dict:
             ms, diffs, acc = {}, {}, {}
             for name, fn in variants(cfg, prm):
                 try:
-                    ms[name], diffs[name] = timed(fn)
+                    ms[name], diffs[name], acc[name] = timed(fn)
                 except Exception as e:  # a variant that does not lower: report, keep the rest
                     diffs[name] = f"{type(e).__name__}: {str(e).splitlines()[0][:200]}"
                 # As they come (stderr), in case a later variant's compile outlives the run.

@@ -24,7 +24,7 @@ import numpy as np
 
 from jspartan.errors import UserError
 from sims import render as RD
-from sims.env import PegRingEnv, full_precision
+from sims.env import PegRingEnv
 from sims.rollout import initial_rings, rollout
 from sims.users import sample_users
 
@@ -74,7 +74,6 @@ def bench_physics(env: PegRingEnv, n_envs: int, n_steps: int, chunk: int):
     states = jax.vmap(env.reset)(pos, yaw)
     data = states.data
 
-    @full_precision  # as PegRingEnv.step
     def run(d):
         return jax.lax.scan(lambda d, _: (env.physics_step(d), None), d, None, length=n_steps)[0]
 

@@ -251,6 +251,7 @@ class PegRingEnv:
             )
         return data.replace(qpos=qpos, qvel=qvel)
 
+    @full_precision
     def physics_step(self, data):
         """One ``mjx.step`` (solver loops unrolled if the env asks for it)."""
         if not self.unroll_solver:

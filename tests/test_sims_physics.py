@@ -183,13 +183,15 @@ def test_bench_sim_bad_option_exits_2(opt, capsys):
 
 def test_physics_matmuls_ask_for_full_precision():
     """XLA:GPU runs default-precision float32 dots in TF32 on an H100 (seen in the MPC:
-    0.076 u_max off). Compared: the precision of every dot in the lowered reset and step."""
+    0.076 u_max off). Compared: the precision of every dot in the lowered reset, step and
+    physics_step (the physics bench's step)."""
     env = PegRingEnv(substeps=2)
     pos, yaw = jnp.zeros((4, 3)), jnp.zeros(4)
     state = jax.eval_shape(env.reset, pos, yaw)
     for text in (
         jax.jit(env.reset).lower(pos, yaw).as_text(),
         jax.jit(env.step).lower(state, jnp.zeros((2, 5))).as_text(),
+        jax.jit(env.physics_step).lower(state.data).as_text(),
     ):
         dots = [ln for ln in text.splitlines() if "dot_general" in ln]
         assert dots and all("HIGHEST" in ln for ln in dots), dots[:2]

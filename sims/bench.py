@@ -50,6 +50,12 @@ def add_arguments(p):
         help="trace MJX's solver loops unrolled (sims.solver_unroll; a GPU experiment)",
     )
     p.add_argument(
+        "--scene-xml",
+        default=None,
+        metavar="FILE",
+        help="step this MJCF instead of the task's asset (same body and joint names)",
+    )
+    p.add_argument(
         "--parts",
         default="physics,rollout,render",
         help="comma-separated parts to run (physics, rollout, render)",
@@ -85,8 +91,11 @@ def bench_physics(env: PegRingEnv, n_envs: int, n_steps: int, chunk: int):
     else:
         fn = jax.jit(jax.vmap(run))
     dt, comp = _timed(fn, data)
+    impl = states.data._impl  # MJX's JAX data: static contact and constraint-row counts
     return {
         "physics_steps_per_s": n_envs * n_steps / dt,
+        "physics_contacts": int(impl.ncon),
+        "physics_constraint_rows": int(impl.nefc),
         "physics_envs": n_envs,
         "physics_steps": n_steps,
         "physics_compile_s": comp,
@@ -112,6 +121,15 @@ def bench_rollout(env: PegRingEnv, n_envs: int, sim_s: float):
 PARTS = ("physics", "rollout", "render")
 
 
+def _load_xml(path):
+    import mujoco
+
+    try:
+        return mujoco.MjModel.from_xml_path(path)
+    except (ValueError, OSError) as e:
+        raise UserError(f"--scene-xml {path}: {str(e).splitlines()[0]}") from None
+
+
 def run(args):
     parts = [x for x in args.parts.split(",") if x]
     bad = sorted(set(parts) - set(PARTS))
@@ -126,7 +144,11 @@ def run(args):
     gpu = jax.devices()[0].platform != "cpu"
     quick = args.quick
     env = PegRingEnv(
-        "spartan", substeps=args.substeps, options=options, unroll_solver=args.unroll_solver
+        "spartan",
+        substeps=args.substeps,
+        options=options,
+        unroll_solver=args.unroll_solver,
+        mj_model=_load_xml(args.scene_xml) if args.scene_xml else None,
     )
     n_envs = args.envs or (4096 if gpu else (16 if quick else 32))
     n_steps = args.steps or (500 if gpu else (100 if quick else 200))
@@ -137,6 +159,7 @@ def run(args):
         "platform": jax.devices()[0].platform,
         "jax": jax.__version__,
         "unroll_solver": bool(args.unroll_solver),
+        "scene_xml": args.scene_xml,
         "options": {
             k: getattr(env.mj_model.opt, k)
             for k in ("iterations", "ls_iterations", "tolerance", *options)

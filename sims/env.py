@@ -166,12 +166,14 @@ class PegRingEnv:
         grasp_tol: float = 0.0035,
         options: dict | None = None,
         unroll_solver: bool = False,
+        mj_model: mujoco.MjModel | None = None,
     ):
         """``options``: ``mjOption`` fields set before the model goes to MJX, e.g.
         ``{"iterations": 2, "ls_iterations": 4}`` (benchmarks; the dataset uses the asset's).
-        ``unroll_solver``: trace MJX's solver loops unrolled (:mod:`sims.solver_unroll`)."""
+        ``unroll_solver``: trace MJX's solver loops unrolled (:mod:`sims.solver_unroll`).
+        ``mj_model``: a variant of the task's model with the same names (benchmarks)."""
         self.task = task
-        self.mj_model: mujoco.MjModel = scene.load_model(task)
+        self.mj_model: mujoco.MjModel = mj_model or scene.load_model(task)
         for k, v in (options or {}).items():
             if not hasattr(self.mj_model.opt, k):
                 raise UserError(f"unknown MuJoCo option '{k}': use a field of mjOption")

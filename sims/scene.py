@@ -6,9 +6,16 @@ user opens in MuJoCo's viewer is exactly the model the code steps.
 
 Modelling choices (measured in ``../shared/SIM-NOTES.md``):
 - pegs and ring segments are capsules (cylinders take MJX's slow SDF path);
-- rings collide with pegs and the table through contype/conaffinity bits;
+- ring segments collide with pegs through contype/conaffinity bits; a ring meets the
+  table through one invisible sphere (the tube's radius) at each polygon vertex. A
+  capsule's lowest point over a plane is always one of its end spheres, so these 8
+  sphere-plane contacts are the segment-plane contact geometry exactly, without the 16
+  (each vertex twice) that 8 capsule-plane pairs give: 32 fewer contacts, 128 fewer
+  constraint rows of 408, per step. (Two coincident rows act as one row with half the
+  regulariser, a stiffer contact; matching it with one row of impedance 2d / (1 + d) made
+  float32 MJX drift millimetres from MuJoCo C on the table, so the default impedance stays);
   rings collide with each other only through two crossed "proxy" capsules
-  spanning each ring (explicit frictionless ``<pair>`` list: 24 pairs),
+  spanning each ring (explicit frictionless, softened ``<pair>`` list: 24 pairs),
   enough to stack rings on a peg at a fraction of the cost of all 384
   segment-segment pairs. The pairs use condim 1 so that MJX puts them in a
   collision group of their own: with the ring-peg condim-3 capsule pairs they
@@ -35,10 +42,19 @@ from sims import layout as L
 
 ASSET_DIR = os.path.join(os.path.dirname(__file__), "assets")
 TIMESTEP = 0.002
+# Ring-ring pairs: damping ratio 1.5. A ring released over a peg meets a ring resting round
+# it at ~0.8 m/s, 1.6 mm per step against 3 mm of two tubes. Critically damped (the default)
+# it sank through the lower ring, which was thrown ~1 cm up, and the two swapped (MuJoCo C
+# and MJX alike). MuJoCo keeps the damping (2 / timeconst) and lowers the stiffness by the
+# ratio squared: at 1.5 the ring stops on top and a stack sags 0.1 mm; at 3 it sagged 1.4 mm.
+RING_RING_SOLREF = "0.004 1.5"
 
-# Collision bits: table/pegs = 1, ring segments = 2, ring proxies use explicit pairs.
+# Collision bits: pegs 1 <-> ring segments 2; table 4 <-> ring vertex spheres 8; ring
+# proxies use explicit pairs.
 _STATIC = 'contype="1" conaffinity="2"'
+_TABLE = 'contype="4" conaffinity="8"'
 _SEGMENT = 'contype="2" conaffinity="1"'
+_VERTEX = 'contype="8" conaffinity="4"'
 _NOCOLL = 'contype="0" conaffinity="0"'
 
 
@@ -71,6 +87,12 @@ def _ring_body(i: int, colour: str) -> str:
             f'fromto="{x0:.6f} {y0:.6f} 0 {x1:.6f} {y1:.6f} 0" {_SEGMENT} '
             f'mass="{L.RING_MASS / n:.6g}" material="ring_{colour}"/>'
         )
+    # Table contacts: one sphere per polygon vertex (see module doc).
+    verts = [
+        f'      <geom name="ring{i}_v{k}" type="sphere" size="{t}" pos="{x:.6f} {y:.6f} 0" '
+        f'{_VERTEX} mass="1e-6" rgba="0 0 0 0" group="3"/>'
+        for k, (x, y) in enumerate(pts)
+    ]
     # Ring-ring contact proxies: two crossed capsules spanning the ring (see module doc).
     proxies = [
         f'      <geom name="ring{i}_p{a}" type="capsule" size="{t}" fromto="{-r * np.cos(a * np.pi / 2):.6f} '
@@ -85,6 +107,7 @@ def _ring_body(i: int, colour: str) -> str:
             # Damping 1e-6: spin decays in ~0.1 s (I ~ m r^2), falls are untouched (m / c ~ 2000 s).
             f'      <joint name="ring{i}" type="free" damping="1e-6"/>',
             *segs,
+            *verts,
             *proxies,
             "    </body>",
         ]
@@ -127,7 +150,7 @@ def build_xml(task: str = "spartan", max_geom_pairs: int = 32) -> str:
     # condim 1 puts the proxy pairs in their own MJX collision group (groups are keyed by
     # geom types and condim), so the max_geom_pairs cull of ring-peg capsule pairs never drops them.
     pairs = "\n".join(
-        f'    <pair geom1="ring{a}_p{pa}" geom2="ring{b}_p{pb}" condim="1"/>'
+        f'    <pair geom1="ring{a}_p{pa}" geom2="ring{b}_p{pb}" condim="1" solref="{RING_RING_SOLREF}"/>'
         for a, b in itertools.combinations(range(len(L.RING_COLOURS)), 2)
         for pa in (0, 1)
         for pb in (0, 1)
@@ -169,7 +192,7 @@ def build_xml(task: str = "spartan", max_geom_pairs: int = 32) -> str:
   <worldbody>
     <light name="top" pos="0 -0.05 0.6" dir="0 0.08 -1" directional="true" diffuse="0.8 0.8 0.8"/>
     <camera name="endoscope" pos="{cx:.4f} {cy:.4f} {cz:.4f}" xyaxes="{cam}" fovy="{L.CAMERA_FOVY}"/>
-    <geom name="table" type="plane" size="0.4 0.4 0.01" {_STATIC} material="table"/>
+    <geom name="table" type="plane" size="0.4 0.4 0.01" {_TABLE} material="table"/>
     <geom name="board" type="box" size="{bx} {by} 0.0001" pos="0 0 0.0001" {_NOCOLL} material="board"/>
 {pegs}
 {extra}

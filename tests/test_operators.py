@@ -543,7 +543,7 @@ def test_a_forced_placement_miss_is_recovered_in_mjx(monkeypatch):
     first release is aimed beside the peg (tip over 5 mm from its axis: the hole leaves
     4 mm), and when the left hand goes back for the ring the board does not have it on the
     peg; the left arm's labelled segments are reach <ring>, grasp <ring>, reach <green peg>,
-    release <green peg> twice over; ring 0 ends flat round the peg (within 4 mm of its axis, plus contact), below its
+    release <green peg> twice over; ring 0 ends lying round the peg (within 4 mm of its axis, plus contact, within 30 degrees of flat), below its
     top, and the phase turns 1 only after the second release."""
     from sims import board_state as B
     from sims.env import PegRingEnv
@@ -598,6 +598,9 @@ def test_a_forced_placement_miss_is_recovered_in_mjx(monkeypatch):
     # Round the peg: centre at most hole minus peg radius (4 mm) off its axis, plus contact.
     reach = L.RING_RADIUS - L.RING_TUBE - L.PEG_RADIUS + 3e-4
     assert np.linalg.norm(rp[-1, :2] - g) < reach and rp[-1, 2] < L.PEG_HEIGHT
-    # Flat (either face up: the drop beside the peg may have turned it over).
+    # Lying round the peg (either face up: the drop beside the peg may have turned it over).
+    # The missed drop leaves it leaning ~50 degrees on the peg; it is taken and released at
+    # that tilt and settles on the frictionless ring-ring contacts of the stack leaning on the
+    # peg, 16-25 degrees in MJX runs (chaotic); a ring standing in the hole would be > 60.
     qx, qy = rq[-1, 1], rq[-1, 2]
-    assert abs(1 - 2 * (qx**2 + qy**2)) > 0.96  # |normal_z|: within 16 degrees of vertical
+    assert abs(1 - 2 * (qx**2 + qy**2)) > 0.866  # |normal_z|: within 30 degrees of vertical

@@ -74,20 +74,31 @@ def test_mjx_matches_mujoco_c_over_300_steps():
     assert np.linalg.norm(pos[:2] - GREEN) < 0.006 and pos[2] < 0.006
 
 
-def test_chaotic_drops_reach_the_same_end_state():
+@pytest.mark.parametrize("first_z, second_z", [(0.040, 0.050), (0.0015, L.PEG_HEIGHT + 0.007)])
+def test_chaotic_drops_reach_the_same_end_state(first_z, second_z):
+    """Two rings dropped round the green peg: together from 4 and 5 cm (the second lands on
+    the first as it lands), or the second from the operator's release height onto the first
+    at rest. Both arrive at 0.8-1 m/s; with the default critically damped ring-ring contact
+    the falling ring sank through the lower one, which was thrown up to 0.8 m (MuJoCo C), and
+    the two swapped: the softened pairs (``scene.RING_RING_SOLREF``) must stop it on top."""
     m = scene.load_model()
     starts = [
-        (GREEN[0] + 0.002, GREEN[1], 0.040, 0.2, 0.2),  # hits the peg top off-axis, tilted
-        (GREEN[0] - 0.001, GREEN[1] + 0.001, 0.050, 0.0, 0.9),  # lands on the first ring
+        (GREEN[0] + 0.002, GREEN[1], first_z, 0.2 * (first_z > 0.01), 0.2),  # off-axis, tilted
+        (GREEN[0] - 0.001, GREEN[1] + 0.001, second_z, 0.0, 0.9),  # lands on the first ring
         (0.06, 0.0, 0.0015, 0.0, 0.0),
         (0.115, -0.025, 0.0015, 0.0, 0.0),
     ]
     # Raw mjx.step produced a non-finite state once in this scene (two rings meeting on the
     # peg top); the env steps through sims.env._guard, which is what is checked here.
     ref, got = _both(m, *_state(m, starts), 500, guard=True)
-    for end in (ref[-1], got[-1]):
+    for traj in (ref, got):
+        end = traj[-1]
         for i in (0, 1):  # both rings end around the green peg, stacked within the peg height
             assert np.linalg.norm(end[i, :2] - GREEN) < 0.006 and end[i, 2] < 0.012, end
+        # The second ring rests on the first (centres a tube diameter, 3 mm, apart less sag),
+        # and the first never jumps once it has landed.
+        assert end[1, 2] - end[0, 2] > 0.0025, end
+        assert traj[100:, 0, 2].max() < 0.004, traj[100:, 0, 2].max()
 
 
 def _env_and_state(ring_pos):

@@ -2,8 +2,9 @@
 
 Compared: episodes from a 4-device run (``XLA_FLAGS=--xla_force_host_platform_device_count=4``,
 episodes split over a 1-D mesh) against the single-device run of the same config: identical
-labels, grasp states and instrument poses, ring poses within 3 mm (XLA compiles a different batch size
-per device, so bitwise equality holds only for the same device count: ``test_sims_dataset``).
+labels and grasp states, instrument and ring poses within one control tick of motion (8 mm;
+XLA compiles a different batch size per device, so bitwise equality holds only for the same
+device count: ``test_sims_dataset``).
 """
 
 import os
@@ -11,6 +12,8 @@ import subprocess
 import sys
 
 import numpy as np
+
+from sims.env import PegRingEnv
 
 
 def _gen(out, devices):
@@ -51,7 +54,11 @@ def test_sharded_generation_matches_single_device(tmp_path):
             assert sorted(a.files) == sorted(b.files)
             for k in ("phase", "verb", "target", "held", "mode", "user"):
                 np.testing.assert_array_equal(a[k], b[k], err_msg=f"{name}:{k}")
-            # Instruments are kinematic (same commands, same poses); free rings settle through
-            # contacts, where a different float summation order grows to about a millimetre.
-            for k, tol in (("tip", 1e-4), ("grip", 1e-5), ("ring_pos", 3e-3)):
+            # A different float summation order (one device or four) moves rings by
+            # rounding through their contacts; the hands reach for the rings where they lie,
+            # so an operator decision (a grasp closing, a lift starting) can fall one control
+            # tick apart, in which a tip or a held ring moves at most v_max x ctrl_dt.
+            env = PegRingEnv()
+            tick = env.v_max * env.ctrl_dt
+            for k, tol in (("tip", tick), ("grip", 1e-5), ("ring_pos", tick)):
                 np.testing.assert_allclose(a[k], b[k], atol=tol, err_msg=f"{name}:{k}")

@@ -34,8 +34,12 @@ for step in ${STEPS:-mpc model sim generate stats loop}; do
     # MJX's solver loops unrolled (sims.solver_unroll): fewer host syncs and longer CUDA graphs.
     lat_unroll) run bench_lat_unroll 150 python3 -m jspartan.cli bench sim --unroll-solver --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 10 --json ;;
     phys_unroll) run bench_phys_unroll 120 python3 -m jspartan.cli bench sim --unroll-solver --parts physics --envs 4096 --steps 200 --json ;;
+    # The scene before the vertex spheres (ring segments against the table; an untracked copy
+    # of the old asset: git show dceced9:sims/assets/spartan.xml > tools/spartan_segment_table.xml).
+    phys_old) run bench_phys_old 90 python3 -m jspartan.cli bench sim --parts physics --envs 4096 --steps 200 --scene-xml tools/spartan_segment_table.xml --json ;;
+    lat_old) run bench_lat_old 120 python3 -m jspartan.cli bench sim --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 10 --scene-xml tools/spartan_segment_table.xml --json ;;
     phys*) run bench_$step 90 python3 -m jspartan.cli bench sim --parts physics --envs ${step#phys} --steps 200 --json ;;
-    *) echo "unknown step $step (mpc model sim generate stats loop lat lat_cb lat_unroll phys_unroll physN generate_cb)"; exit 2 ;;
+    *) echo "unknown step $step (mpc model sim generate stats loop lat lat_cb lat_unroll phys_unroll phys_old lat_old physN generate_cb)"; exit 2 ;;
   esac
 done
 for f in $OUT/*.err; do echo "== $f"; grep -v -i "warp\|warning" $f | tail -n 4; done > $OUT/errors.txt 2>/dev/null

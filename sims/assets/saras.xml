@@ -32,7 +32,7 @@
   <worldbody>
     <light name="top" pos="0 -0.05 0.6" dir="0 0.08 -1" directional="true" diffuse="0.8 0.8 0.8"/>
     <camera name="endoscope" pos="0.0000 -0.1700 0.2100" xyaxes="1.000000 -0.000000 0.000000 0.000000 0.777245 0.629198" fovy="50.0"/>
-    <geom name="table" type="plane" size="0.4 0.4 0.01" contype="1" conaffinity="2" material="table"/>
+    <geom name="table" type="plane" size="0.4 0.4 0.01" contype="4" conaffinity="8" material="table"/>
     <geom name="board" type="box" size="0.09 0.06 0.0001" pos="0 0 0.0001" contype="0" conaffinity="0" material="board"/>
     <geom name="peg0" type="capsule" size="0.0025" fromto="-0.0540 0.0250 0 -0.0540 0.0250 0.0275" contype="1" conaffinity="2" material="peg_yellow"/>
     <geom name="peg1" type="capsule" size="0.0025" fromto="-0.0180 0.0250 0 -0.0180 0.0250 0.0275" contype="1" conaffinity="2" material="peg_black"/>
@@ -56,6 +56,14 @@
       <geom name="ring0_s5" type="capsule" size="0.0015" fromto="-0.003314 -0.008000 0 0.003314 -0.008000 0" contype="2" conaffinity="1" mass="0.00025" material="ring_red"/>
       <geom name="ring0_s6" type="capsule" size="0.0015" fromto="0.003314 -0.008000 0 0.008000 -0.003314 0" contype="2" conaffinity="1" mass="0.00025" material="ring_red"/>
       <geom name="ring0_s7" type="capsule" size="0.0015" fromto="0.008000 -0.003314 0 0.008000 0.003314 0" contype="2" conaffinity="1" mass="0.00025" material="ring_red"/>
+      <geom name="ring0_v0" type="sphere" size="0.0015" pos="0.008000 0.003314 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring0_v1" type="sphere" size="0.0015" pos="0.003314 0.008000 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring0_v2" type="sphere" size="0.0015" pos="-0.003314 0.008000 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring0_v3" type="sphere" size="0.0015" pos="-0.008000 0.003314 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring0_v4" type="sphere" size="0.0015" pos="-0.008000 -0.003314 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring0_v5" type="sphere" size="0.0015" pos="-0.003314 -0.008000 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring0_v6" type="sphere" size="0.0015" pos="0.003314 -0.008000 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring0_v7" type="sphere" size="0.0015" pos="0.008000 -0.003314 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
       <geom name="ring0_p0" type="capsule" size="0.0015" fromto="-0.008000 -0.000000 0 0.008000 0.000000 0" contype="0" conaffinity="0" mass="1e-6" rgba="0 0 0 0" group="3"/>
       <geom name="ring0_p1" type="capsule" size="0.0015" fromto="-0.000000 -0.008000 0 0.000000 0.008000 0" contype="0" conaffinity="0" mass="1e-6" rgba="0 0 0 0" group="3"/>
     </body>
@@ -69,6 +77,14 @@
       <geom name="ring1_s5" type="capsule" size="0.0015" fromto="-0.003314 -0.008000 0 0.003314 -0.008000 0" contype="2" conaffinity="1" mass="0.00025" material="ring_green"/>
       <geom name="ring1_s6" type="capsule" size="0.0015" fromto="0.003314 -0.008000 0 0.008000 -0.003314 0" contype="2" conaffinity="1" mass="0.00025" material="ring_green"/>
       <geom name="ring1_s7" type="capsule" size="0.0015" fromto="0.008000 -0.003314 0 0.008000 0.003314 0" contype="2" conaffinity="1" mass="0.00025" material="ring_green"/>
+      <geom name="ring1_v0" type="sphere" size="0.0015" pos="0.008000 0.003314 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring1_v1" type="sphere" size="0.0015" pos="0.003314 0.008000 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring1_v2" type="sphere" size="0.0015" pos="-0.003314 0.008000 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring1_v3" type="sphere" size="0.0015" pos="-0.008000 0.003314 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring1_v4" type="sphere" size="0.0015" pos="-0.008000 -0.003314 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring1_v5" type="sphere" size="0.0015" pos="-0.003314 -0.008000 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring1_v6" type="sphere" size="0.0015" pos="0.003314 -0.008000 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring1_v7" type="sphere" size="0.0015" pos="0.008000 -0.003314 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
       <geom name="ring1_p0" type="capsule" size="0.0015" fromto="-0.008000 -0.000000 0 0.008000 0.000000 0" contype="0" conaffinity="0" mass="1e-6" rgba="0 0 0 0" group="3"/>
       <geom name="ring1_p1" type="capsule" size="0.0015" fromto="-0.000000 -0.008000 0 0.000000 0.008000 0" contype="0" conaffinity="0" mass="1e-6" rgba="0 0 0 0" group="3"/>
     </body>
@@ -82,6 +98,14 @@
       <geom name="ring2_s5" type="capsule" size="0.0015" fromto="-0.003314 -0.008000 0 0.003314 -0.008000 0" contype="2" conaffinity="1" mass="0.00025" material="ring_blue"/>
       <geom name="ring2_s6" type="capsule" size="0.0015" fromto="0.003314 -0.008000 0 0.008000 -0.003314 0" contype="2" conaffinity="1" mass="0.00025" material="ring_blue"/>
       <geom name="ring2_s7" type="capsule" size="0.0015" fromto="0.008000 -0.003314 0 0.008000 0.003314 0" contype="2" conaffinity="1" mass="0.00025" material="ring_blue"/>
+      <geom name="ring2_v0" type="sphere" size="0.0015" pos="0.008000 0.003314 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring2_v1" type="sphere" size="0.0015" pos="0.003314 0.008000 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring2_v2" type="sphere" size="0.0015" pos="-0.003314 0.008000 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring2_v3" type="sphere" size="0.0015" pos="-0.008000 0.003314 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring2_v4" type="sphere" size="0.0015" pos="-0.008000 -0.003314 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring2_v5" type="sphere" size="0.0015" pos="-0.003314 -0.008000 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring2_v6" type="sphere" size="0.0015" pos="0.003314 -0.008000 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring2_v7" type="sphere" size="0.0015" pos="0.008000 -0.003314 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
       <geom name="ring2_p0" type="capsule" size="0.0015" fromto="-0.008000 -0.000000 0 0.008000 0.000000 0" contype="0" conaffinity="0" mass="1e-6" rgba="0 0 0 0" group="3"/>
       <geom name="ring2_p1" type="capsule" size="0.0015" fromto="-0.000000 -0.008000 0 0.000000 0.008000 0" contype="0" conaffinity="0" mass="1e-6" rgba="0 0 0 0" group="3"/>
     </body>
@@ -95,6 +119,14 @@
       <geom name="ring3_s5" type="capsule" size="0.0015" fromto="-0.003314 -0.008000 0 0.003314 -0.008000 0" contype="2" conaffinity="1" mass="0.00025" material="ring_yellow"/>
       <geom name="ring3_s6" type="capsule" size="0.0015" fromto="0.003314 -0.008000 0 0.008000 -0.003314 0" contype="2" conaffinity="1" mass="0.00025" material="ring_yellow"/>
       <geom name="ring3_s7" type="capsule" size="0.0015" fromto="0.008000 -0.003314 0 0.008000 0.003314 0" contype="2" conaffinity="1" mass="0.00025" material="ring_yellow"/>
+      <geom name="ring3_v0" type="sphere" size="0.0015" pos="0.008000 0.003314 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring3_v1" type="sphere" size="0.0015" pos="0.003314 0.008000 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring3_v2" type="sphere" size="0.0015" pos="-0.003314 0.008000 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring3_v3" type="sphere" size="0.0015" pos="-0.008000 0.003314 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring3_v4" type="sphere" size="0.0015" pos="-0.008000 -0.003314 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring3_v5" type="sphere" size="0.0015" pos="-0.003314 -0.008000 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring3_v6" type="sphere" size="0.0015" pos="0.003314 -0.008000 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
+      <geom name="ring3_v7" type="sphere" size="0.0015" pos="0.008000 -0.003314 0" contype="8" conaffinity="4" mass="1e-6" rgba="0 0 0 0" group="3"/>
       <geom name="ring3_p0" type="capsule" size="0.0015" fromto="-0.008000 -0.000000 0 0.008000 0.000000 0" contype="0" conaffinity="0" mass="1e-6" rgba="0 0 0 0" group="3"/>
       <geom name="ring3_p1" type="capsule" size="0.0015" fromto="-0.000000 -0.008000 0 0.000000 0.008000 0" contype="0" conaffinity="0" mass="1e-6" rgba="0 0 0 0" group="3"/>
     </body>
@@ -120,29 +152,29 @@
     </body>
   </worldbody>
   <contact>
-    <pair geom1="ring0_p0" geom2="ring1_p0" condim="1"/>
-    <pair geom1="ring0_p0" geom2="ring1_p1" condim="1"/>
-    <pair geom1="ring0_p1" geom2="ring1_p0" condim="1"/>
-    <pair geom1="ring0_p1" geom2="ring1_p1" condim="1"/>
-    <pair geom1="ring0_p0" geom2="ring2_p0" condim="1"/>
-    <pair geom1="ring0_p0" geom2="ring2_p1" condim="1"/>
-    <pair geom1="ring0_p1" geom2="ring2_p0" condim="1"/>
-    <pair geom1="ring0_p1" geom2="ring2_p1" condim="1"/>
-    <pair geom1="ring0_p0" geom2="ring3_p0" condim="1"/>
-    <pair geom1="ring0_p0" geom2="ring3_p1" condim="1"/>
-    <pair geom1="ring0_p1" geom2="ring3_p0" condim="1"/>
-    <pair geom1="ring0_p1" geom2="ring3_p1" condim="1"/>
-    <pair geom1="ring1_p0" geom2="ring2_p0" condim="1"/>
-    <pair geom1="ring1_p0" geom2="ring2_p1" condim="1"/>
-    <pair geom1="ring1_p1" geom2="ring2_p0" condim="1"/>
-    <pair geom1="ring1_p1" geom2="ring2_p1" condim="1"/>
-    <pair geom1="ring1_p0" geom2="ring3_p0" condim="1"/>
-    <pair geom1="ring1_p0" geom2="ring3_p1" condim="1"/>
-    <pair geom1="ring1_p1" geom2="ring3_p0" condim="1"/>
-    <pair geom1="ring1_p1" geom2="ring3_p1" condim="1"/>
-    <pair geom1="ring2_p0" geom2="ring3_p0" condim="1"/>
-    <pair geom1="ring2_p0" geom2="ring3_p1" condim="1"/>
-    <pair geom1="ring2_p1" geom2="ring3_p0" condim="1"/>
-    <pair geom1="ring2_p1" geom2="ring3_p1" condim="1"/>
+    <pair geom1="ring0_p0" geom2="ring1_p0" condim="1" solref="0.004 1.5"/>
+    <pair geom1="ring0_p0" geom2="ring1_p1" condim="1" solref="0.004 1.5"/>
+    <pair geom1="ring0_p1" geom2="ring1_p0" condim="1" solref="0.004 1.5"/>
+    <pair geom1="ring0_p1" geom2="ring1_p1" condim="1" solref="0.004 1.5"/>
+    <pair geom1="ring0_p0" geom2="ring2_p0" condim="1" solref="0.004 1.5"/>
+    <pair geom1="ring0_p0" geom2="ring2_p1" condim="1" solref="0.004 1.5"/>
+    <pair geom1="ring0_p1" geom2="ring2_p0" condim="1" solref="0.004 1.5"/>
+    <pair geom1="ring0_p1" geom2="ring2_p1" condim="1" solref="0.004 1.5"/>
+    <pair geom1="ring0_p0" geom2="ring3_p0" condim="1" solref="0.004 1.5"/>
+    <pair geom1="ring0_p0" geom2="ring3_p1" condim="1" solref="0.004 1.5"/>
+    <pair geom1="ring0_p1" geom2="ring3_p0" condim="1" solref="0.004 1.5"/>
+    <pair geom1="ring0_p1" geom2="ring3_p1" condim="1" solref="0.004 1.5"/>
+    <pair geom1="ring1_p0" geom2="ring2_p0" condim="1" solref="0.004 1.5"/>
+    <pair geom1="ring1_p0" geom2="ring2_p1" condim="1" solref="0.004 1.5"/>
+    <pair geom1="ring1_p1" geom2="ring2_p0" condim="1" solref="0.004 1.5"/>
+    <pair geom1="ring1_p1" geom2="ring2_p1" condim="1" solref="0.004 1.5"/>
+    <pair geom1="ring1_p0" geom2="ring3_p0" condim="1" solref="0.004 1.5"/>
+    <pair geom1="ring1_p0" geom2="ring3_p1" condim="1" solref="0.004 1.5"/>
+    <pair geom1="ring1_p1" geom2="ring3_p0" condim="1" solref="0.004 1.5"/>
+    <pair geom1="ring1_p1" geom2="ring3_p1" condim="1" solref="0.004 1.5"/>
+    <pair geom1="ring2_p0" geom2="ring3_p0" condim="1" solref="0.004 1.5"/>
+    <pair geom1="ring2_p0" geom2="ring3_p1" condim="1" solref="0.004 1.5"/>
+    <pair geom1="ring2_p1" geom2="ring3_p0" condim="1" solref="0.004 1.5"/>
+    <pair geom1="ring2_p1" geom2="ring3_p1" condim="1" solref="0.004 1.5"/>
   </contact>
 </mujoco>

@@ -9,6 +9,7 @@ Same seed and platform give identical files (checked by a test).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import time
@@ -83,6 +84,14 @@ def chunk_size(cfg, platform: str, n_devices: int) -> int:
     return -(-chunk // n_devices) * n_devices
 
 
+def scene_checksum(task: str) -> str:
+    """SHA-256 of the task's MJCF asset: the physics an episode was stepped with."""
+    from sims import scene
+
+    with open(scene.asset_path(task), "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()
+
+
 def generate(cfg, out: str, progress: bool = True) -> dict:
     """Generates (or completes) the dataset of ``cfg`` in ``out``; returns a summary."""
     from tqdm import tqdm
@@ -92,11 +101,17 @@ def generate(cfg, out: str, progress: bool = True) -> dict:
     if os.path.exists(out) and not os.path.isdir(out):
         raise UserError(f"--out '{out}' is a file: choose a directory")
     config_json = json.loads(cfg.to_json(sort_keys=True))
+    scene_sha = scene_checksum(cfg.task)
     manifest = D.read_manifest(out)
     if manifest is not None and manifest.get("config") != config_json:
         raise UserError(
             f"'{out}' holds a dataset of another config ({manifest.get('config', {}).get('variant')}, "
             f"{manifest.get('config', {}).get('episodes')} episodes): choose another --out or delete it"
+        )
+    if manifest is not None and manifest.get("scene_sha256") != scene_sha:
+        raise UserError(
+            f"'{out}' was generated with another {cfg.task} scene (sims/assets/{cfg.task}.xml "
+            "changed since): resuming would mix physics; choose another --out or delete it"
         )
     if manifest is None:
         if os.path.isdir(out) and any(not n.startswith(".") for n in os.listdir(out)):
@@ -108,6 +123,7 @@ def generate(cfg, out: str, progress: bool = True) -> dict:
             "task": cfg.task,
             "config": config_json,
             "seed": cfg.seed,
+            "scene_sha256": scene_sha,
             "versions": D.package_versions(),
             "episodes": [],
         }

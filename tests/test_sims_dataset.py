@@ -118,6 +118,28 @@ def test_refuses_dataset_of_another_config(tiny):
     assert before == after
 
 
+def test_refuses_to_resume_a_dataset_of_another_scene(tiny, tmp_path, monkeypatch):
+    """A dataset stepped with an earlier sims/assets/spartan.xml is not completed with the
+    current physics: one clear error, nothing written."""
+    import shutil
+
+    import sims.generate as G
+
+    cfg, src = tiny
+    out = str(tmp_path / "partial")
+    shutil.copytree(src, out)
+    eps = os.path.join(out, "episodes")
+    os.remove(os.path.join(eps, sorted(os.listdir(eps))[0]))  # a run stopped half-way
+    before = sorted(os.listdir(eps)), open(os.path.join(out, "manifest.json"), "rb").read()
+    monkeypatch.setattr(G, "scene_checksum", lambda task: "0" * 64)
+    with pytest.raises(UserError, match="another spartan scene"):
+        generate(cfg, out, progress=False)
+    assert (
+        sorted(os.listdir(eps)),
+        open(os.path.join(out, "manifest.json"), "rb").read(),
+    ) == before
+
+
 def test_stats(tiny):
     _, out = tiny
     s = dataset_stats(out)

@@ -25,6 +25,7 @@ def sim_config() -> ml_collections.ConfigDict:
     c.chunk = 15  # recordings per vmapped call (keep <= 16 on CPU: SIM-NOTES deadlock)
     c.balanced = True  # colour = index % 3 (5 per colour for 15 recordings)
     c.adversarial = False  # MS cuts into the AS path and dawdles at the exchange
+    c.solver = "loops"  # MJX's solver loops: loops, unrolled or auto (sims.env.solver_unrolled)
     return c
 
 

@@ -55,6 +55,17 @@ def full_precision(fn):
     return wrapped
 
 
+SOLVER_MODES = ("loops", "unrolled", "auto")
+
+
+def solver_unrolled(mode: str) -> bool:
+    """Whether config ``sim.solver`` (``loops``, ``unrolled`` or ``auto``: unrolled on an
+    accelerator, loops on CPU) traces MJX's solver loops unrolled (:mod:`sims.solver_unroll`)."""
+    if mode not in SOLVER_MODES:
+        raise UserError(f"sim.solver={mode!r}: use one of {', '.join(SOLVER_MODES)}")
+    return mode == "unrolled" or (mode == "auto" and jax.devices()[0].platform != "cpu")
+
+
 GRASP_CLOSE = 0.3
 GRASP_OPEN = 0.55
 N_RINGS = len(L.RING_COLOURS)

@@ -31,7 +31,7 @@ from flax import struct
 from sims import layout as L
 from sims import saras_layout as S
 from sims import saras_operators as O
-from sims.env import PegRingEnv
+from sims.env import PegRingEnv, solver_unrolled
 from sims.users import sample_users
 
 
@@ -51,8 +51,12 @@ class SarasFrame:
 
 
 @functools.lru_cache(maxsize=8)
-def make_env(substeps: int) -> PegRingEnv:
-    return PegRingEnv("saras", substeps=substeps)
+def make_env(substeps: int, solver: str = "loops") -> PegRingEnv:
+    return PegRingEnv("saras", substeps=substeps, unroll_solver=solver_unrolled(solver))
+
+
+def env_of(cfg) -> PegRingEnv:
+    return make_env(int(cfg.sim.substeps), cfg.sim.get("solver", "loops"))
 
 
 def fps(cfg) -> float:
@@ -140,7 +144,7 @@ def rollout(
 def make_chunk_runner(cfg):
     """Returns ``run(indices (C,), progress=None) -> dict of numpy arrays (C, T, ...)`` (one
     compile; ``progress(ticks)`` is called once, when the chunk is done)."""
-    env = make_env(int(cfg.sim.substeps))
+    env = env_of(cfg)
     ms_users, as_users = users_of(cfg)
     n, hold = n_ticks(cfg), float(cfg.sim.hold_s)
     balanced, adv = bool(cfg.sim.balanced), bool(cfg.sim.adversarial)

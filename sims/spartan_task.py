@@ -17,14 +17,18 @@ import jax.numpy as jnp
 import numpy as np
 
 from sims import vocab
-from sims.env import PegRingEnv
+from sims.env import PegRingEnv, solver_unrolled
 from sims.rollout import episode_end, rollout_init, rollout_segment
 from sims.users import sample_users
 
 
 @functools.lru_cache(maxsize=8)
-def make_env(substeps: int) -> PegRingEnv:
-    return PegRingEnv("spartan", substeps=substeps)
+def make_env(substeps: int, solver: str = "loops") -> PegRingEnv:
+    return PegRingEnv("spartan", substeps=substeps, unroll_solver=solver_unrolled(solver))
+
+
+def env_of(cfg) -> PegRingEnv:
+    return make_env(int(cfg.sim.substeps), cfg.sim.get("solver", "loops"))
 
 
 def fps(cfg) -> float:
@@ -78,7 +82,7 @@ def make_chunk_runner(cfg):
     ``n_ticks`` (same keys, same tick function); ``T`` is the ticks run, at most
     ``n_ticks``. ``progress(ticks_done)`` is called after each segment.
     """
-    env = make_env(int(cfg.sim.substeps))
+    env = env_of(cfg)
     users = users_of(cfg)
     n = n_ticks(cfg)
     hold = int(round(float(cfg.sim.hold_s) / env.ctrl_dt))

@@ -10,6 +10,7 @@ import os
 import subprocess
 import sys
 
+import jax
 import numpy as np
 import pytest
 
@@ -238,3 +239,13 @@ def test_chunk_stops_once_every_episode_has_ended():
     phase[1, 35:] = 5
     assert chunk_ended(phase, n, hold)
     assert not chunk_ended(np.full((2, n), 5), n, hold), "all ticks run: nothing to stop"
+
+
+def test_solver_mode_of_the_config():
+    """``sim.solver``: loops on CPU for ``auto``; an unknown mode is one clear error."""
+    from sims.env import solver_unrolled
+
+    assert solver_unrolled("unrolled") and not solver_unrolled("loops")
+    assert solver_unrolled("auto") == (jax.devices()[0].platform != "cpu")
+    with pytest.raises(UserError, match="sim.solver='fast': use one of loops, unrolled, auto"):
+        solver_unrolled("fast")

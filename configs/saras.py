@@ -25,7 +25,9 @@ def sim_config() -> ml_collections.ConfigDict:
     c.chunk = 15  # recordings per vmapped call (keep <= 16 on CPU: SIM-NOTES deadlock)
     c.balanced = True  # colour = index % 3 (5 per colour for 15 recordings)
     c.adversarial = False  # MS cuts into the AS path and dawdles at the exchange
-    c.solver = "loops"  # MJX's solver loops: loops, unrolled or auto (sims.env.solver_unrolled)
+    # MJX's solver loops: loops, unrolled, or auto = unrolled on an accelerator (1.3x physics on
+    # an H200, docs/BENCHMARKS.md session 7), loops on CPU (unrolled is 1.7x slower there).
+    c.solver = "auto"
     return c
 
 

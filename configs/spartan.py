@@ -18,7 +18,9 @@ def sim_config() -> ml_collections.ConfigDict:
     c.place_miss_scale = 1.0  # scales each user's chance of a misaimed release (0: none)
     c.chunk = 16  # scenes per vmapped call on CPU (keep <= 16: SIM-NOTES deadlock)
     c.chunk_gpu = 1024  # scenes per vmapped call on an accelerator
-    c.solver = "loops"  # MJX's solver loops: loops, unrolled or auto (sims.env.solver_unrolled)
+    # MJX's solver loops: loops, unrolled, or auto = unrolled on an accelerator (1.3x physics on
+    # an H200, docs/BENCHMARKS.md session 7), loops on CPU (unrolled is 1.7x slower there).
+    c.solver = "auto"
     return c
 
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from jspartan.errors import UserError
 from sims import render as RD
-from sims.env import PegRingEnv
+from sims.env import PegRingEnv, solver_unrolled
 from sims.rollout import initial_rings, rollout
 from sims.users import sample_users
 
@@ -45,10 +45,12 @@ def add_arguments(p):
         help="MuJoCo option for this bench, e.g. iterations=2 (repeatable)",
     )
     p.add_argument(
-        "--unroll-solver",
-        action="store_true",
-        help="trace MJX's solver loops unrolled (sims.solver_unroll; a GPU experiment)",
+        "--solver",
+        default="auto",
+        help="MJX's solver loops: loops, unrolled, or auto (the datasets' default: unrolled on "
+        "an accelerator, loops on CPU; sims.env.solver_unrolled)",
     )
+    p.add_argument("--unroll-solver", action="store_true", help="same as --solver unrolled")
     p.add_argument(
         "--scene-xml",
         default=None,
@@ -143,11 +145,12 @@ def run(args):
         options[k] = float(v)
     gpu = jax.devices()[0].platform != "cpu"
     quick = args.quick
+    unrolled = solver_unrolled("unrolled" if args.unroll_solver else args.solver, "--solver")
     env = PegRingEnv(
         "spartan",
         substeps=args.substeps,
         options=options,
-        unroll_solver=args.unroll_solver,
+        unroll_solver=unrolled,
         mj_model=_load_xml(args.scene_xml) if args.scene_xml else None,
     )
     n_envs = args.envs or (4096 if gpu else (16 if quick else 32))
@@ -158,7 +161,7 @@ def run(args):
         "device": str(jax.devices()[0].device_kind),
         "platform": jax.devices()[0].platform,
         "jax": jax.__version__,
-        "unroll_solver": bool(args.unroll_solver),
+        "unroll_solver": unrolled,
         "scene_xml": args.scene_xml,
         "options": {
             k: getattr(env.mj_model.opt, k)

@@ -58,11 +58,12 @@ def full_precision(fn):
 SOLVER_MODES = ("loops", "unrolled", "auto")
 
 
-def solver_unrolled(mode: str) -> bool:
+def solver_unrolled(mode: str, what: str = "sim.solver") -> bool:
     """Whether config ``sim.solver`` (``loops``, ``unrolled`` or ``auto``: unrolled on an
-    accelerator, loops on CPU) traces MJX's solver loops unrolled (:mod:`sims.solver_unroll`)."""
+    accelerator, loops on CPU) traces MJX's solver loops unrolled (:mod:`sims.solver_unroll`).
+    ``what`` names the setting in the error for a bad ``mode``."""
     if mode not in SOLVER_MODES:
-        raise UserError(f"sim.solver={mode!r}: use one of {', '.join(SOLVER_MODES)}")
+        raise UserError(f"{what}={mode!r}: use one of {', '.join(SOLVER_MODES)}")
     return mode == "unrolled" or (mode == "auto" and jax.devices()[0].platform != "cpu")
 
 

@@ -8,8 +8,10 @@ sync-bound (1.29 ms on an H100, docs/BENCHMARKS.md, session 6). Inside
 :func:`unrolled_solver` both loops become their fixed maximum of masked steps: a step runs
 only where the loop would still be running, so per scene the result is the loop's (under
 ``vmap`` the loops already run every scene's body and select). The price is a larger
-program (compile time). A GPU experiment: ``PegRingEnv(unroll_solver=True)``,
-``jspartan bench sim --unroll-solver``; the dataset uses the loops.
+program (compile time). ``PegRingEnv(unroll_solver=True)``; config ``sim.solver`` (``auto``,
+the default: unrolled on an accelerator), ``jspartan bench sim --solver``. On an H200
+(session 7) it gave 1.33x physics at 46 scenes and 1.28x at 4096 (1.10M env-steps/s); on CPU
+it is 1.7x slower, so ``auto`` keeps the loops there.
 """
 
 from __future__ import annotations

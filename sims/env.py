@@ -23,6 +23,7 @@ it first.
 
 from __future__ import annotations
 
+import copy
 import functools
 
 import jax
@@ -186,6 +187,8 @@ class PegRingEnv:
         ``mj_model``: a variant of the task's model with the same names (benchmarks)."""
         self.task = task
         self.mj_model: mujoco.MjModel = mj_model or scene.load_model(task)
+        if options:  # a copy: the model of scene.load_model is shared by every env
+            self.mj_model = copy.copy(self.mj_model)
         for k, v in (options or {}).items():
             if not hasattr(self.mj_model.opt, k):
                 raise UserError(f"unknown MuJoCo option '{k}': use a field of mjOption")

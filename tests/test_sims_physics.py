@@ -192,6 +192,15 @@ def test_bench_sim_bad_option_exits_2(opt, capsys):
     assert "option" in capsys.readouterr().err
 
 
+def test_env_options_leave_the_shared_model_alone():
+    """``PegRingEnv(options=...)`` (the bench's --option) changes its own model only: the
+    model of ``scene.load_model`` is shared by every env of the process."""
+    env = PegRingEnv(options={"iterations": 2})
+    assert env.mj_model.opt.iterations == 2
+    assert scene.load_model("spartan").opt.iterations == 4
+    assert PegRingEnv().mj_model.opt.iterations == 4
+
+
 def test_physics_matmuls_ask_for_full_precision():
     """XLA:GPU runs default-precision float32 dots in TF32 on an H100 (seen in the MPC:
     0.076 u_max off). Compared: the precision of every dot in the lowered reset, step and

@@ -50,7 +50,6 @@ def add_arguments(p):
         help="MJX's solver loops: loops, unrolled, or auto (the datasets' default: unrolled on "
         "an accelerator, loops on CPU; sims.env.solver_unrolled)",
     )
-    p.add_argument("--unroll-solver", action="store_true", help="same as --solver unrolled")
     p.add_argument(
         "--scene-xml",
         default=None,
@@ -145,7 +144,7 @@ def run(args):
         options[k] = float(v)
     gpu = jax.devices()[0].platform != "cpu"
     quick = args.quick
-    unrolled = solver_unrolled("unrolled" if args.unroll_solver else args.solver, "--solver")
+    unrolled = solver_unrolled(args.solver, "--solver")
     env = PegRingEnv(
         "spartan",
         substeps=args.substeps,

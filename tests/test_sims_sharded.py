@@ -46,6 +46,8 @@ def _gen(out, devices):
 
 
 def test_sharded_generation_matches_single_device(tmp_path):
+    env = PegRingEnv()
+    tick = env.v_max * env.ctrl_dt  # a tip's or held ring's largest move in one control tick
     _gen(tmp_path / "one", 1)
     _gen(tmp_path / "four", 4)
     for i in range(4):
@@ -58,7 +60,5 @@ def test_sharded_generation_matches_single_device(tmp_path):
             # rounding through their contacts; the hands reach for the rings where they lie,
             # so an operator decision (a grasp closing, a lift starting) can fall one control
             # tick apart, in which a tip or a held ring moves at most v_max x ctrl_dt.
-            env = PegRingEnv()
-            tick = env.v_max * env.ctrl_dt
             for k, tol in (("tip", tick), ("grip", 1e-5), ("ring_pos", tick)):
                 np.testing.assert_allclose(a[k], b[k], atol=tol, err_msg=f"{name}:{k}")

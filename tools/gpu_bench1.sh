@@ -25,14 +25,13 @@ for step in ${STEPS:-mpc model sim generate stats loop}; do
     sim) run bench_sim 150 python3 -m jspartan.cli bench sim --json ;;
     generate) run generate 300 python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 0 --out /tmp/spartan46 ;;  # progress (simulated s) to generate.err
     stats) run stats 20 python3 -m jspartan.cli stats $(ls -d /tmp/spartan46* | head -1) --json ;;
-    # The dataset with MJX's solver loops unrolled (config sim.solver), or with whichever of
-    # loops / unrolled gave the faster 46-scene physics step in this run (steps latp, latp_unroll).
-    generate_unroll) run generate_unrolled 330 python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 0 --set sim.solver=unrolled --out /tmp/spartan46_unrolled ;;
+    # The dataset with whichever of loops / unrolled (config sim.solver) gave the faster
+    # 46-scene physics step in this run (steps latp, latp_unroll); plain generate uses auto.
     generate_best) sol=$(python3 -c "import json; a, b = (json.load(open('$OUT/bench_' + n + '.json'))['physics_steps_per_s'] for n in ('latp', 'latp_unroll')); print('unrolled' if b > a else 'loops')" 2>/dev/null || echo loops)
       echo "generate_best: sim.solver=$sol"; run generate_$sol 330 python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 0 --set sim.solver=$sol --out /tmp/spartan46_$sol ;;
     # Physics alone at the dataset's 46 scenes (latency), loops and unrolled.
     latp) run bench_latp 60 python3 -m jspartan.cli bench sim --solver loops --parts physics --envs 46 --steps 500 --json ;;
-    latp_unroll) run bench_latp_unroll 120 python3 -m jspartan.cli bench sim --unroll-solver --parts physics --envs 46 --steps 500 --json ;;
+    latp_unroll) run bench_latp_unroll 120 python3 -m jspartan.cli bench sim --solver unrolled --parts physics --envs 46 --steps 500 --json ;;
     loop) run bench_loop 180 python3 -m jspartan.cli bench loop --episode-s 10 --json ;;
     # The dataset's regime: 46 scenes, latency-bound (physics step and operator tick), with
     # XLA's default command buffers and with while loops captured as CUDA graphs too.
@@ -40,16 +39,16 @@ for step in ${STEPS:-mpc model sim generate stats loop}; do
     lat_cb) XLA_FLAGS="${XLA_FLAGS:-} $CB_FLAGS" run bench_lat_cb 120 python3 -m jspartan.cli bench sim --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 10 --json ;;
     generate_cb) XLA_FLAGS="${XLA_FLAGS:-} $CB_FLAGS" run generate_cb 300 python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 0 --out /tmp/spartan46cb ;;
     # MJX's solver loops unrolled (sims.solver_unroll): fewer host syncs and longer CUDA graphs.
-    lat_unroll) run bench_lat_unroll 150 python3 -m jspartan.cli bench sim --unroll-solver --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 10 --json ;;
-    phys_unroll) run bench_phys_unroll 120 python3 -m jspartan.cli bench sim --unroll-solver --parts physics --envs 4096 --steps 200 --json ;;
-    # The scene before the vertex spheres (ring segments against the table; an untracked copy
-    # of the old asset: git show dceced9:sims/assets/spartan.xml > tools/spartan_segment_table.xml).
+    lat_unroll) run bench_lat_unroll 150 python3 -m jspartan.cli bench sim --solver unrolled --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 10 --json ;;
+    phys_unroll) run bench_phys_unroll 120 python3 -m jspartan.cli bench sim --solver unrolled --parts physics --envs 4096 --steps 200 --json ;;
+    # The scene before the vertex spheres (ring segments against the table): the asset of
+    # dceced9, kept as tools/spartan_segment_table.xml.
     phys_old) run bench_phys_old 90 python3 -m jspartan.cli bench sim --parts physics --envs 4096 --steps 200 --scene-xml tools/spartan_segment_table.xml --json ;;
     lat_old) run bench_lat_old 120 python3 -m jspartan.cli bench sim --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 10 --scene-xml tools/spartan_segment_table.xml --json ;;
     # physN: the default solver mode (auto: unrolled on a GPU); physloopsN: the loops.
     physloops*) run bench_$step 90 python3 -m jspartan.cli bench sim --solver loops --parts physics --envs ${step#physloops} --steps 200 --json ;;
     phys*) run bench_$step 90 python3 -m jspartan.cli bench sim --parts physics --envs ${step#phys} --steps 200 --json ;;
-    *) echo "unknown step $step (mpc model sim generate stats loop lat lat_cb lat_unroll phys_unroll phys_old lat_old latp latp_unroll generate_unroll generate_best physN generate_cb)"; exit 2 ;;
+    *) echo "unknown step $step (mpc model sim generate stats loop lat lat_cb lat_unroll phys_unroll phys_old lat_old latp latp_unroll generate_best physN physloopsN generate_cb)"; exit 2 ;;
   esac
 done
 for f in $OUT/*.err; do echo "== $f"; grep -v -i "warp\|warning" $f | tail -n 4; done > $OUT/errors.txt 2>/dev/null

@@ -4,7 +4,6 @@
 set -u
 export PYTHONUNBUFFERED=1 JSPARTAN_CACHE_DIR=/tmp/xla MUJOCO_GL=disable  # the device image has no libEGL
 source tools/install_wheels.sh || exit 1
-export PYTHONPATH=/tmp/site:$PWD
 mkdir -p /tmp/bin && printf '#!/bin/sh\nexec python3 -m jspartan.cli "$@"\n' > /tmp/bin/jspartan && chmod +x /tmp/bin/jspartan
 export PATH=/tmp/bin:$PATH
 OUT=${OUT:-/tmp/out}; mkdir -p $OUT /tmp/res

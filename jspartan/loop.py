@@ -161,6 +161,7 @@ def kinematics(env) -> jax.Array:
 
 
 # ------------------------------------------------------------------ rendering
+@functools.partial(jax.jit, static_argnames=("height", "width", "scene"))
 def render_frame(frame, params, bg, height: int, width: int, scene, key):
     """:func:`sims.render.render` with the static background ``bg`` precomputed."""
     from sims import render as R

@@ -3,8 +3,9 @@
 ``img = render(frame, params, height, width)`` draws one frame (anything with
 ``ring_pos`` (4, 3), ``ring_quat`` (4, 4), ``tip`` (2, 4), ``grip`` (2,), e.g.
 :class:`sims.rollout.Frame`) as an (H, W, 3) float32 image in [0, 1]. It is
-pure: jit it with ``static_argnames=("height", "width", "scene")`` and vmap it
-over frames, over :class:`RenderParams`, or both.
+pure and jitted (``height``, ``width`` and ``scene`` static; called eagerly it would
+dispatch op by op, ~10x slower on CPU than compiling it); vmap it over frames, over
+:class:`RenderParams`, or both, inside other jitted code too.
 
 How (measured in ``../shared/SIM-NOTES.md``): the static geoms (table, board,
 pegs, any other static geom of the model) are cast over every pixel into a
@@ -26,6 +27,8 @@ saturation and hue jitter; Gaussian pixel noise.
 """
 
 from __future__ import annotations
+
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -282,6 +285,7 @@ def _window_origin(params, centre, radius, f, height, width, shape):
     return rng(y, height, shape[0], -1.0), rng(x, width, shape[1], 1.0)
 
 
+@functools.partial(jax.jit, static_argnames=("height", "width", "scene"))
 def background(params: RenderParams, height: int, width: int, scene: RenderScene):
     """The static geoms over every pixel: depth (H, W), colour (H, W, 3), ids (H, W)."""
     f = _focal(height, scene.cam_fovy)
@@ -366,6 +370,7 @@ def _jitter(img, params):
     return img @ m.T
 
 
+@functools.partial(jax.jit, static_argnames=("height", "width", "scene"))
 def render(
     frame,
     params: RenderParams,
@@ -395,6 +400,7 @@ def render(
     return jnp.clip(img, 0.0, 1.0).astype(jnp.float32)
 
 
+@functools.partial(jax.jit, static_argnames=("height", "width", "scene"))
 def render_ids(
     frame,
     params: RenderParams,

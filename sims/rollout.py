@@ -71,12 +71,18 @@ def initial_rings(key):
     return pos[i], yaw[i]
 
 
-def rollout_init(env: PegRingEnv, key, n_ticks: int):
-    """The carry of an episode before its first tick, and its per-tick keys (n_ticks, 2)."""
+def rollout_start(env: PegRingEnv, key):
+    """The carry of an episode before its first tick, and the key of its ticks (any length:
+    ``rollout_init``'s per-tick keys are ``jax.random.split`` of it)."""
     k_init, k_op, k_run = jax.random.split(key, 3)
     ring_pos, ring_yaw = initial_rings(k_init)
     state = env.reset(ring_pos, ring_yaw)
-    carry = (state, init_operator(k_op), jnp.zeros((), jnp.int32))
+    return (state, init_operator(k_op), jnp.zeros((), jnp.int32)), k_run
+
+
+def rollout_init(env: PegRingEnv, key, n_ticks: int):
+    """The carry of an episode before its first tick, and its per-tick keys (n_ticks, 2)."""
+    carry, k_run = rollout_start(env, key)
     return carry, jax.random.split(k_run, n_ticks)
 
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from sims import vocab
 from sims.env import PegRingEnv, solver_unrolled
-from sims.rollout import episode_end, rollout_init, rollout_segment
+from sims.rollout import episode_end, rollout_segment, rollout_start
 from sims.users import sample_users
 
 
@@ -76,7 +76,8 @@ def make_chunk_runner(cfg):
     """Returns ``run(indices (C,), progress=None) -> dict of numpy arrays (C, T, ...)``.
 
     A chunk runs in device calls of ``SEGMENT_S`` simulated seconds (two compiles: the
-    initial board and one segment) and stops after the segment in which every episode of
+    initial board and one segment; both shared by configs of any episode length and
+    users with the same chunk size and segment length) and stops after the segment in which every episode of
     the chunk has ended (phase 5 held for ``hold_s``), so a chunk costs its longest
     episode, not ``episode_s_max``. The frames are those of one ``rollout`` of
     ``n_ticks`` (same keys, same tick function); ``T`` is the ticks run, at most
@@ -88,28 +89,33 @@ def make_chunk_runner(cfg):
     hold = int(round(float(cfg.sim.hold_s) / env.ctrl_dt))
     seg = min(n, max(1, int(round(SEGMENT_S / env.ctrl_dt))))
     n_seg = -(-n // seg)
+    pad = n_seg * seg - n  # ticks past n_ticks run on the last key and are dropped
 
     def init(i):
-        carry, keys = rollout_init(env, episode_key(cfg, i), n)
-        pad = n_seg * seg - n  # ticks past n_ticks run on the last key and are dropped
-        return carry, jnp.concatenate([keys, jnp.broadcast_to(keys[-1:], (pad, 2))])
+        return rollout_start(env, episode_key(cfg, i))
 
-    def segment(i, carry, keys, start):
-        user = jax.tree_util.tree_map(lambda a: a[i % cfg.users], users)
-        return rollout_segment(env, user, carry, jax.lax.dynamic_slice_in_dim(keys, start, seg))
+    def segment(user, carry, keys):
+        return rollout_segment(env, user, carry, keys)
 
+    # The programs depend on the chunk size (and the segment on ``seg``) only: users and
+    # keys are arguments, so configs that differ in episode length or users share compiles.
     init_b = jax.jit(jax.vmap(init))
-    segment_b = jax.jit(jax.vmap(segment, in_axes=(0, 0, 0, None)))
+    segment_b = jax.jit(jax.vmap(segment))
+    split_b = jax.jit(jax.vmap(lambda k: jax.random.split(k, n)))  # rollout_init's keys
     shard = episode_sharding()
 
     def run(indices, progress=None):
-        idx = jnp.asarray(indices, jnp.int32)
-        if shard is not None and len(indices) % jax.device_count() == 0:
-            idx = jax.device_put(idx, shard)  # episodes split over devices (SPMD, no comms)
-        carry, keys = init_b(idx)
+        split = shard is not None and len(indices) % jax.device_count() == 0
+        put = (lambda x: jax.device_put(x, shard)) if split else jnp.asarray
+        idx = put(np.asarray(indices, np.int32))  # episodes split over devices (SPMD, no comms)
+        pick = np.asarray(indices) % cfg.users
+        user = jax.tree_util.tree_map(lambda a: put(np.asarray(a)[pick]), users)
+        carry, k_run = init_b(idx)
+        keys = np.asarray(split_b(k_run))
+        keys = np.concatenate([keys, np.repeat(keys[:, -1:], pad, axis=1)], axis=1)
         parts = []
         for s in range(n_seg):
-            carry, frames = segment_b(idx, carry, keys, jnp.int32(s * seg))
+            carry, frames = segment_b(user, carry, put(keys[:, s * seg : (s + 1) * seg]))
             parts.append(jax.device_get(frames))
             done = min((s + 1) * seg, n)
             if progress is not None:

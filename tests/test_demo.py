@@ -4,6 +4,11 @@ import os
 import subprocess
 import sys
 
+import pytest
+
+# One worker, in order: later tests reuse the earlier ones' compiled rollouts (conftest.py).
+pytestmark = pytest.mark.xdist_group("sim-data")
+
 
 def test_demo_quick(tmp_path):
     out = tmp_path / "demo"

@@ -22,6 +22,9 @@ from sims import saras_layout as S
 from sims import saras_operators as O
 from sims import saras_task as T
 
+# The module fixture is built once, on one worker (conftest.py).
+pytestmark = pytest.mark.xdist_group("loop")
+
 
 @pytest.fixture(scope="module")
 def oracle_run():

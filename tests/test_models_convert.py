@@ -16,6 +16,9 @@ from jspartan.errors import UserError
 from jspartan.models import ResNet18, ResNet34, SpartanNet, spartan_tiny_config
 from jspartan.models.convert import load_state_dict, load_torchvision_weights, torchvision_to_flax
 
+# The module fixture is built once, on one worker (conftest.py).
+pytestmark = pytest.mark.xdist_group("models-convert")
+
 
 def torchvision_resnet18_state_dict(rng):
     sd = {}

@@ -9,6 +9,9 @@ from jspartan.errors import UserError
 from jspartan.models import SpartanNet, causal_window, spartan_default_config, spartan_tiny_config
 from jspartan.models.testing import random_variables
 
+# The module fixture is built once, on one worker (conftest.py).
+pytestmark = pytest.mark.xdist_group("models-spartan")
+
 CFG = spartan_tiny_config()
 MODEL = SpartanNet.from_config(CFG)
 T = CFG.long_len

@@ -17,6 +17,9 @@ from sims import saras_operators as O
 from sims import saras_task as T
 from sims import scene
 
+# One worker, in order: later tests reuse the earlier ones' compiled rollouts (conftest.py).
+pytestmark = pytest.mark.xdist_group("sim-data")
+
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):

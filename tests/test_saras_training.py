@@ -26,6 +26,9 @@ from sims import saras_layout as S
 from sims import saras_operators as O
 from training import saras as TS
 
+# The module fixture is built once, on one worker (conftest.py).
+pytestmark = pytest.mark.xdist_group("saras-training")
+
 N_REC, T_LEN = 3, 40
 
 

@@ -23,6 +23,9 @@ from sims import board_state as B
 from sims import vocab
 from sims.generate import chunk_size, generate
 
+# One worker, in order: later tests reuse the earlier ones' compiled rollouts (conftest.py).
+pytestmark = pytest.mark.xdist_group("sim-data")
+
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):

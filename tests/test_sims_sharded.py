@@ -4,7 +4,10 @@ Compared: episodes from a 4-device run (``XLA_FLAGS=--xla_force_host_platform_de
 episodes split over a 1-D mesh) against the single-device run of the same config: identical
 labels and grasp states, instrument and ring poses within one control tick of motion (8 mm;
 XLA compiles a different batch size per device, so bitwise equality holds only for the same
-device count: ``test_sims_dataset``).
+device count: ``test_sims_dataset``). Episodes of 0.7 s: rounding differences grow
+chaotically over longer ones (3 s: a ring 3 cm apart). The single-device run is the programs
+of ``test_sims_dataset`` (2 scenes per call, 7-tick segments), so with the shared compilation
+cache only the 4-device programs are compiled here.
 """
 
 import os
@@ -12,8 +15,12 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from sims.env import PegRingEnv
+
+# One worker, in order: later tests reuse the earlier ones' compiled rollouts (conftest.py).
+pytestmark = pytest.mark.xdist_group("sim-data")
 
 
 def _gen(out, devices):
@@ -29,7 +36,7 @@ def _gen(out, devices):
             "--config",
             "configs/spartan.py:tiny",
             "--set",
-            "sim.episode_s_max=1.0",
+            "sim.episode_s_max=0.7",
             "--episodes",
             "4",
             "--out",

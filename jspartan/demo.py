@@ -30,7 +30,11 @@ from jspartan.errors import UserError
 
 def add_arguments(p):
     p.add_argument("--out", default="jspartan-demo", help="output directory")
-    p.add_argument("--quick", action="store_true", help="tiny sizes (smoke test, ~1-2 min on CPU)")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="tiny sizes, splat frames for training (smoke test, ~4 min on CPU)",
+    )
     p.add_argument("--full", action="store_true", help="full-size defaults even without a GPU")
 
 
@@ -143,7 +147,10 @@ def stage_spartan_train(args, out, report, spartan_data=None, **_):
     from training.spartan import train_and_evaluate
 
     variant = _variant(args)
-    cfg = load_config(f"spartan:{variant}")
+    # --quick (the CI smoke test) trains on splat frames, the cheap stand-in renderer: the
+    # ray caster inside the train step is a third of this stage's CPU compile.
+    sets = ["train.renderer=splat"] if args.quick else []
+    cfg = load_config(f"spartan:{variant}", sets)
     base = os.path.join(out, "spartan")
     wd = os.path.join(base, "runs", "spartan_s0")  # the layout training.results reads
     t0 = time.time()
@@ -155,7 +162,8 @@ def stage_spartan_train(args, out, report, spartan_data=None, **_):
     flat = _flatten(res)
     report.append("## SPARTAN: unified network (short demo training)\n")
     report.append(
-        f"`jspartan train --config configs/spartan.py:{variant} --workdir {wd} --data {spartan_data}` "
+        f"`jspartan train --config configs/spartan.py:{variant}{''.join(' --set ' + x for x in sets)} "
+        f"--workdir {wd} --data {spartan_data}` "
         f"then `jspartan eval --workdir {wd} --json` ({time.time() - t0:.0f} s). "
         "Demo-sized: far from the paper's schedule; see docs/RESULTS.md for real runs.\n"
     )

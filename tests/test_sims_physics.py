@@ -58,7 +58,9 @@ def _both(m, d, ids, n, guard=False):
     return np.stack(ref)[:-1], np.asarray(xs)[1:, ids.ring_body]
 
 
-def test_mjx_matches_mujoco_c_over_300_steps():
+def test_mjx_matches_mujoco_c_over_500_steps():
+    """Compared: ring body positions of MJX (stepped through the env's ``_guard``, the same
+    compiled program as the drop test below) and MuJoCo C from the same state, 500 steps."""
     m = scene.load_model()
     starts = [
         (GREEN[0], GREEN[1], 0.040, 0.0, 0.2),  # down the green peg, on axis
@@ -66,7 +68,7 @@ def test_mjx_matches_mujoco_c_over_300_steps():
         (-0.06, 0.0, 0.015, 0.3, 0.5),  # tilted onto the table
         (0.115, -0.025, 0.0015, 0.0, 0.0),  # at rest outside
     ]
-    ref, got = _both(m, *_state(m, starts), 300)
+    ref, got = _both(m, *_state(m, starts), 500, guard=True)
     err = np.abs(got - ref).max()
     assert np.isfinite(got).all()
     assert err < 1e-3, f"MJX vs MuJoCo C ring positions differ by {err * 1e3:.2f} mm"

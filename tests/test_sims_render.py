@@ -252,3 +252,13 @@ def test_bench_render_runs():
     """The bench entry point sims/bench.py calls returns a positive frame rate."""
     fps = RD.bench_render(batch=2, height=16, width=16, reps=1)
     assert np.isfinite(fps) and fps > 0
+
+
+def test_entry_points_are_compiled_not_eager():
+    """``render``, ``render_ids``, ``background`` and the loop's ``render_frame`` are jitted
+    (sizes and scene static): called eagerly, op-by-op dispatch took 40 s for one 64x64
+    ``render_ids`` on CPU against 3.8 s compiled (docs/BENCHMARKS.md, session 8)."""
+    from jspartan import loop as LP
+
+    for fn in (RD.render, RD.render_ids, RD.background, LP.render_frame):
+        assert callable(getattr(fn, "lower", None)), fn

@@ -77,8 +77,8 @@ def make_chunk_runner(cfg):
 
     A chunk runs in device calls of ``SEGMENT_S`` simulated seconds (two compiles: the
     initial board and one segment; both shared by configs of any episode length and
-    users with the same chunk size and segment length) and stops after the segment in which every episode of
-    the chunk has ended (phase 5 held for ``hold_s``), so a chunk costs its longest
+    users with the same chunk size and segment length) and stops after the segment in
+    which every episode of the chunk has ended (phase 5 held for ``hold_s``), so a chunk costs its longest
     episode, not ``episode_s_max``. The frames are those of one ``rollout`` of
     ``n_ticks`` (same keys, same tick function); ``T`` is the ticks run, at most
     ``n_ticks``. ``progress(ticks_done)`` is called after each segment.

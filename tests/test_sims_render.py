@@ -26,9 +26,6 @@ from sims import scene as S  # noqa: E402
 from sims._render_scene import build_scene  # noqa: E402
 from sims.export_video import interpolate_frames, mj_data_from_frame, render_video_mujoco  # noqa: E402
 
-_IDS = jax.jit(RD.render_ids, static_argnames=("height", "width", "scene"))
-_RGB = jax.jit(RD.render, static_argnames=("height", "width", "scene"))
-
 
 @struct.dataclass
 class _Frame:
@@ -95,7 +92,7 @@ def test_object_agreement_with_mujoco(variant, randomised):
     )
     seg, _ = _mujoco_images(m, frame, params, 64, 64)
     ref = _classes(scene, seg)
-    ids = np.asarray(_IDS(frame, params, height=64, width=64, scene=scene))
+    ids = np.asarray(RD.render_ids(frame, params, height=64, width=64, scene=scene))
     assert ids.shape == (64, 64)
     assert (ids == ref).mean() >= 0.9
     names = scene.object_names
@@ -114,7 +111,7 @@ def test_rgb_close_to_mujoco():
     m = mujoco.MjModel.from_xml_path(S.asset_path("spartan"))
     frame, params = _frame(0), RD.nominal_render_params()
     _, rgb_ref = _mujoco_images(m, frame, params, 64, 64)
-    img = np.asarray(_RGB(frame, params, height=64, width=64, scene=scene))
+    img = np.asarray(RD.render(frame, params, height=64, width=64, scene=scene))
     assert np.abs(img - rgb_ref).mean() < 0.08
 
 
@@ -132,7 +129,7 @@ def test_new_static_geom_renders_without_code_changes():
     frame, params = _frame(0), RD.nominal_render_params(scene)
     seg, _ = _mujoco_images(m, frame, params, 64, 64)
     ref = _classes(scene, seg)
-    ids = np.asarray(_IDS(frame, params, height=64, width=64, scene=scene))
+    ids = np.asarray(RD.render_ids(frame, params, height=64, width=64, scene=scene))
     sq = scene.object_names.index("square")
     assert (ref == sq).sum() > 10
     assert ((ref == sq) & (ids == sq)).sum() / ((ref == sq) | (ids == sq)).sum() >= 0.8
@@ -179,8 +176,8 @@ def test_vmap_over_frames_and_params_matches_single_calls():
     for i in range(2):
         fr = jax.tree.map(lambda x, i=i: x[i], frames)
         pi = jax.tree.map(lambda x, i=i: x[i], params)
-        np.testing.assert_allclose(by_frame[i], _RGB(fr, p0, height=64, width=64), atol=2e-3)
-        np.testing.assert_allclose(by_both[i], _RGB(fr, pi, height=64, width=64), atol=2e-3)
+        np.testing.assert_allclose(by_frame[i], RD.render(fr, p0, height=64, width=64), atol=2e-3)
+        np.testing.assert_allclose(by_both[i], RD.render(fr, pi, height=64, width=64), atol=2e-3)
 
 
 def test_randomisation_deterministic_and_within_ranges():
@@ -210,7 +207,7 @@ def test_randomisation_deterministic_and_within_ranges():
 
 def test_randomised_image_differs_but_stays_in_range():
     """Different keys give different images; a fixed key gives the same image twice."""
-    fn = lambda p: _RGB(_frame(0), p, height=64, width=64)
+    fn = lambda p: RD.render(_frame(0), p, height=64, width=64)
     nominal = fn(RD.nominal_render_params())
     imgs = [fn(RD.sample_render_params(jax.random.PRNGKey(k))) for k in (0, 1, 0)]
     np.testing.assert_array_equal(imgs[0], imgs[2])

@@ -4,7 +4,7 @@
 # Run on the device machine from the repo root: bash tools/gpu_bench1.sh  (writes under $OUT)
 # Wheels (here, first): ../shared/tools/device-wheels.sh osqp clarabel tensorboardX tqdm; carry .whl.
 set -u
-export PYTHONUNBUFFERED=1 JSPARTAN_CACHE_DIR=/tmp/xla MUJOCO_GL=disable  # the device image has no libEGL
+export PYTHONUNBUFFERED=1 JSPARTAN_CACHE_DIR=${JSPARTAN_CACHE_DIR:-/tmp/xla} MUJOCO_GL=disable  # the device image has no libEGL
 source tools/install_wheels.sh || exit 1
 OUT=${OUT:-/tmp/out}; mkdir -p $OUT
 DEADLINE=$(( $(date +%s) + ${BUDGET:-570} ))
@@ -23,8 +23,11 @@ for step in ${STEPS:-mpc model sim generate stats loop}; do
     mpc) run bench_mpc 150 python3 -m jspartan.cli bench mpc --json ;;
     model) run bench_model 80 python3 -m jspartan.cli bench model --json ;;
     sim) run bench_sim 150 python3 -m jspartan.cli bench sim --json ;;
-    generate) run generate 300 python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 0 --out /tmp/spartan46 ;;  # progress (simulated s) to generate.err
-    stats) run stats 20 python3 -m jspartan.cli stats $(ls -d /tmp/spartan46* | head -1) --json ;;
+    generate) JAX_LOG_COMPILES=1 run generate ${GEN_T:-300} python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 0 --out ${D46:-/tmp/spartan46} ;;  # progress (simulated s) to generate.err
+    # The same on the compiled programs of an earlier generate (JSPARTAN_CACHE_DIR kept): seed 1.
+    generate_warm) JAX_LOG_COMPILES=1 run generate_warm ${GEN_T:-300} python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 1 --out ${D46:-/tmp/spartan46}_seed1 ;;
+    stats) run stats 20 python3 -m jspartan.cli stats ${D46:-/tmp/spartan46} --json ;;
+    stats_warm) run stats_warm 20 python3 -m jspartan.cli stats ${D46:-/tmp/spartan46}_seed1 --json ;;
     # The dataset with whichever of loops / unrolled (config sim.solver) gave the faster
     # 46-scene physics step in this run (steps latp, latp_unroll); plain generate uses auto.
     generate_best) sol=$(python3 -c "import json; a, b = (json.load(open('$OUT/bench_' + n + '.json'))['physics_steps_per_s'] for n in ('latp', 'latp_unroll')); print('unrolled' if b > a else 'loops')" 2>/dev/null || echo loops)
@@ -45,6 +48,9 @@ for step in ${STEPS:-mpc model sim generate stats loop}; do
     # dceced9, kept as tools/spartan_segment_table.xml.
     phys_old) run bench_phys_old 90 python3 -m jspartan.cli bench sim --parts physics --envs 4096 --steps 200 --scene-xml tools/spartan_segment_table.xml --json ;;
     lat_old) run bench_lat_old 120 python3 -m jspartan.cli bench sim --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 10 --scene-xml tools/spartan_segment_table.xml --json ;;
+    # opt_N_I_L: physics at N envs with solver caps iterations=I, ls_iterations=L (a sensitivity
+    # probe: how much of the step is the solver; the asset's caps are 4 / 8).
+    opt_*) IFS=_ read -r _ n i l <<< "$step"; run bench_$step 90 python3 -m jspartan.cli bench sim --parts physics --envs $n --steps 200 --option iterations=$i --option ls_iterations=$l --json ;;
     # physN: the default solver mode (auto: unrolled on a GPU); physloopsN: the loops.
     physloops*) run bench_$step 90 python3 -m jspartan.cli bench sim --solver loops --parts physics --envs ${step#physloops} --steps 200 --json ;;
     phys*) run bench_$step 90 python3 -m jspartan.cli bench sim --parts physics --envs ${step#phys} --steps 200 --json ;;

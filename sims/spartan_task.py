@@ -62,7 +62,10 @@ def episode_sharding():
     return NamedSharding(mesh, PartitionSpec("episodes"))
 
 
-SEGMENT_S = 60.0  # simulated seconds per device call of a chunk (progress, early stop)
+# Simulated seconds per device call of a chunk (progress, early stop). A chunk overruns its
+# longest episode by half a segment on average, ~5 s of wall time per 20 s segment for 46
+# scenes on an H100 (60 s segments: ~16 s); the host work between calls is milliseconds.
+SEGMENT_S = 20.0
 
 
 def chunk_ended(phase, n_ticks: int, hold_ticks: int) -> bool:

@@ -10,6 +10,7 @@ Labels at the annotation rate are ``frames[::round(fps / label_hz)]`` (see
 
 from __future__ import annotations
 
+import concurrent.futures
 import functools
 
 import jax
@@ -106,6 +107,24 @@ def make_chunk_runner(cfg):
     segment_b = jax.jit(jax.vmap(segment))
     split_b = jax.jit(jax.vmap(lambda k: jax.random.split(k, n)))  # rollout_init's keys
     shard = episode_sharding()
+    compiled = {}  # chunk size -> the segment's executable (one device)
+
+    def segment_fn(user, idx, split):
+        """The segment program for this chunk. On one device its XLA compile runs in a
+        thread while the initial board compiles and runs (a cold start pays the longer of the
+        two, not their sum); traced here, as MJX is patched while tracing (``unrolled_solver``).
+        """
+        if split:
+            return segment_b, None
+        c = int(idx.shape[0])
+        if c not in compiled:
+            carry = jax.eval_shape(lambda i: init_b(i)[0], idx)
+            keys = jax.ShapeDtypeStruct((c, seg, 2), jnp.uint32)
+            lowered = segment_b.lower(user, carry, keys)
+            pool = concurrent.futures.ThreadPoolExecutor(1)
+            compiled[c] = pool.submit(lowered.compile)
+            pool.shutdown(wait=False)
+        return None, compiled[c]
 
     def run(indices, progress=None):
         split = shard is not None and len(indices) % jax.device_count() == 0
@@ -113,12 +132,14 @@ def make_chunk_runner(cfg):
         idx = put(np.asarray(indices, np.int32))  # episodes split over devices (SPMD, no comms)
         pick = np.asarray(indices) % cfg.users
         user = jax.tree_util.tree_map(lambda a: put(np.asarray(a)[pick]), users)
+        step, pending = segment_fn(user, idx, split)
         carry, k_run = init_b(idx)
         keys = np.asarray(split_b(k_run))
         keys = np.concatenate([keys, np.repeat(keys[:, -1:], pad, axis=1)], axis=1)
+        step = step or pending.result()
         parts = []
         for s in range(n_seg):
-            carry, frames = segment_b(user, carry, put(keys[:, s * seg : (s + 1) * seg]))
+            carry, frames = step(user, carry, put(keys[:, s * seg : (s + 1) * seg]))
             parts.append(jax.device_get(frames))
             done = min((s + 1) * seg, n)
             if progress is not None:

@@ -19,6 +19,7 @@ import numpy as np
 from sims import layout as L
 
 N_LOC = 12
+N_PEGS = len(L.PEG_XY)  # location ids 0..7 are the pegs
 LOC_CENTRE, LOC_OUTSIDE, LOC_BOARD, LOC_AIR = 8, 9, 10, 11
 REST_SPEED = 0.01  # m/s
 ON_PEG_XY = 0.006  # ring centre within this of the peg axis (a tilted ring sits off-axis)
@@ -71,16 +72,23 @@ COVER_XY = 2.05 * (L.RING_RADIUS + L.RING_TUBE)
 def on_top(pos):
     """(4,) bool: no other ring lies over this one (lifting it would not drag another).
 
-    Judged from geometry, not location classes: a tilted ring in a stack can sit
+    Judged from geometry among rings at one location: a tilted ring in a stack can sit
     off the peg axis (at most 6 mm), and lifting the ring under it would drag it along.
     The reach is the footprints' own (``COVER_XY``, 19.5 mm), not more: a ring fallen
     beside a peg lies 18-22 mm from its axis (MJX drops), and with a wider reach
     (2.2 times the outer radius, 20.9 mm, before) a ring stacked on that peg held it
-    covered, so no hand would take it again.
+    covered, so no hand would take it again. A ring on a peg does not cover a ring at
+    another location: the peg through its hole holds it, so lifting a ring fallen beside
+    the stack leaves it in place. Without this, a ring in a stack that tilted towards a
+    fallen ring (16.5 mm off, 3.3 mm higher) kept it covered for good: both hands idled
+    to the episode cap in 11 of 16 default episodes (session 9).
     """
     dxy = jnp.linalg.norm(pos[:, None, :2] - pos[None, :, :2], axis=-1)
     higher = pos[None, :, 2] > pos[:, None, 2] + 1e-3
-    return ~jnp.any((dxy < COVER_XY) & higher, axis=1)
+    loc = ring_location(pos)
+    # [i, j]: ring j is held by a peg at another location than ring i's.
+    pegged_elsewhere = (loc[None, :] < N_PEGS) & (loc[None, :] != loc[:, None])
+    return ~jnp.any((dxy < COVER_XY) & higher & ~pegged_elsewhere, axis=1)
 
 
 def ring_speeds(qvel):

@@ -536,6 +536,45 @@ def test_a_ring_that_missed_its_peg_is_seen_from_the_board_and_taken_again():
         assert int(op1.mode[0]) == O.IDLE, O.MODES[giver_mode]
 
 
+def test_a_ring_beside_a_stack_is_not_covered_by_the_stacks_tilted_top_ring():
+    """``board_state.on_top`` against hand-worked boards (the deadlock of 11 of 16 default
+    episodes in session 9, ep 3's end state): ring 0 fell 19 mm from the green peg's axis, the
+    stack's top ring (on the peg, 3.5 mm off-axis towards it, 16 mm away and 3.3 mm higher)
+    overhangs its rim. That ring is held by the peg, so ring 0 is free to take, and the hand that
+    missed goes back for it (``reach``); before, both hands idled to the episode cap. Controls:
+    a ring lying across ring 0 on the board covers it, and in a stack the lower rings are
+    covered."""
+    from sims import board_state as B
+
+    g = L.PEG_XY[L.PEG_OF_COLOUR["green"]]
+    t = L.RING_TUBE + 1e-4
+    u = np.array([1.0, -0.15]) / np.hypot(1.0, 0.15)  # from the axis towards the fallen ring
+    fallen = (*(g + 0.019 * u), t)
+    tilted_top = (*(g + 0.0035 * u), 5.1 * t)
+    stack = [(*g, t), (*g, 3.05 * t)]
+    board = jnp.array([fallen, *stack, tilted_top], jnp.float32)
+    assert (
+        np.asarray(B.ring_location(board)).tolist()
+        == [B.LOC_BOARD] + [L.PEG_OF_COLOUR["green"]] * 3
+    )
+    assert np.asarray(B.on_top(board)).tolist() == [True, False, False, True]
+    across = (*(g + 0.03 * u), 3.05 * t)  # on the board, lying over ring 0's far rim
+    board2 = jnp.array([fallen, *stack, across], jnp.float32)
+    assert np.asarray(B.on_top(board2)).tolist() == [False, False, True, True]
+
+    env = _placement_env(fallen)
+    env.ring_pos = board
+    op = _ops(
+        [O.RETREAT, O.IDLE],
+        ring=jnp.array([0, -1], jnp.int32),
+        dest_loc=jnp.array([L.PEG_OF_COLOUR["green"], 0], jnp.int32),
+        dest=jnp.array([(g[0], g[1], O.PEG_DROP_Z), (0.0, 0.0, 0.0)], jnp.float32),
+        anchor=env.tip[:, :3],
+    )
+    op1, _, _ = O._arm_update(0, _still_user(), op, env, jnp.int32(0), jax.random.PRNGKey(6), 0.1)
+    assert int(op1.mode[0]) == O.REACH
+
+
 def test_a_forced_placement_miss_is_recovered_in_mjx(monkeypatch):
     """MJX physics, 20 s: rings 1-3 on the green peg, ring 0 on the board, a user whose every
     release is misaimed by 9 mm (``place_miss`` 1, at most one in a row). Compared against the

@@ -166,6 +166,10 @@ def generate(cfg, out: str, progress: bool = True) -> dict:
         "episodes": len(entries),
         "generated": len(todo),
         "skipped": cfg.episodes - len(todo),
+        # Episodes that reached the task's end before the length cap (SPARTAN: phase 5 held;
+        # SARAS: the ring released on target): fewer than ``episodes`` at default lengths means
+        # operators that stalled (session 9 found 11 of 16 stuck at the cap this way).
+        "complete": sum(bool(e.get("complete", False)) for e in entries.values()),
         "seconds": round(time.time() - t0, 2),
         "device": jax.devices()[0].platform,
     }

@@ -27,7 +27,9 @@ def tiny(tmp_path_factory):
 
     cfg = load_config("configs/saras.py:tiny")
     root = str(tmp_path_factory.mktemp("saras") / "data")
-    generate(cfg, root, progress=False)
+    summary = generate(cfg, root, progress=False)
+    # Every tiny recording ends with the ring released on target: the summary counts them.
+    assert summary["complete"] == summary["episodes"] == cfg.episodes
     return cfg, root, D.open_dataset(root)
 
 

@@ -82,10 +82,10 @@ def make_chunk_runner(cfg):
     A chunk runs in device calls of ``SEGMENT_S`` simulated seconds (two compiles: the
     initial board and one segment; both shared by configs of any episode length and
     users with the same chunk size and segment length) and stops after the segment in
-    which every episode of the chunk has ended (phase 5 held for ``hold_s``), so a chunk costs its longest
-    episode, not ``episode_s_max``. The frames are those of one ``rollout`` of
-    ``n_ticks`` (same keys, same tick function); ``T`` is the ticks run, at most
-    ``n_ticks``. ``progress(ticks_done)`` is called after each segment.
+    which every episode of the chunk has ended (phase 5 held for ``hold_s``), so a chunk
+    costs its longest episode, not ``episode_s_max``. The frames are those of one
+    ``rollout`` of ``n_ticks`` (same keys, same tick function); ``T`` is the ticks run, at
+    most ``n_ticks``. ``progress(ticks_done)`` is called after each segment.
     """
     env = env_of(cfg)
     users = users_of(cfg)
@@ -107,15 +107,16 @@ def make_chunk_runner(cfg):
     segment_b = jax.jit(jax.vmap(segment))
     split_b = jax.jit(jax.vmap(lambda k: jax.random.split(k, n)))  # rollout_init's keys
     shard = episode_sharding()
-    compiled = {}  # chunk size -> the segment's executable (one device)
+    compiled = {}  # chunk size -> future of the segment's executable (one device)
 
     def segment_fn(user, idx, split):
-        """The segment program for this chunk. On one device its XLA compile runs in a
-        thread while the initial board compiles and runs (a cold start pays the longer of the
-        two, not their sum); traced here, as MJX is patched while tracing (``unrolled_solver``).
+        """Returns a function that gives this chunk's segment program. On one device its XLA
+        compile runs in a thread while the initial board compiles and runs (a cold start pays
+        the longer of the two, not their sum); traced here, as MJX is patched while tracing
+        (``unrolled_solver``).
         """
         if split:
-            return segment_b, None
+            return lambda: segment_b
         c = int(idx.shape[0])
         if c not in compiled:
             carry = jax.eval_shape(lambda i: init_b(i)[0], idx)
@@ -124,7 +125,7 @@ def make_chunk_runner(cfg):
             pool = concurrent.futures.ThreadPoolExecutor(1)
             compiled[c] = pool.submit(lowered.compile)
             pool.shutdown(wait=False)
-        return None, compiled[c]
+        return compiled[c].result
 
     def run(indices, progress=None):
         split = shard is not None and len(indices) % jax.device_count() == 0
@@ -132,11 +133,11 @@ def make_chunk_runner(cfg):
         idx = put(np.asarray(indices, np.int32))  # episodes split over devices (SPMD, no comms)
         pick = np.asarray(indices) % cfg.users
         user = jax.tree_util.tree_map(lambda a: put(np.asarray(a)[pick]), users)
-        step, pending = segment_fn(user, idx, split)
+        get_step = segment_fn(user, idx, split)
         carry, k_run = init_b(idx)
         keys = np.asarray(split_b(k_run))
         keys = np.concatenate([keys, np.repeat(keys[:, -1:], pad, axis=1)], axis=1)
-        step = step or pending.result()
+        step = get_step()
         parts = []
         for s in range(n_seg):
             carry, frames = step(user, carry, put(keys[:, s * seg : (s + 1) * seg]))

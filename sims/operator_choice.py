@@ -22,6 +22,13 @@ _FINISHING = (CARRY, LOWER, OPEN, RETREAT)
 
 PEG_DROP_Z = L.PEG_HEIGHT + 0.007  # ring centre height at release over a peg
 SLOT_DROP_Z = L.RING_TUBE + 0.004  # ring centre height at release over a board slot
+# Each half's black peg next to the middle (left: far row, right: near row): a hand parks a
+# ring there for the other hand (a relay); a ring on it counts as in the middle (either hand).
+RELAY_PEGS = (1, 6)
+assert all(L.PEG_COLOURS[i] == "black" and abs(L.PEG_XY[i, 0]) < 0.03 for i in RELAY_PEGS)
+# Carrying a ring across to the far coloured peg of the other half (yellow, red) is this
+# much less likely than to its inner one (blue, green, just past the middle).
+CROSS_FAR = 0.35
 
 
 def encircles(ring_pos, ring_quat, peg_xy):
@@ -74,8 +81,17 @@ def slot_xy(loc, rings_xy, my_side):
     return jnp.where(loc < 8, peg_xy, best)
 
 
-def choose_work(arm, op: OperatorState, env: EnvState, phase, ring_loc):
+def choose_work(
+    arm, op: OperatorState, env: EnvState, phase, ring_loc, reach_across=0.0, relay=0.0
+):
     """Next ring and destination for an idle arm, or ring -1.
+
+    A ring bound for the other half takes the route that this episode's draw for it in this
+    phase (``op.route_u``) picks: with probability ``reach_across`` (the user's; times
+    ``CROSS_FAR`` to the far coloured peg; pegs only) the hand carries it across and places
+    it itself; with probability ``relay`` it parks it on its own inner black peg
+    (``RELAY_PEGS``, when no ring is there) for the other hand to take from there; else it
+    hands it over, once the other hand is free (or soon will be).
 
     Returns:
       (ring int32, location int32, destination ring-centre point (3,), give bool).
@@ -98,7 +114,8 @@ def choose_work(arm, op: OperatorState, env: EnvState, phase, ring_loc):
     room = cap - filled - incoming
     loc = jnp.argmin(jnp.where(room > 0, op.loc_prio[wp], jnp.inf))
     has_room = jnp.any(room > 0)
-    ring_side = side_of(pos[:, 0])
+    relay_pegs = jnp.asarray(RELAY_PEGS)
+    ring_side = jnp.where(jnp.isin(ring_loc, relay_pegs), 0, side_of(pos[:, 0]))
     # Slots already promised to the other arm count as taken.
     taken = jnp.where(delivering, op.dest[other, :2], jnp.array([1.0, 1.0]))
     dest_xy = slot_xy(loc, jnp.concatenate([pos[:, :2], taken[None]]), my_side)
@@ -111,7 +128,15 @@ def choose_work(arm, op: OperatorState, env: EnvState, phase, ring_loc):
     # the giver does not stand at the exchange point for long.
     give_r = (dest_side == -my_side) & (ring_side != 0)  # (4,)
     other_free = jnp.isin(op.mode[other], jnp.asarray(_FREE_SOON))
-    ok = free & mine & (~give_r | other_free)
+    # Routes of a ring bound for the other half (the draw per ring): across, relay, handover.
+    u = op.route_u[wp]
+    far = jnp.abs(dest_xy[0]) > 0.036
+    p_cross = jnp.where(loc < B.N_PEGS, reach_across * jnp.where(far, CROSS_FAR, 1.0), 0.0)
+    my_peg = relay_pegs[arm]
+    peg_free = ~jnp.any(ring_loc == my_peg) & ~(delivering & (op.dest_loc[other] == my_peg))
+    cross = give_r & (u < p_cross)
+    park = give_r & ~cross & (u < p_cross + relay) & peg_free
+    ok = free & mine & (~give_r | other_free | cross | park)
     # Fetching (peg-transfer style): a hand with nothing of its own takes a ring from the other
     # half that goes there too and hands it over, while the other hand finishes its own ring
     # (it then receives and places it), instead of waiting idle while that hand does the
@@ -123,6 +148,9 @@ def choose_work(arm, op: OperatorState, env: EnvState, phase, ring_loc):
     pre = (op.mode[arm] == PRE) & (op.ring[arm] == jnp.arange(4))
     ring = jnp.argmin(jnp.where(ok, op.ring_prio[wp] - 1.0 * pre, jnp.inf))
     ring = jnp.where(jnp.any(ok), ring, -1)
+    r = jnp.maximum(ring, 0)
+    give = give_r[r] & ~cross[r] & ~park[r]
+    loc = jnp.where(park[r], my_peg, loc)
+    dest_xy = jnp.where(park[r], jnp.asarray(L.PEG_XY)[my_peg], dest_xy)
     z = jnp.where(loc < 8, PEG_DROP_Z, SLOT_DROP_Z)
-    give = give_r[jnp.maximum(ring, 0)]
     return ring.astype(jnp.int32), loc.astype(jnp.int32), jnp.append(dest_xy, z), give

@@ -111,7 +111,9 @@ class OperatorState:
     give: bool, the ring in hand goes to the other arm (a handover).
     place_off: (2, 3) lateral error of the current release (zero unless misaimed).
     place_misses: int32 misaimed releases of the current ring in a row.
-    ring_prio: (6, 4) per-phase ring priorities. loc_prio: (6, 12). (episode constants)
+    ring_prio: (6, 4) per-phase ring priorities. loc_prio: (6, 12). route_u: (6, 4) uniform
+    draws per phase and ring that pick the route of a ring bound for the other half while the
+    other hand is busy (``sims.operator_choice``). (episode constants)
     """
 
     mode: jax.Array
@@ -129,10 +131,14 @@ class OperatorState:
     place_misses: jax.Array
     ring_prio: jax.Array
     loc_prio: jax.Array
+    route_u: jax.Array
 
 
 def init_operator(key: jax.Array) -> OperatorState:
-    """Both arms idle at home; per-episode ring and location priorities drawn from ``key``."""
+    """Both arms idle at home; per-episode ring and location priorities drawn from ``key``.
+
+    The route draws come from a fold of ``key``: the priorities are the draws of before.
+    """
     k1, k2 = jax.random.split(key)
     return OperatorState(
         mode=jnp.zeros(2, jnp.int32),
@@ -150,6 +156,7 @@ def init_operator(key: jax.Array) -> OperatorState:
         place_misses=jnp.zeros(2, jnp.int32),
         ring_prio=jax.random.uniform(k1, (6, 4)),
         loc_prio=jax.random.uniform(k2, (6, B.N_LOC)),
+        route_u=jax.random.uniform(jax.random.fold_in(key, 2), (6, 4)),
     )
 
 

@@ -17,7 +17,10 @@ half of the board (rings near the middle go to whichever arm asks first, the
 dominant hand asking first); a ring whose destination lies on the other half
 is carried to the exchange point above the board centre and handed over: the
 other arm takes it from the opposite side, the giver opens and withdraws,
-and the receiver places it. A hand starts a handover only when the other hand
+and the receiver places it; or, as the episode's draw for the ring picks (per user,
+``reach_across`` and ``relay``), the hand carries it across and places it itself, or parks it
+on the black peg next to the middle of its own half (reach/release <black peg>), from where
+the other hand takes it (:func:`sims.operator_choice.choose_work`). A hand starts a handover only when the other hand
 is free or putting a ring down; that hand then takes no new work and sets off
 for the exchange point as soon as the giver lifts the ring, so neither waits
 long there; the giver holds the ring still while the receiver closes on it and
@@ -272,7 +275,8 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     grip = env.grip[arm]
 
     # --- transitions
-    choice_ring, choice_loc, choice_dest, give = choose_work(arm, op, env, phase, ring_loc)
+    route = (user.reach_across, user.relay)
+    choice_ring, choice_loc, choice_dest, give = choose_work(arm, op, env, phase, ring_loc, *route)
     # The receiver sets off once the giver has the ring up, so both reach the exchange
     # point at about the same time (setting off when the giver starts to descend made the
     # receiver wait 5-20 s at the exchange through the giver's slow or missed grasps);
@@ -290,7 +294,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     # its last ring down, moves over the ring it will take next (reach <ring>) and waits there
     # for the board to reach the configuration; a ring it will hand over, one still to be
     # moved in this phase or one on the other hand's destination does not qualify.
-    pre_ring, pre_loc, pre_dest, pre_give = choose_work(arm, op, env, phase + 1, ring_loc)
+    pre_ring, pre_loc, pre_dest, pre_give = choose_work(arm, op, env, phase + 1, ring_loc, *route)
     wp = jnp.minimum(phase + 1, 5)
     pr = jnp.maximum(pre_ring, 0)
     other_busy = op.mode[other] != IDLE

@@ -33,6 +33,9 @@ class UserParams:
     speed_scale: jax.Array  # the population's speed multiplier the user was drawn with
     place_miss: jax.Array  # probability that a release over a peg is misaimed sideways
     place_err: jax.Array  # size of such a misaimed release's lateral error (m)
+    # Routes of a ring that must cross to the other half (SPARTAN only):
+    reach_across: jax.Array  # probability of carrying it across to the peg oneself
+    relay: jax.Array  # probability of parking it on one's inner black peg for the other hand
 
 
 # Geometric midpoints of the drawn speed and reaction ranges (before ``speed_scale``).
@@ -46,6 +49,12 @@ REACTION_MID = (0.3 * 1.2) ** 0.5
 # drops it beside the peg (scratch drops, docs/bench/operator.md session 4).
 PLACE_ERR_RANGE = (0.006, 0.011)
 PLACE_MISS_RANGE = (0.15, 0.5)
+# Routing of a ring bound for the other half (the SPARTAN operator, ``sims.operator_choice``):
+# instead of handing it over, a user sometimes carries it across (``reach_across``) or parks
+# it on the black peg by the middle of their own half for the other hand to take (``relay``).
+# Per user, each in this range (means 0.15: most crossings stay handovers).
+REACH_ACROSS_RANGE = (0.0, 0.3)
+RELAY_RANGE = (0.0, 0.3)
 
 
 def sample_user(
@@ -53,12 +62,14 @@ def sample_user(
 ) -> UserParams:
     """Draws one user from the population.
 
-    The placement fields come from a separate fold of ``key``, so every other field is the
-    draw of before (the SARAS operators, which do not read them, see the same users).
+    The placement fields come from a separate fold of ``key`` and the routing fields
+    (``reach_across``, ``relay``) from another, so every other field is the draw of before
+    (the SARAS operators, which read neither, see the same users).
     ``place_miss_scale`` multiplies the probability of a misaimed release (0: none).
     """
     k = jax.random.split(key, 10)
     kp = jax.random.split(jax.random.fold_in(key, 1), 2)
+    kr = jax.random.split(jax.random.fold_in(key, 2), 2)
     u = lambda i, lo, hi: jax.random.uniform(k[i], (), minval=lo, maxval=hi)
     return UserParams(
         speed=u(0, 0.012, 0.024) * speed_scale,
@@ -79,6 +90,10 @@ def sample_user(
         place_err=jax.random.uniform(
             kp[1], (), minval=PLACE_ERR_RANGE[0], maxval=PLACE_ERR_RANGE[1]
         ),
+        reach_across=jax.random.uniform(
+            kr[0], (), minval=REACH_ACROSS_RANGE[0], maxval=REACH_ACROSS_RANGE[1]
+        ),
+        relay=jax.random.uniform(kr[1], (), minval=RELAY_RANGE[0], maxval=RELAY_RANGE[1]),
     )
 
 

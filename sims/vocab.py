@@ -78,6 +78,12 @@ TRIPLETS = tuple(all_triplets())
 TRIPLET_INDEX = {t: k for k, t in enumerate(TRIPLETS)}
 
 
+def triplet_name(k: int) -> str:
+    """``<instrument,verb,target>`` of triplet id ``k``."""
+    i, v, t = TRIPLETS[k]
+    return f"<{INSTRUMENTS[i]},{VERBS[v]},{TARGETS[t]}>"
+
+
 def as_dict() -> dict:
     return {
         "instruments": list(INSTRUMENTS),
@@ -92,7 +98,7 @@ def as_dict() -> dict:
                 "instrument": i,
                 "verb": v,
                 "target": t,
-                "name": f"<{INSTRUMENTS[i]},{VERBS[v]},{TARGETS[t]}>",
+                "name": triplet_name(k),
             }
             for k, (i, v, t) in enumerate(TRIPLETS)
         ],

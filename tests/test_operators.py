@@ -130,6 +130,56 @@ def test_a_hand_with_nothing_of_its_own_fetches_for_the_other_hand():
     assert int(ring) >= 0 and not bool(give)
 
 
+def test_a_ring_for_the_other_half_is_carried_across_or_relayed_on_a_black_peg():
+    """The left-only board, phase 1 -> 2 (red and blue pegs, right half). Without routes the
+    left arm hands a ring over when the right arm is free and waits while it is busy. With
+    the ring's route draw under the user's ``reach_across`` it carries the ring across
+    itself (no handover, the peg as destination), busy right arm or not; drawn in the
+    ``relay`` band after it, it parks the ring on its inner black peg (peg 1: destination
+    that peg's axis at release height), unless a ring is already there. Hand-worked against
+    ``layout`` and the route rule of ``choose_work``."""
+    from sims import operator_choice as C
+
+    env = _left_only_board()
+    ring_loc = O.B.ring_location(env.ring_pos)
+    phase = jnp.int32(1)
+    blue, red = L.PEG_OF_COLOUR["blue"], L.PEG_OF_COLOUR["red"]
+    wp = int(phase) + 1
+    for target, far in ((blue, False), (red, True)):
+        prio = jnp.ones((6, O.B.N_LOC)).at[wp, target].set(0.0)
+        for other, other_free in ((O.REACH, False), (O.IDLE, True)):
+            op = _op(other).replace(loc_prio=prio, route_u=jnp.full((6, 4), 0.3))
+            # No route: a handover once the right arm is free, else nothing.
+            ring, loc, _, give = O._choose_work(0, op, env, phase, ring_loc)
+            assert (int(ring) >= 0 and bool(give)) if other_free else int(ring) == -1
+            ring, loc, dest, give = O._choose_work(0, op, env, phase, ring_loc, 0.5, 0.0)
+            # u = 0.3 < 0.5 to the inner peg; to the far one 0.3 > 0.5 * CROSS_FAR.
+            if far:
+                assert (int(ring) >= 0 and bool(give)) if other_free else int(ring) == -1
+            else:
+                assert int(ring) >= 0 and not bool(give) and int(loc) == blue
+            ring, loc, dest, give = O._choose_work(0, op, env, phase, ring_loc, 0.1, 0.4)
+            assert int(ring) >= 0 and not bool(give) and int(loc) == C.RELAY_PEGS[0] == 1
+            np.testing.assert_allclose(np.asarray(dest), [*L.PEG_XY[1], C.PEG_DROP_Z], atol=1e-7)
+    # The right arm's relay peg is its own (peg 6), mirrored through the middle.
+    np.testing.assert_allclose(L.PEG_XY[C.RELAY_PEGS[1]], -L.PEG_XY[1], atol=1e-7)
+    # A ring already on the relay peg: no second one is parked there; the right arm (idle,
+    # its half holding the destination) takes that ring itself, without a handover, and the
+    # left arm leaves it.
+    t = L.RING_TUBE + 1e-4
+    env2 = SimpleNamespace(**{**vars(env), "ring_pos": env.ring_pos.at[1].set([*L.PEG_XY[1], t])})
+    loc2 = O.B.ring_location(env2.ring_pos)
+    assert int(loc2[1]) == 1
+    op = _op(O.REACH).replace(route_u=jnp.full((6, 4), 0.3))
+    ring, loc, _, give = O._choose_work(0, op, env2, phase, loc2, 0.0, 1.0)
+    assert int(ring) == -1
+    op_r = _op(O.IDLE).replace(mode=jnp.zeros(2, jnp.int32))
+    ring, loc, _, give = O._choose_work(1, op_r, env2, phase, loc2)
+    assert int(ring) == 1 and not bool(give) and int(loc) in (blue, red)
+    ring, *_ = O._choose_work(0, op_r, env2, phase, loc2)
+    assert int(ring) != 1
+
+
 def test_grasp_point_lies_on_the_rim_of_a_tilted_ring():
     """Compared against the env's own grasp test (``ring_axis_distance``, the distance from a
     point to the ring's centre line): the operator's grasp point is on the rim of rings tilted

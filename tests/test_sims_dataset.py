@@ -161,6 +161,11 @@ def test_stats(tiny):
         assert key in s
     assert s["episodes"] == 2 and s["users"] == 2 and s["frames"] == 60
     assert s["phases_in_order"] is False  # 3-second episodes never leave phase 0
+    # Seen and unseen triplets partition the vocabulary (names as in the shipped vocab file).
+    names = {t["name"] for t in vocab.load()["triplets"]}
+    assert s["triplets_possible"] == len(names) == 56
+    assert set(s["triplets_unseen"]) <= names
+    assert len(s["triplets_unseen"]) == s["triplets_possible"] - s["distinct_triplets"]
     for key in (
         "cond_entropy_bits",
         "top1_coverage",

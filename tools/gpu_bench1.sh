@@ -48,13 +48,16 @@ for step in ${STEPS:-mpc model sim generate stats loop}; do
     # dceced9, kept as tools/spartan_segment_table.xml.
     phys_old) run bench_phys_old 90 python3 -m jspartan.cli bench sim --parts physics --envs 4096 --steps 200 --scene-xml tools/spartan_segment_table.xml --json ;;
     lat_old) run bench_lat_old 120 python3 -m jspartan.cli bench sim --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 10 --scene-xml tools/spartan_segment_table.xml --json ;;
+    # Where the dataset's 46-scene tick spends its time: physics, env.step, guard variants, a
+    # rollout tick, and a profiled trace's kernels per physics step (tools/gpu_profile46.py).
+    profile) run profile46 200 python3 tools/gpu_profile46.py ;;
     # opt_N_I_L: physics at N envs with solver caps iterations=I, ls_iterations=L (a sensitivity
     # probe: how much of the step is the solver; the asset's caps are 4 / 8).
     opt_*) IFS=_ read -r _ n i l <<< "$step"; run bench_$step 90 python3 -m jspartan.cli bench sim --parts physics --envs $n --steps 200 --option iterations=$i --option ls_iterations=$l --json ;;
     # physN: the default solver mode (auto: unrolled on a GPU); physloopsN: the loops.
     physloops*) run bench_$step 90 python3 -m jspartan.cli bench sim --solver loops --parts physics --envs ${step#physloops} --steps 200 --json ;;
     phys*) run bench_$step 90 python3 -m jspartan.cli bench sim --parts physics --envs ${step#phys} --steps 200 --json ;;
-    *) echo "unknown step $step (mpc model sim generate stats loop lat lat_cb lat_unroll phys_unroll phys_old lat_old latp latp_unroll generate_best physN physloopsN generate_cb)"; exit 2 ;;
+    *) echo "unknown step $step (mpc model sim generate stats loop profile lat lat_cb lat_unroll phys_unroll phys_old lat_old latp latp_unroll generate_best physN physloopsN generate_cb)"; exit 2 ;;
   esac
 done
 for f in $OUT/*.err; do echo "== $f"; grep -v -i "warp\|warning" $f | tail -n 4; done > $OUT/errors.txt 2>/dev/null

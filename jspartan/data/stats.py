@@ -73,6 +73,12 @@ def dataset_stats(root: str) -> dict:
         "phases_in_order": bool(all(in_order)),
         "episodes_complete": int(sum(in_order)),
         "distinct_triplets": len(trip_set),
+        # The vocabulary's triplets (an arm never targets itself, only rings are grasped)
+        # that no episode shows, by name.
+        "triplets_possible": len(vocab.TRIPLETS),
+        "triplets_unseen": [
+            vocab.triplet_name(k) for k in range(len(vocab.TRIPLETS)) if k not in trip_set
+        ],
         "triplet_duration_s_p5": float(np.percentile(td, 5)),
         "triplet_duration_s_p95": float(np.percentile(td, 95)),
         "triplet_duration_s_median": float(np.median(td)),

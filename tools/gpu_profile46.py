@@ -115,13 +115,15 @@ def main():
     n, sub = a.envs, env.substeps
     keys = jax.random.split(jax.random.PRNGKey(0), n)
     users = sample_users(jax.random.PRNGKey(1), n)
-    carry, tick_keys = jax.jit(jax.vmap(lambda k: rollout_init(env, k, a.ticks + 20)))(keys)
-    # Advance 2 s so that the hands are moving and rings are held (a representative tick).
+    carry, tick_keys = jax.jit(jax.vmap(lambda k: rollout_init(env, k, 6 * a.ticks)))(keys)
+    # Advance 5 calls so that the hands are moving and rings are held (a representative tick);
+    # one program (``a.ticks`` ticks) for the advance, the timing and the trace.
     seg = jax.jit(jax.vmap(lambda u, c, k: rollout_segment(env, u, c, k)))
-    carry, _ = seg(users, carry, tick_keys[:, :20])
+    for i in range(5):
+        carry, _ = seg(users, carry, tick_keys[:, i * a.ticks : (i + 1) * a.ticks])
     jax.block_until_ready(carry)
     state = carry[0]
-    ticks = tick_keys[:, 20:]
+    ticks = tick_keys[:, 5 * a.ticks :]
     action = jnp.zeros((n, 2, 5)).at[:, :, 4].set(1.0)
     n_phys = 100
 

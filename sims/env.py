@@ -29,6 +29,7 @@ import functools
 import jax
 import jax.numpy as jnp
 import mujoco
+import numpy as np
 from flax import struct
 from mujoco import mjx
 
@@ -144,11 +145,23 @@ def tool_poses(tip, grip):
 MAX_LIN, MAX_ANG = 0.8, 40.0  # m/s, rad/s: above anything the task produces (a 3 cm fall: 0.77 m/s)
 
 
+# What a step carries to the next one and what is read from a state outside ``mjx.step``
+# (``ring_pos``/``ring_quat``: body poses; ring speeds: ``qvel``). Every other field of
+# ``mjx.Data`` is recomputed from these (and the inputs: controls, mocap poses) at the start
+# of the next ``mjx.step``.
+_GUARDED = ("qpos", "qvel", "act", "qacc_warmstart", "time", "xpos", "xquat")
+
+
 def _guard(old, new):
     """Keeps a step from blowing up: caps ring velocities; rejects a non-finite step.
 
-    MuJoCo C resets a diverged simulation with a warning; in a batch we instead
-    keep the previous state of that scene (and the velocity cap makes this rare).
+    MuJoCo C resets a diverged simulation with a warning; in a batch we instead keep the
+    previous state of that scene (and the velocity cap makes this rare). Only the fields in
+    ``_GUARDED`` are restored: a select over all of ``mjx.Data`` (84 arrays) cost one kernel
+    per array each physics step, most of the per-substep work around ``mjx.step`` at the
+    dataset's 46 scenes. The rest of a rejected step (contacts, constraint rows, ...) stays
+    as it came and is recomputed by the next step (test:
+    ``test_a_rejected_step_restores_what_the_next_step_reads``).
     """
     v = new.qvel.reshape(-1, 6)
     lin, ang = v[:, :3], v[:, 3:]
@@ -160,10 +173,10 @@ def _guard(old, new):
     ok = jnp.all(jnp.isfinite(new.qpos)) & jnp.all(jnp.isfinite(new.qvel))
     # On a non-finite step keep the previous poses at rest: restarting from zero velocity
     # (no warm start) takes a different contact path, so the scene does not freeze.
-    old = old.replace(
-        qvel=jnp.zeros_like(old.qvel), qacc_warmstart=jnp.zeros_like(old.qacc_warmstart)
+    rest = {"qvel": jnp.zeros_like(old.qvel), "qacc_warmstart": jnp.zeros_like(old.qacc_warmstart)}
+    return new.replace(
+        **{k: jnp.where(ok, getattr(new, k), rest.get(k, getattr(old, k))) for k in _GUARDED}
     )
-    return jax.tree_util.tree_map(lambda a, b: jnp.where(ok, b, a), old, new)
 
 
 class PegRingEnv:
@@ -204,6 +217,18 @@ class PegRingEnv:
         self.ids = ids
         _IDS_CACHE["ring_body"] = ids.ring_body
         self._qpos0 = jnp.asarray(self.mj_model.qpos0)
+        # Static addresses for the per-substep writes (``_carry``, ``_place_tools``).
+        self._ring_q = (
+            ids.ring_qpos[:, None] + np.arange(7)[None],
+            ids.ring_qvel[:, None] + np.arange(6)[None],
+        )
+        self._rings_first = bool(
+            np.array_equal(ids.ring_qpos, 7 * np.arange(N_RINGS))
+            and np.array_equal(ids.ring_qvel, 6 * np.arange(N_RINGS))
+        )
+        self._mocap_ids = np.concatenate([ids.tip_mocap, ids.jaw_mocap[:, 0], ids.jaw_mocap[:, 1]])
+        full = np.array_equal(np.sort(self._mocap_ids), np.arange(self.mj_model.nmocap))
+        self._mocap_perm = np.argsort(self._mocap_ids) if full else None
 
     # ----------------------------------------------------------------- reset
     @full_precision
@@ -235,37 +260,42 @@ class PegRingEnv:
 
     # ------------------------------------------------------------ tool poses
     def _place_tools(self, data, tip, grip):
+        """Writes the instruments' mocap poses (tip bodies and jaws) from the arm state."""
         q, jaw_q = tool_poses(tip, grip)
-        mpos, mquat = data.mocap_pos, data.mocap_quat
-        mpos = mpos.at[self.ids.tip_mocap].set(tip[:, :3])
-        mquat = mquat.at[self.ids.tip_mocap].set(q)
-        for j in range(2):
-            mpos = mpos.at[self.ids.jaw_mocap[:, j]].set(tip[:, :3])
-            mquat = mquat.at[self.ids.jaw_mocap[:, j]].set(jaw_q[:, j])
-        return data.replace(mocap_pos=mpos, mocap_quat=mquat)
+        pos = jnp.concatenate([tip[:, :3], tip[:, :3], tip[:, :3]])  # tips, jaws 0, jaws 1
+        quat = jnp.concatenate([q, jaw_q[:, 0], jaw_q[:, 1]])
+        # One gather into mocap order when these are all the mocap bodies (one fused write
+        # per array; six scatters before), else a scatter.
+        if self._mocap_perm is not None:
+            return data.replace(mocap_pos=pos[self._mocap_perm], mocap_quat=quat[self._mocap_perm])
+        ids = self._mocap_ids
+        return data.replace(
+            mocap_pos=data.mocap_pos.at[ids].set(pos), mocap_quat=data.mocap_quat.at[ids].set(quat)
+        )
 
     # ------------------------------------------------------------------ step
     def _carry(self, state: EnvState, data, tip, vel):
-        """Writes held rings' poses and velocities from the tips."""
-        qpos, qvel = data.qpos, data.qvel
-        for i in range(N_RINGS):
-            by = state.held == i  # (2,)
-            # Follow the arm that grasped first.
-            since = jnp.where(by, state.held_since, jnp.iinfo(jnp.int32).max)
-            arm = jnp.argmin(since)
-            held = jnp.any(by)
-            dyaw = tip[arm, 3] - state.held_roll[arm]
-            rq = R.quat_mul(R.yaw(dyaw), state.held_quat[arm])
-            pos = tip[arm, :3] + R.rotate(R.yaw(dyaw), state.held_off[arm])
-            a, v = int(self.ids.ring_qpos[i]), int(self.ids.ring_qvel[i])
-            qpos = qpos.at[a : a + 7].set(
-                jnp.where(held, jnp.concatenate([pos, rq]), qpos[a : a + 7])
-            )
-            lin = vel[arm, :3]
-            ang = jnp.array([0.0, 0.0, 1.0]) * vel[arm, 3]
-            qvel = qvel.at[v : v + 6].set(
-                jnp.where(held, jnp.concatenate([lin, ang]), qvel[v : v + 6])
-            )
+        """Writes held rings' poses and velocities from the tips (all rings at once)."""
+        by = state.held[None, :] == jnp.arange(N_RINGS)[:, None]  # (rings, arms)
+        # Follow the arm that grasped first.
+        since = jnp.where(by, state.held_since[None, :], jnp.iinfo(jnp.int32).max)
+        arm = jnp.argmin(since, axis=1)  # (rings,)
+        held = jnp.any(by, axis=1)
+        dyaw = R.yaw(tip[arm, 3] - state.held_roll[arm])  # (rings, 4)
+        rq = R.quat_mul(dyaw, state.held_quat[arm])
+        pos = tip[arm, :3] + R.rotate(dyaw, state.held_off[arm])
+        lin = vel[arm, :3]
+        ang = jnp.array([0.0, 0.0, 1.0]) * vel[arm, 3:4]
+        qp, qv = self._ring_q  # (rings, 7), (rings, 6) static addresses
+        ring_qpos = jnp.where(held[:, None], jnp.concatenate([pos, rq], 1), data.qpos[qp])
+        ring_qvel = jnp.where(held[:, None], jnp.concatenate([lin, ang], 1), data.qvel[qv])
+        if self._rings_first:  # the rings' free joints lead qpos and qvel: one fused write
+            n = N_RINGS
+            qpos = jnp.concatenate([ring_qpos.reshape(-1), data.qpos[7 * n :]])
+            qvel = jnp.concatenate([ring_qvel.reshape(-1), data.qvel[6 * n :]])
+        else:
+            qpos = data.qpos.at[qp].set(ring_qpos)
+            qvel = data.qvel.at[qv].set(ring_qvel)
         return data.replace(qpos=qpos, qvel=qvel)
 
     @full_precision

@@ -246,3 +246,53 @@ def test_unrolled_solver_loops_match_the_loops():
         assert solver.jax.lax.while_loop is not jax.lax.while_loop
         assert solver.jax.numpy is jax.numpy
     assert (solver.jax, solver._while_loop_scan) == saved
+
+
+def test_a_rejected_step_restores_what_the_next_step_reads():
+    """``_guard`` restores only ``sims.env._GUARDED`` on a non-finite step. Compared: the step
+    after a rejected one against the step from the previous state with zero velocity and
+    warm start (what a select over all of ``Data`` restored before): equal to the bit in
+    every array, and finite. The rejected step has NaN in a ring's position and in every
+    float array that a step writes (found by poisoning each array of the input: a step that
+    returns it finite recomputed it); the inputs and the arrays a step passes through stay
+    as they were. A
+    ring rests round the green peg and others on the table: contacts and rows are live."""
+    from sims.env import _GUARDED
+
+    m = scene.load_model("spartan")
+    t = L.RING_TUBE + 1e-4
+    rings = [(*GREEN, t + 0.002, 0.0, 0.3), (0.05, -0.03, t, 0, 1), (-0.07, 0, t, 0, 0)]
+    d, _ = _state(m, rings + [(0.07, 0.0, t, 0, 0)])
+    mx = mjx.put_model(m)
+    step = jax.jit(lambda d: mjx.step(mx, d))
+    d0 = step(step(mjx.put_data(m, d)))
+    assert int(d0._impl.ncon) > 0
+    leaves, tree = jax.tree_util.tree_flatten_with_path(d0)
+    flat = [x for _, x in leaves]
+
+    def with_nan(i):
+        return jax.tree_util.tree_unflatten(tree, flat[:i] + [flat[i] * jnp.nan] + flat[i + 1 :])
+
+    written = [
+        i
+        for i, (_, x) in enumerate(leaves)
+        if jnp.issubdtype(x.dtype, jnp.floating)
+        and np.all(np.isfinite(np.asarray(jax.tree_util.tree_leaves(step(with_nan(i)))[i])))
+    ]
+    assert len(written) > 20
+    out = jax.tree_util.tree_leaves(step(d0))
+    bad = [o * jnp.nan if i in written else o for i, o in enumerate(out)]
+    bad = jax.tree_util.tree_unflatten(tree, bad)
+    bad = bad.replace(qpos=bad.qpos.at[3].set(jnp.nan))  # the guard's trigger
+    g = jax.jit(_guard)(d0, bad)
+    np.testing.assert_array_equal(np.asarray(g.qpos), np.asarray(d0.qpos))
+    np.testing.assert_array_equal(np.asarray(g.xpos), np.asarray(d0.xpos))
+    assert not np.any(np.asarray(g.qvel)) and not np.any(np.asarray(g.qacc_warmstart))
+    zero = jnp.zeros_like(d0.qvel)
+    ref = jax.tree_util.tree_leaves(step(d0.replace(qvel=zero, qacc_warmstart=zero)))
+    for (path, a), b in zip(jax.tree_util.tree_leaves_with_path(step(g)), ref):
+        name = jax.tree_util.keystr(path)
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=name)
+        if jnp.issubdtype(a.dtype, jnp.floating):
+            assert np.all(np.isfinite(np.asarray(a))), name
+    assert all(k in {jax.tree_util.keystr(p[:1]).lstrip(".") for p, _ in leaves} for k in _GUARDED)

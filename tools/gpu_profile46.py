@@ -4,8 +4,6 @@ Times, at the dataset's batch (46 scenes, vmapped, jitted, median of repeats, sy
   physics   one ``mjx.step`` (the env's solver mode)                     per physics step
   step      ``env.step``: 50 substeps with tool placement, carry, guard  per physics step
   noguard   ``env.step`` with ``sims.env._guard`` replaced by the new state
-  leanguard ``env.step`` with a guard that selects only the state the next step and the
-            operator read (qpos, qvel, act, warm start, time, body poses)
   tick      a rollout tick: operator + ``env.step`` + phase check      per physics step
 then profiles a few ticks (``jax.profiler``, perfetto trace) and sums the GPU kernels per
 physics step: launches, busy time, the largest kernels (trace under /tmp/trace46). Prints
@@ -77,27 +75,6 @@ def _trace_summary(log_dir, n_phys_steps):
     }
 
 
-_LEAN = ("qpos", "qvel", "act", "qacc_warmstart", "time", "xpos", "xquat")
-
-
-def _lean_guard(old, new):
-    """``sims.env._guard`` selecting only the fields in ``_LEAN`` (an experiment)."""
-    import sims.env as E
-
-    v = new.qvel.reshape(-1, 6)
-    lin, ang = v[:, :3], v[:, 3:]
-    ln = jnp.linalg.norm(lin, axis=-1, keepdims=True)
-    an = jnp.linalg.norm(ang, axis=-1, keepdims=True)
-    lin = lin * jnp.minimum(1.0, E.MAX_LIN / jnp.maximum(ln, 1e-12))
-    ang = ang * jnp.minimum(1.0, E.MAX_ANG / jnp.maximum(an, 1e-12))
-    new = new.replace(qvel=jnp.concatenate([lin, ang], 1).reshape(-1))
-    ok = jnp.all(jnp.isfinite(new.qpos)) & jnp.all(jnp.isfinite(new.qvel))
-    zero = {"qvel": jnp.zeros_like(old.qvel), "qacc_warmstart": jnp.zeros_like(old.qacc_warmstart)}
-    return new.replace(
-        **{k: jnp.where(ok, getattr(new, k), zero.get(k, getattr(old, k))) for k in _LEAN}
-    )
-
-
 def main():
     p = argparse.ArgumentParser()
     p.add_argument("--envs", type=int, default=46)
@@ -159,9 +136,6 @@ def main():
     try:
         t = _median_time(steps(2), state, action)
         out["env_step_noguard_ms_per_phys_step"] = 1e3 * t / (2 * sub)
-        E._guard = _lean_guard
-        t = _median_time(steps(2), state, action)
-        out["env_step_leanguard_ms_per_phys_step"] = 1e3 * t / (2 * sub)
     finally:
         E._guard = guard
     t = _median_time(seg, users, carry, ticks[:, : a.ticks])

@@ -1,16 +1,17 @@
 """Where the dataset's 46-scene control tick spends its time (GPU lease tool).
 
-Times, at the dataset's batch (46 scenes, vmapped, jitted, median of repeats, synchronised):
-  physics   one ``mjx.step`` (the env's solver mode)                     per physics step
-  step      ``env.step``: 50 substeps with tool placement, carry, guard  per physics step
-  noguard   ``env.step`` with ``sims.env._guard`` replaced by the new state
+Times, at the dataset's batch (46 scenes, vmapped, jitted, median of repeats, synchronised),
+in this order (each compiles its own program: 25-75 s apiece with the unrolled solver on a
+GPU, so the costly ones come last and a JSON line is printed after each):
   tick      a rollout tick: operator + ``env.step`` + phase check      per physics step
+  physics   one ``mjx.step`` (the env's solver mode)                     per physics step
+  step      ``env.step``: 50 substeps with tool placement, carry, guard  (``--step-variants``)
+  noguard   ``env.step`` with ``sims.env._guard`` replaced by the new state  (same)
 then profiles a few ticks (``jax.profiler``, perfetto trace) and sums the GPU kernels per
-physics step: launches, busy time, the largest kernels (trace under /tmp/trace46). Prints
-the timings as one JSON line, then everything as one JSON object; with ``--out DIR`` also
-writes that to DIR/profile46.json.
+physics step: launches, busy time, the largest kernels (trace under /tmp/trace46). The last
+line is everything as one JSON object; with ``--out DIR`` also written to DIR/profile46.json.
 
-  python3 tools/gpu_profile46.py --out $OUT [--envs 46] [--ticks 4] [--no-trace]
+  python3 tools/gpu_profile46.py [--out DIR] [--envs 46] [--ticks 4] [--step-variants] [--no-trace]
 """
 
 from __future__ import annotations
@@ -82,6 +83,7 @@ def main():
     p.add_argument("--solver", default="auto")
     p.add_argument("--out", default=None)
     p.add_argument("--no-trace", action="store_true")
+    p.add_argument("--step-variants", action="store_true", help="also time env.step, unguarded")
     a = p.parse_args()
 
     import sims.env as E
@@ -126,21 +128,23 @@ def main():
         "envs": n,
         "solver_unrolled": env.unroll_solver,
     }
-    t = _median_time(physics, state.data)
-    out["physics_ms_per_step"] = 1e3 * t / n_phys
-    f = steps(2)
-    t = _median_time(f, state, action)
-    out["env_step_ms_per_phys_step"] = 1e3 * t / (2 * sub)
-    guard = E._guard
-    E._guard = lambda old, new: new
-    try:
-        t = _median_time(steps(2), state, action)
-        out["env_step_noguard_ms_per_phys_step"] = 1e3 * t / (2 * sub)
-    finally:
-        E._guard = guard
     t = _median_time(seg, users, carry, ticks[:, : a.ticks])
     out["tick_ms_per_phys_step"] = 1e3 * t / (a.ticks * sub)
     print(json.dumps(out), flush=True)
+    t = _median_time(physics, state.data)
+    out["physics_ms_per_step"] = 1e3 * t / n_phys
+    print(json.dumps(out), flush=True)
+    if a.step_variants:
+        t = _median_time(steps(2), state, action)
+        out["env_step_ms_per_phys_step"] = 1e3 * t / (2 * sub)
+        guard = E._guard
+        E._guard = lambda old, new: new
+        try:
+            t = _median_time(steps(2), state, action)
+            out["env_step_noguard_ms_per_phys_step"] = 1e3 * t / (2 * sub)
+        finally:
+            E._guard = guard
+        print(json.dumps(out), flush=True)
 
     if not a.no_trace:
         log_dir = "/tmp/trace46"
@@ -151,7 +155,7 @@ def main():
             out.update(_trace_summary(log_dir, a.ticks * sub))
         except Exception as e:  # the timings above stand without the profile
             out["trace_error"] = f"{type(e).__name__}: {e}"[:400]
-    text = json.dumps(out, indent=1)
+    text = json.dumps(out)
     print(text)
     if a.out:
         with open(os.path.join(a.out, "profile46.json"), "w") as fh:

@@ -29,6 +29,7 @@ assert all(L.PEG_COLOURS[i] == "black" and abs(L.PEG_XY[i, 0]) < 0.03 for i in R
 # Carrying a ring across to the far coloured peg of the other half (yellow, red) is this
 # much less likely than to its inner one (blue, green, just past the middle).
 CROSS_FAR = 0.35
+FAR_X = 0.036  # |x| between the inner (18 mm) and the far (54 mm) peg columns
 
 
 def encircles(ring_pos, ring_quat, peg_xy):
@@ -130,12 +131,13 @@ def choose_work(
     other_free = jnp.isin(op.mode[other], jnp.asarray(_FREE_SOON))
     # Routes of a ring bound for the other half (the draw per ring): across, relay, handover.
     u = op.route_u[wp]
-    far = jnp.abs(dest_xy[0]) > 0.036
+    far = jnp.abs(dest_xy[0]) > FAR_X
     p_cross = jnp.where(loc < B.N_PEGS, reach_across * jnp.where(far, CROSS_FAR, 1.0), 0.0)
     my_peg = relay_pegs[arm]
     peg_free = ~jnp.any(ring_loc == my_peg) & ~(delivering & (op.dest_loc[other] == my_peg))
-    cross = give_r & (u < p_cross)
-    park = give_r & ~cross & (u < p_cross + relay) & peg_free
+    # Own rings only: a ring fetched from the other half (below) is always handed over.
+    cross = give_r & mine & (u < p_cross)
+    park = give_r & mine & ~cross & (u < p_cross + relay) & peg_free
     ok = free & mine & (~give_r | other_free | cross | park)
     # Fetching (peg-transfer style): a hand with nothing of its own takes a ring from the other
     # half that goes there too and hands it over, while the other hand finishes its own ring

@@ -121,6 +121,9 @@ def test_a_hand_with_nothing_of_its_own_fetches_for_the_other_hand():
         ring, loc, _, give = O._choose_work(0, _op(finishing), env, phase, ring_loc)
         assert int(ring) >= 0 and bool(give) and int(loc) in pegs, O.MODES[finishing]
         assert float(env.ring_pos[int(ring), 0]) > 0.015  # from the other half
+        # A fetched ring is handed over whatever the user's routes (they route own rings).
+        ring, loc, _, give = O._choose_work(0, _op(finishing), env, phase, ring_loc, 1.0, 1.0)
+        assert int(ring) >= 0 and bool(give) and int(loc) in pegs, O.MODES[finishing]
     for other in (O.IDLE, O.REACH, O.DESCEND, O.LIFT, O.RECV_GO):
         ring, *_ = O._choose_work(0, _op(other), env, phase, ring_loc)
         assert int(ring) == -1, O.MODES[other]

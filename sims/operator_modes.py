@@ -112,8 +112,8 @@ class OperatorState:
     place_off: (2, 3) lateral error of the current release (zero unless misaimed).
     place_misses: int32 misaimed releases of the current ring in a row.
     ring_prio: (6, 4) per-phase ring priorities. loc_prio: (6, 12). route_u: (6, 4) uniform
-    draws per phase and ring that pick the route of a ring bound for the other half while the
-    other hand is busy (``sims.operator_choice``). (episode constants)
+    draws per phase and ring that pick the route of a ring bound for the other half (across,
+    relay or handover: ``sims.operator_choice.choose_work``). (episode constants)
     """
 
     mode: jax.Array

@@ -20,8 +20,8 @@ other arm takes it from the opposite side, the giver opens and withdraws,
 and the receiver places it; or, as the episode's draw for the ring picks (per user,
 ``reach_across`` and ``relay``), the hand carries it across and places it itself, or parks it
 on the black peg next to the middle of its own half (reach/release <black peg>), from where
-the other hand takes it (:func:`sims.operator_choice.choose_work`). A hand starts a handover only when the other hand
-is free or putting a ring down; that hand then takes no new work and sets off
+the other hand takes it (:func:`sims.operator_choice.choose_work`). A hand starts a
+handover only when the other hand is free or putting a ring down; that hand then takes no new work and sets off
 for the exchange point as soon as the giver lifts the ring, so neither waits
 long there; the giver holds the ring still while the receiver closes on it and
 lets go ``HANDOFF_S`` after reacting to the closing (it feels the receiver take

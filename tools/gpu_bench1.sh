@@ -48,8 +48,8 @@ for step in ${STEPS:-mpc model sim generate stats loop}; do
     # dceced9, kept as tools/spartan_segment_table.xml.
     phys_old) run bench_phys_old 90 python3 -m jspartan.cli bench sim --parts physics --envs 4096 --steps 200 --scene-xml tools/spartan_segment_table.xml --json ;;
     lat_old) run bench_lat_old 120 python3 -m jspartan.cli bench sim --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 10 --scene-xml tools/spartan_segment_table.xml --json ;;
-    # Where the dataset's 46-scene tick spends its time: physics, env.step, guard variants, a
-    # rollout tick, and a profiled trace's kernels per physics step (tools/gpu_profile46.py).
+    # Where the dataset's 46-scene tick spends its time: a rollout tick, physics alone, and a
+    # profiled trace's kernels per physics step (tools/gpu_profile46.py).
     profile) run profile46 200 python3 tools/gpu_profile46.py ;;
     # opt_N_I_L: physics at N envs with solver caps iterations=I, ls_iterations=L (a sensitivity
     # probe: how much of the step is the solver; the asset's caps are 4 / 8).

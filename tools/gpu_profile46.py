@@ -21,21 +21,11 @@ import glob
 import gzip
 import json
 import os
-import statistics
-import time
 
 import jax
 import jax.numpy as jnp
 
-
-def _median_time(fn, *args, reps=5):
-    jax.block_until_ready(fn(*args))
-    ts = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts)
+from jspartan.loop_bench import _time  # median of synchronised repeats, after a warm-up
 
 
 def _trace_summary(log_dir, n_phys_steps):
@@ -128,19 +118,19 @@ def main():
         "envs": n,
         "solver_unrolled": env.unroll_solver,
     }
-    t = _median_time(seg, users, carry, ticks[:, : a.ticks])
+    t = _time(seg, users, carry, ticks[:, : a.ticks], reps=5)
     out["tick_ms_per_phys_step"] = 1e3 * t / (a.ticks * sub)
     print(json.dumps(out), flush=True)
-    t = _median_time(physics, state.data)
+    t = _time(physics, state.data, reps=5)
     out["physics_ms_per_step"] = 1e3 * t / n_phys
     print(json.dumps(out), flush=True)
     if a.step_variants:
-        t = _median_time(steps(2), state, action)
+        t = _time(steps(2), state, action, reps=5)
         out["env_step_ms_per_phys_step"] = 1e3 * t / (2 * sub)
         guard = E._guard
         E._guard = lambda old, new: new
         try:
-            t = _median_time(steps(2), state, action)
+            t = _time(steps(2), state, action, reps=5)
             out["env_step_noguard_ms_per_phys_step"] = 1e3 * t / (2 * sub)
         finally:
             E._guard = guard

@@ -11,7 +11,8 @@ import ml_collections
 
 def sim_config() -> ml_collections.ConfigDict:
     c = ml_collections.ConfigDict()
-    c.substeps = 50  # physics steps (2 ms) per control tick -> 10 Hz frames and labels
+    c.timestep = 0.002  # physics step, s (the asset's: sims.scene.TIMESTEP)
+    c.substeps = 50  # physics steps per control tick -> 10 Hz frames and labels
     # Rollout length cap; episodes end hold_s after phase 5 starts, and a chunk stops with its
     # longest episode, so the cap only bounds a stalled run. The slowest users need ~480-500 s
     # (session 9: 480 s cut one of 32 default episodes off in phase 4, at 478 s).

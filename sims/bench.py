@@ -24,7 +24,7 @@ import numpy as np
 
 from jspartan.errors import UserError
 from sims import render as RD
-from sims.env import PegRingEnv, solver_unrolled
+from sims.env import PegRingEnv, solver_mode
 from sims.rollout import initial_rings, rollout
 from sims.users import sample_users
 
@@ -47,8 +47,8 @@ def add_arguments(p):
     p.add_argument(
         "--solver",
         default="auto",
-        help="MJX's solver loops: loops, unrolled, or auto (the datasets' default: unrolled on "
-        "an accelerator, loops on CPU; sims.env.solver_unrolled)",
+        help="MJX's solver loops: loops, unrolled, scanned, or auto (the datasets' default: "
+        "unrolled on an accelerator, loops on CPU; sims.env.solver_mode)",
     )
     p.add_argument(
         "--scene-xml",
@@ -144,12 +144,12 @@ def run(args):
         options[k] = float(v)
     gpu = jax.devices()[0].platform != "cpu"
     quick = args.quick
-    unrolled = solver_unrolled(args.solver, "--solver")
+    solver = solver_mode(args.solver, "--solver")
     env = PegRingEnv(
         "spartan",
         substeps=args.substeps,
         options=options,
-        unroll_solver=unrolled,
+        solver=solver,
         mj_model=_load_xml(args.scene_xml) if args.scene_xml else None,
     )
     n_envs = args.envs or (4096 if gpu else (16 if quick else 32))
@@ -160,7 +160,7 @@ def run(args):
         "device": str(jax.devices()[0].device_kind),
         "platform": jax.devices()[0].platform,
         "jax": jax.__version__,
-        "unroll_solver": unrolled,
+        "solver": solver,
         "scene_xml": args.scene_xml,
         "options": {
             k: getattr(env.mj_model.opt, k)

@@ -57,16 +57,19 @@ def full_precision(fn):
     return wrapped
 
 
-SOLVER_MODES = ("loops", "unrolled", "auto")
+SOLVER_MODES = ("loops", "unrolled", "scanned", "auto")
 
 
-def solver_unrolled(mode: str, what: str = "sim.solver") -> bool:
-    """Whether config ``sim.solver`` (``loops``, ``unrolled`` or ``auto``: unrolled on an
-    accelerator, loops on CPU) traces MJX's solver loops unrolled (:mod:`sims.solver_unroll`).
-    ``what`` names the setting in the error for a bad ``mode``."""
+def solver_mode(mode: str, what: str = "sim.solver") -> str:
+    """The solver mode that config ``sim.solver`` names: ``loops`` (MJX's own), ``unrolled``
+    or ``scanned`` (fixed-length masked loops, :mod:`sims.solver_unroll`), or ``auto``:
+    unrolled on an accelerator, loops on CPU. ``what`` names the setting in the error for a
+    bad ``mode``."""
     if mode not in SOLVER_MODES:
         raise UserError(f"{what}={mode!r}: use one of {', '.join(SOLVER_MODES)}")
-    return mode == "unrolled" or (mode == "auto" and jax.devices()[0].platform != "cpu")
+    if mode == "auto":
+        return "loops" if jax.devices()[0].platform == "cpu" else "unrolled"
+    return mode
 
 
 GRASP_CLOSE = 0.3
@@ -191,12 +194,14 @@ class PegRingEnv:
         grip_rate: float = 5.0,
         grasp_tol: float = 0.0035,
         options: dict | None = None,
-        unroll_solver: bool = False,
+        solver: str = "loops",
         mj_model: mujoco.MjModel | None = None,
     ):
         """``options``: ``mjOption`` fields set before the model goes to MJX, e.g.
         ``{"iterations": 2, "ls_iterations": 4}`` (benchmarks; the dataset uses the asset's).
-        ``unroll_solver``: trace MJX's solver loops unrolled (:mod:`sims.solver_unroll`).
+        ``solver``: ``loops`` (MJX's), or its loops traced as fixed-length masked loops,
+        ``unrolled`` or ``scanned`` (:mod:`sims.solver_unroll`; resolve ``auto`` with
+        :func:`solver_mode`).
         ``mj_model``: a variant of the task's model with the same names (benchmarks)."""
         self.task = task
         self.mj_model: mujoco.MjModel = mj_model or scene.load_model(task)
@@ -207,7 +212,9 @@ class PegRingEnv:
                 raise UserError(f"unknown MuJoCo option '{k}': use a field of mjOption")
             setattr(self.mj_model.opt, k, type(getattr(self.mj_model.opt, k))(v))
         self.model = mjx.put_model(self.mj_model)
-        self.unroll_solver = unroll_solver
+        if solver not in SOLVER_MODES[:3]:
+            raise UserError(f"solver={solver!r}: use one of {', '.join(SOLVER_MODES[:3])}")
+        self.solver = solver
         self.substeps = substeps
         self.dt = float(self.mj_model.opt.timestep)
         self.ctrl_dt = self.dt * substeps
@@ -300,12 +307,12 @@ class PegRingEnv:
 
     @full_precision
     def physics_step(self, data):
-        """One ``mjx.step`` (solver loops unrolled if the env asks for it)."""
-        if not self.unroll_solver:
+        """One ``mjx.step`` (solver loops masked if the env asks for it)."""
+        if self.solver == "loops":
             return mjx.step(self.model, data)
-        from sims.solver_unroll import unrolled_solver
+        from sims.solver_unroll import masked_solver
 
-        with unrolled_solver(self.mj_model.opt.iterations):
+        with masked_solver(self.mj_model.opt.iterations, self.solver):
             return mjx.step(self.model, data)
 
     @full_precision

@@ -31,7 +31,7 @@ from flax import struct
 from sims import layout as L
 from sims import saras_layout as S
 from sims import saras_operators as O
-from sims.env import PegRingEnv, solver_unrolled
+from sims.env import PegRingEnv, solver_mode
 from sims.users import sample_users
 
 
@@ -52,7 +52,7 @@ class SarasFrame:
 
 @functools.lru_cache(maxsize=8)
 def make_env(substeps: int, solver: str = "loops") -> PegRingEnv:
-    return PegRingEnv("saras", substeps=substeps, unroll_solver=solver_unrolled(solver))
+    return PegRingEnv("saras", substeps=substeps, solver=solver_mode(solver))
 
 
 def env_of(cfg) -> PegRingEnv:

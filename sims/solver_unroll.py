@@ -1,4 +1,4 @@
-"""Opt-in: MJX's constraint-solver loops traced as straight-line code.
+"""Opt-in: MJX's constraint-solver loops traced as fixed-length masked loops.
 
 MJX 3.17's Newton solver is a ``lax.while_loop`` (at most ``opt.iterations`` steps) with a
 line search in a ``lax.scan`` of ``lax.cond`` (``opt.ls_iterations`` steps). On a GPU every
@@ -8,10 +8,17 @@ sync-bound (1.29 ms on an H100, docs/BENCHMARKS.md, session 6). Inside
 :func:`unrolled_solver` both loops become their fixed maximum of masked steps: a step runs
 only where the loop would still be running, so per scene the result is the loop's (under
 ``vmap`` the loops already run every scene's body and select). The price is a larger
-program (compile time). ``PegRingEnv(unroll_solver=True)``; config ``sim.solver`` (``auto``,
+program (compile time). ``PegRingEnv(solver="unrolled")``; config ``sim.solver`` (``auto``,
 the default: unrolled on an accelerator), ``jspartan bench sim --solver``. On an H200
 (session 7) it gave 1.33x physics at 46 scenes and 1.28x at 4096 (1.10M env-steps/s); on CPU
 it is 1.7x slower, so ``auto`` keeps the loops there.
+
+``scanned`` (:func:`masked_solver` with ``mode="scanned"``) runs the same masked steps as
+``lax.scan`` loops of fixed length instead of unrolling them: no predicate goes to the host
+(a scan's trip count is static) and no ``lax.cond`` is left, while the program holds one
+Newton step and one line-search step (unrolled: ``iterations x (1 + ls_iterations)``
+copies), so it compiles about as fast as the loops. The results equal the unrolled ones
+(test: ``test_masked_solver_loops_match_the_loops``).
 """
 
 from __future__ import annotations
@@ -22,7 +29,9 @@ import jax
 import jax.numpy as jnp
 from mujoco.mjx._src import solver as _solver
 
-__all__ = ["unrolled_solver"]
+__all__ = ["masked_solver", "unrolled_solver"]
+
+MODES = ("unrolled", "scanned")
 
 
 def _masked_step(cond_fun, body_fun, val):
@@ -38,6 +47,13 @@ def _unrolled(cond_fun, body_fun, init_val, n: int):
     return val
 
 
+def _scanned(cond_fun, body_fun, init_val, n: int):
+    def step(val, _):
+        return _masked_step(cond_fun, body_fun, val), None
+
+    return jax.lax.scan(step, init_val, None, length=n)[0]
+
+
 class _Forward:
     """A module stand-in: ``overrides`` first, every other attribute from ``module``."""
 
@@ -51,14 +67,23 @@ class _Forward:
 
 
 @contextlib.contextmanager
-def unrolled_solver(iterations: int):
+def masked_solver(iterations: int, mode: str = "unrolled"):
     """While tracing inside, MJX's solver loop runs ``iterations`` masked steps (the cap its
-    own condition applies) and the line search ``ls_iterations`` masked steps."""
-    lax = _Forward(jax.lax, while_loop=lambda c, b, v: _unrolled(c, b, v, int(iterations)))
+    own condition applies) and the line search ``ls_iterations`` masked steps, unrolled or
+    as fixed-length scans (``mode``: one of ``MODES``)."""
+    if mode not in MODES:
+        raise ValueError(f"masked solver mode {mode!r}: use one of {MODES}")
+    fixed = _unrolled if mode == "unrolled" else _scanned
+    lax = _Forward(jax.lax, while_loop=lambda c, b, v: fixed(c, b, v, int(iterations)))
     saved = (_solver.jax, _solver._while_loop_scan)
     _solver.jax = _Forward(jax, lax=lax)
-    _solver._while_loop_scan = _unrolled
+    _solver._while_loop_scan = fixed
     try:
         yield
     finally:
         _solver.jax, _solver._while_loop_scan = saved
+
+
+def unrolled_solver(iterations: int):
+    """``masked_solver(iterations, "unrolled")``."""
+    return masked_solver(iterations, "unrolled")

@@ -18,22 +18,26 @@ import jax.numpy as jnp
 import numpy as np
 
 from sims import vocab
-from sims.env import PegRingEnv, solver_unrolled
+from sims.env import PegRingEnv, solver_mode
 from sims.rollout import episode_end, rollout_segment, rollout_start
 from sims.users import sample_users
 
 
 @functools.lru_cache(maxsize=8)
-def make_env(substeps: int, solver: str = "loops") -> PegRingEnv:
-    return PegRingEnv("spartan", substeps=substeps, unroll_solver=solver_unrolled(solver))
+def make_env(substeps: int, solver: str = "loops", timestep: float | None = None) -> PegRingEnv:
+    """``timestep``: the physics step in s (None: the asset's, ``sims.scene.TIMESTEP``)."""
+    options = None if timestep is None else {"timestep": float(timestep)}
+    return PegRingEnv(
+        "spartan", substeps=substeps, solver=solver_mode(solver), options=options
+    )
 
 
 def env_of(cfg) -> PegRingEnv:
-    return make_env(int(cfg.sim.substeps), cfg.sim.get("solver", "loops"))
+    return make_env(int(cfg.sim.substeps), cfg.sim.get("solver", "loops"), cfg.sim.get("timestep"))
 
 
 def fps(cfg) -> float:
-    return 1.0 / make_env(int(cfg.sim.substeps)).ctrl_dt
+    return 1.0 / env_of(cfg).ctrl_dt
 
 
 def n_ticks(cfg) -> int:

@@ -251,9 +251,15 @@ def test_chunk_stops_once_every_episode_has_ended():
 
 def test_solver_mode_of_the_config():
     """``sim.solver``: loops on CPU for ``auto``; an unknown mode is one clear error."""
-    from sims.env import solver_unrolled
+    from sims.env import solver_mode
 
-    assert solver_unrolled("unrolled") and not solver_unrolled("loops")
-    assert solver_unrolled("auto") == (jax.devices()[0].platform != "cpu")
-    with pytest.raises(UserError, match="sim.solver='fast': use one of loops, unrolled, auto"):
-        solver_unrolled("fast")
+    assert [solver_mode(m) for m in ("loops", "unrolled", "scanned")] == [
+        "loops",
+        "unrolled",
+        "scanned",
+    ]
+    assert solver_mode("auto") == ("loops" if jax.devices()[0].platform == "cpu" else "unrolled")
+    with pytest.raises(
+        UserError, match="sim.solver='fast': use one of loops, unrolled, scanned, auto"
+    ):
+        solver_mode("fast")

@@ -219,10 +219,11 @@ def test_physics_matmuls_ask_for_full_precision():
         assert dots and all("HIGHEST" in ln for ln in dots), dots[:2]
 
 
-def test_unrolled_solver_loops_match_the_loops():
-    """Compared: ``sims.solver_unroll``'s masked unrolled loops against ``lax.while_loop``
-    and MJX's scan-of-cond line-search loop, per element under vmap (each element stops at
-    its own count); and that the patch of MJX's solver module is undone on exit. (The whole
+def test_masked_solver_loops_match_the_loops():
+    """Compared: ``sims.solver_unroll``'s masked loops (unrolled, and as fixed-length scans)
+    against ``lax.while_loop`` and MJX's scan-of-cond line-search loop, per element under
+    vmap (each element stops at its own count); and that the patch of MJX's solver module is
+    undone on exit. (The whole
     ``mjx.step`` unrolled compiles for ~50 s on CPU: checked by hand, identical for 3 steps,
     then within 7e-5 over 30 contact steps, rounding amplified; docs/BENCHMARKS.md.)"""
     from mujoco.mjx._src import solver
@@ -238,14 +239,19 @@ def test_unrolled_solver_loops_match_the_loops():
     init = (jnp.array([0.0, 2.0, 9.0, 1.0]), jnp.array([3.0, 3.0, 3.0, 20.0]), jnp.zeros(4, int))
     ref = jax.vmap(lambda *v: jax.lax.while_loop(cond, body, v))(*init)
     got = jax.vmap(lambda *v: U._unrolled(cond, body, v, 6))(*init)
+    fixed = jax.vmap(lambda *v: U._scanned(cond, body, v, 6))(*init)
     scan = jax.vmap(lambda *v: solver._while_loop_scan(cond, body, v, 6))(*init)
-    for r, g, s in zip(ref, got, scan):
-        assert np.array_equal(r, g) and np.array_equal(s, g)
+    for r, g, f, s in zip(ref, got, fixed, scan):
+        assert np.array_equal(r, g) and np.array_equal(s, g) and np.array_equal(f, g)
     saved = (solver.jax, solver._while_loop_scan)
-    with U.unrolled_solver(4):
-        assert solver.jax.lax.while_loop is not jax.lax.while_loop
-        assert solver.jax.numpy is jax.numpy
-    assert (solver.jax, solver._while_loop_scan) == saved
+    for mode in U.MODES:
+        with U.masked_solver(4, mode):
+            assert solver.jax.lax.while_loop is not jax.lax.while_loop
+            assert solver.jax.numpy is jax.numpy
+        assert (solver.jax, solver._while_loop_scan) == saved
+    with pytest.raises(ValueError, match="masked solver mode 'x'"):
+        with U.masked_solver(4, "x"):
+            pass
 
 
 def test_a_rejected_step_restores_what_the_next_step_reads():

@@ -80,7 +80,7 @@ def main():
     from sims.rollout import rollout_init, rollout_segment
     from sims.users import sample_users
 
-    env = E.PegRingEnv("spartan", unroll_solver=E.solver_unrolled(a.solver))
+    env = E.PegRingEnv("spartan", solver=E.solver_mode(a.solver))
     n, sub = a.envs, env.substeps
     keys = jax.random.split(jax.random.PRNGKey(0), n)
     users = sample_users(jax.random.PRNGKey(1), n)
@@ -116,7 +116,7 @@ def main():
         "device": str(jax.devices()[0].device_kind),
         "jax": jax.__version__,
         "envs": n,
-        "solver_unrolled": env.unroll_solver,
+        "solver": env.solver,
     }
     t = _time(seg, users, carry, ticks[:, : a.ticks], reps=5)
     out["tick_ms_per_phys_step"] = 1e3 * t / (a.ticks * sub)

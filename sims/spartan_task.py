@@ -27,9 +27,7 @@ from sims.users import sample_users
 def make_env(substeps: int, solver: str = "loops", timestep: float | None = None) -> PegRingEnv:
     """``timestep``: the physics step in s (None: the asset's, ``sims.scene.TIMESTEP``)."""
     options = None if timestep is None else {"timestep": float(timestep)}
-    return PegRingEnv(
-        "spartan", substeps=substeps, solver=solver_mode(solver), options=options
-    )
+    return PegRingEnv("spartan", substeps=substeps, solver=solver_mode(solver), options=options)
 
 
 def env_of(cfg) -> PegRingEnv:

@@ -12,6 +12,8 @@ import ml_collections
 def sim_config() -> ml_collections.ConfigDict:
     c = ml_collections.ConfigDict()
     c.timestep = 0.002  # physics step, s (the asset's: sims.scene.TIMESTEP)
+    c.iterations = 4  # MJX's Newton iterations, at most (the asset's)
+    c.ls_iterations = 8  # line-search steps per iteration, at most (the asset's)
     c.substeps = 50  # physics steps per control tick -> 10 Hz frames and labels
     # Rollout length cap; episodes end hold_s after phase 5 starts, and a chunk stops with its
     # longest episode, so the cap only bounds a stalled run. The slowest users need ~480-500 s

@@ -24,14 +24,29 @@ from sims.users import sample_users
 
 
 @functools.lru_cache(maxsize=8)
-def make_env(substeps: int, solver: str = "loops", timestep: float | None = None) -> PegRingEnv:
-    """``timestep``: the physics step in s (None: the asset's, ``sims.scene.TIMESTEP``)."""
-    options = None if timestep is None else {"timestep": float(timestep)}
+def make_env(
+    substeps: int,
+    solver: str = "loops",
+    timestep: float | None = None,
+    iterations: int | None = None,
+    ls_iterations: int | None = None,
+) -> PegRingEnv:
+    """``timestep`` (s), ``iterations``, ``ls_iterations`` (the solver's caps): MuJoCo options
+    over the asset's (None: the asset's)."""
+    given = dict(timestep=timestep, iterations=iterations, ls_iterations=ls_iterations)
+    options = {k: v for k, v in given.items() if v is not None} or None
     return PegRingEnv("spartan", substeps=substeps, solver=solver_mode(solver), options=options)
 
 
 def env_of(cfg) -> PegRingEnv:
-    return make_env(int(cfg.sim.substeps), cfg.sim.get("solver", "loops"), cfg.sim.get("timestep"))
+    sim = cfg.sim
+    return make_env(
+        int(sim.substeps),
+        sim.get("solver", "loops"),
+        sim.get("timestep"),
+        sim.get("iterations"),
+        sim.get("ls_iterations"),
+    )
 
 
 def fps(cfg) -> float:

@@ -39,7 +39,10 @@ for step in ${STEPS:-mpc model sim generate stats loop}; do
     # Physics alone at the dataset's 46 scenes (latency), loops and unrolled.
     latp) run bench_latp 60 python3 -m jspartan.cli bench sim --solver loops --parts physics --envs 46 --steps 500 --json ;;
     latp_unroll) run bench_latp_unroll 120 python3 -m jspartan.cli bench sim --solver unrolled --parts physics --envs 46 --steps 500 --json ;;
-    latp_scan) run bench_latp_scan 90 python3 -m jspartan.cli bench sim --solver scanned --parts physics --envs 46 --steps 500 --json ;;
+    # latp_scan: physics at 46 envs, masked scans, the asset's caps (4 / 8); then the same with
+    # the line search capped at 4 (bench_latp_scan_ls4: the solver-cap lever, same run).
+    latp_scan) run bench_latp_scan 90 python3 -m jspartan.cli bench sim --solver scanned --parts physics --envs 46 --steps 500 --json
+      run bench_latp_scan_ls4 90 python3 -m jspartan.cli bench sim --solver scanned --parts physics --envs 46 --steps 500 --option ls_iterations=4 --json ;;
     loop) run bench_loop 180 python3 -m jspartan.cli bench loop --episode-s 10 --json ;;
     # The dataset's regime: 46 scenes, latency-bound (physics step and operator tick), with
     # XLA's default command buffers and with while loops captured as CUDA graphs too.

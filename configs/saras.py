@@ -25,8 +25,8 @@ def sim_config() -> ml_collections.ConfigDict:
     c.chunk = 15  # recordings per vmapped call (keep <= 16 on CPU: SIM-NOTES deadlock)
     c.balanced = True  # colour = index % 3 (5 per colour for 15 recordings)
     c.adversarial = False  # MS cuts into the AS path and dawdles at the exchange
-    # MJX's solver loops: loops, unrolled, or auto = unrolled on an accelerator (1.3x physics on
-    # an H200, docs/BENCHMARKS.md session 7), loops on CPU (unrolled is 1.7x slower there).
+    # MJX's solver loops: loops, unrolled, scanned, or auto = scanned on an accelerator, loops
+    # on CPU (configs/spartan.py; docs/BENCHMARKS.md sessions 7 and 11).
     c.solver = "auto"
     return c
 

@@ -12,8 +12,8 @@ import ml_collections
 def sim_config() -> ml_collections.ConfigDict:
     c = ml_collections.ConfigDict()
     c.timestep = 0.002  # physics step, s (the asset's: sims.scene.TIMESTEP)
-    c.iterations = 4  # MJX's Newton iterations, at most (the asset's)
-    c.ls_iterations = 8  # line-search steps per iteration, at most (the asset's)
+    c.iterations = 4  # MJX's Newton iterations, at most (the asset's: sims.scene.ITERATIONS)
+    c.ls_iterations = 4  # line-search steps per iteration, at most (sims.scene.LS_ITERATIONS)
     c.substeps = 50  # physics steps per control tick -> 10 Hz frames and labels
     # Rollout length cap; episodes end hold_s after phase 5 starts, and a chunk stops with its
     # longest episode, so the cap only bounds a stalled run. The slowest users need ~480-500 s
@@ -24,8 +24,9 @@ def sim_config() -> ml_collections.ConfigDict:
     c.place_miss_scale = 1.0  # scales each user's chance of a misaimed release (0: none)
     c.chunk = 16  # scenes per vmapped call on CPU (keep <= 16: SIM-NOTES deadlock)
     c.chunk_gpu = 1024  # scenes per vmapped call on an accelerator
-    # MJX's solver loops: loops, unrolled, or auto = unrolled on an accelerator (1.3x physics on
-    # an H200, docs/BENCHMARKS.md session 7), loops on CPU (unrolled is 1.7x slower there).
+    # MJX's solver loops: loops, unrolled, scanned, or auto = scanned on an accelerator (fixed-
+    # length masked loops: no host syncs; unrolled, the same steps, compiles ~2.5x longer),
+    # loops on CPU (docs/BENCHMARKS.md sessions 7 and 11).
     c.solver = "auto"
     return c
 

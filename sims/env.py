@@ -63,12 +63,12 @@ SOLVER_MODES = ("loops", "unrolled", "scanned", "auto")
 def solver_mode(mode: str, what: str = "sim.solver") -> str:
     """The solver mode that config ``sim.solver`` names: ``loops`` (MJX's own), ``unrolled``
     or ``scanned`` (fixed-length masked loops, :mod:`sims.solver_unroll`), or ``auto``:
-    unrolled on an accelerator, loops on CPU. ``what`` names the setting in the error for a
+    scanned on an accelerator, loops on CPU. ``what`` names the setting in the error for a
     bad ``mode``."""
     if mode not in SOLVER_MODES:
         raise UserError(f"{what}={mode!r}: use one of {', '.join(SOLVER_MODES)}")
     if mode == "auto":
-        return "loops" if jax.devices()[0].platform == "cpu" else "unrolled"
+        return "loops" if jax.devices()[0].platform == "cpu" else "scanned"
     return mode
 
 

@@ -42,6 +42,14 @@ from sims import layout as L
 
 ASSET_DIR = os.path.join(os.path.dirname(__file__), "assets")
 TIMESTEP = 0.002
+# The solver's caps. Newton 4: with 3 a ring dropped onto another was thrown off the peg
+# (test_chaotic_drops_reach_the_same_end_state). Line search 4 (was 8): over 4 default
+# rollouts (1,200 s simulated, ~85k Newton iterations, MJX) 64% of line searches ended at
+# their initial bracket, 93% within 4 steps and 5.7% ran into the cap of 8 without
+# converging, so a cap of 4 cuts ~1% more short; MJX against MuJoCo C and the stacking
+# tests are unchanged, and with the masked solver on a GPU every step pays the cap
+# (docs/BENCHMARKS.md, session 11).
+ITERATIONS, LS_ITERATIONS = 4, 4
 # Ring-ring pairs: damping ratio 1.5. A ring released over a peg meets a ring resting round
 # it at ~0.8 m/s, 1.6 mm per step against 3 mm of two tubes. Critically damped (the default)
 # it sank through the lower ring, which was thrown ~1 cm up, and the two swapped (MuJoCo C
@@ -168,7 +176,7 @@ def build_xml(task: str = "spartan", max_geom_pairs: int = 32) -> str:
     cx, cy, cz = L.CAMERA_POS
     return f"""<mujoco model="peg_and_ring_{task}">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{TIMESTEP}" solver="Newton" iterations="4" ls_iterations="8"
+  <option timestep="{TIMESTEP}" solver="Newton" iterations="{ITERATIONS}" ls_iterations="{LS_ITERATIONS}"
           cone="pyramidal" jacobian="dense" integrator="implicitfast">
     <flag warmstart="enable"/>
   </option>

@@ -8,17 +8,18 @@ sync-bound (1.29 ms on an H100, docs/BENCHMARKS.md, session 6). Inside
 :func:`unrolled_solver` both loops become their fixed maximum of masked steps: a step runs
 only where the loop would still be running, so per scene the result is the loop's (under
 ``vmap`` the loops already run every scene's body and select). The price is a larger
-program (compile time). ``PegRingEnv(solver="unrolled")``; config ``sim.solver`` (``auto``,
-the default: unrolled on an accelerator), ``jspartan bench sim --solver``. On an H200
-(session 7) it gave 1.33x physics at 46 scenes and 1.28x at 4096 (1.10M env-steps/s); on CPU
-it is 1.7x slower, so ``auto`` keeps the loops there.
+program (compile time). ``PegRingEnv(solver="unrolled")``; config ``sim.solver``,
+``jspartan bench sim --solver``. On an H200 (session 7) it gave 1.33x physics at 46 scenes
+and 1.28x at 4096 (1.10M env-steps/s); on CPU it is 1.7x slower, so ``auto`` keeps the
+loops there.
 
 ``scanned`` (:func:`masked_solver` with ``mode="scanned"``) runs the same masked steps as
 ``lax.scan`` loops of fixed length instead of unrolling them: no predicate goes to the host
 (a scan's trip count is static) and no ``lax.cond`` is left, while the program holds one
 Newton step and one line-search step (unrolled: ``iterations x (1 + ls_iterations)``
 copies), so it compiles about as fast as the loops. The results equal the unrolled ones
-(test: ``test_masked_solver_loops_match_the_loops``).
+(test: ``test_masked_solver_loops_match_the_loops``). ``auto``, the default, picks it on an
+accelerator.
 """
 
 from __future__ import annotations

@@ -39,10 +39,10 @@ for step in ${STEPS:-mpc model sim generate stats loop}; do
     # Physics alone at the dataset's 46 scenes (latency), loops and unrolled.
     latp) run bench_latp 60 python3 -m jspartan.cli bench sim --solver loops --parts physics --envs 46 --steps 500 --json ;;
     latp_unroll) run bench_latp_unroll 120 python3 -m jspartan.cli bench sim --solver unrolled --parts physics --envs 46 --steps 500 --json ;;
-    # latp_scan: physics at 46 envs, masked scans, the asset's caps (4 / 8); then the same with
-    # the line search capped at 4 (bench_latp_scan_ls4: the solver-cap lever, same run).
+    # latp_scan: physics at 46 envs, masked scans, the asset's caps (4 / 4); then the same with
+    # the line search capped at 8 as before session 11 (bench_latp_scan_ls8; same run).
     latp_scan) run bench_latp_scan 90 python3 -m jspartan.cli bench sim --solver scanned --parts physics --envs 46 --steps 500 --json
-      run bench_latp_scan_ls4 90 python3 -m jspartan.cli bench sim --solver scanned --parts physics --envs 46 --steps 500 --option ls_iterations=4 --json ;;
+      run bench_latp_scan_ls8 90 python3 -m jspartan.cli bench sim --solver scanned --parts physics --envs 46 --steps 500 --option ls_iterations=8 --json ;;
     loop) run bench_loop 180 python3 -m jspartan.cli bench loop --episode-s 10 --json ;;
     # The dataset's regime: 46 scenes, latency-bound (physics step and operator tick), with
     # XLA's default command buffers and with while loops captured as CUDA graphs too.
@@ -62,7 +62,7 @@ for step in ${STEPS:-mpc model sim generate stats loop}; do
     # opt_N_I_L: physics at N envs with solver caps iterations=I, ls_iterations=L (a sensitivity
     # probe: how much of the step is the solver; the asset's caps are 4 / 8).
     opt_*) IFS=_ read -r _ n i l <<< "$step"; run bench_$step 90 python3 -m jspartan.cli bench sim --parts physics --envs $n --steps 200 --option iterations=$i --option ls_iterations=$l --json ;;
-    # physN: the default solver mode (auto: unrolled on a GPU); physloopsN: the loops;
+    # physN: the default solver mode (auto: scanned on a GPU); physloopsN: the loops;
     # physscanN: the masked scans.
     physscan*) run bench_$step 90 python3 -m jspartan.cli bench sim --solver scanned --parts physics --envs ${step#physscan} --steps 200 --json ;;
     physloops*) run bench_$step 90 python3 -m jspartan.cli bench sim --solver loops --parts physics --envs ${step#physloops} --steps 200 --json ;;

@@ -1,6 +1,6 @@
 <mujoco model="peg_and_ring_saras">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.002" solver="Newton" iterations="4" ls_iterations="8"
+  <option timestep="0.002" solver="Newton" iterations="4" ls_iterations="4"
           cone="pyramidal" jacobian="dense" integrator="implicitfast">
     <flag warmstart="enable"/>
   </option>

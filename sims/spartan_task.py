@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jspartan.errors import UserError
 from sims import vocab
 from sims.env import PegRingEnv, solver_mode
 from sims.rollout import episode_end, rollout_segment, rollout_start
@@ -34,6 +35,9 @@ def make_env(
     """``timestep`` (s), ``iterations``, ``ls_iterations`` (the solver's caps): MuJoCo options
     over the asset's (None: the asset's)."""
     given = dict(timestep=timestep, iterations=iterations, ls_iterations=ls_iterations)
+    for k, v in given.items():
+        if v is not None and not v > 0:
+            raise UserError(f"sim.{k}={v}: must be positive (the asset's: sims.scene)")
     options = {k: v for k, v in given.items() if v is not None} or None
     return PegRingEnv("spartan", substeps=substeps, solver=solver_mode(solver), options=options)
 

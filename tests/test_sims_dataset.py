@@ -198,6 +198,7 @@ def _cli(*args, cwd=None):
             "unknown spartan config variant",
         ),
         (["generate", "--set", "sim.teleport=1", "--out", "X"], "unknown config key"),
+        (["generate", "--set", "sim.ls_iterations=0", "--out", "X"], "sim.ls_iterations=0: must"),
         (["stats", "/nonexistent/dir"], "no dataset"),
     ],
 )

@@ -10,10 +10,12 @@ import ml_collections
 
 
 def sim_config() -> ml_collections.ConfigDict:
+    from sims import scene
+
     c = ml_collections.ConfigDict()
-    c.timestep = 0.002  # physics step, s (the asset's: sims.scene.TIMESTEP)
-    c.iterations = 4  # MJX's Newton iterations, at most (the asset's: sims.scene.ITERATIONS)
-    c.ls_iterations = 4  # line-search steps per iteration, at most (sims.scene.LS_ITERATIONS)
+    c.timestep = scene.TIMESTEP  # physics step, s (the asset's)
+    c.iterations = scene.ITERATIONS  # MJX's Newton iterations, at most (the asset's)
+    c.ls_iterations = scene.LS_ITERATIONS  # line-search steps per iteration, at most
     c.substeps = 50  # physics steps per control tick -> 10 Hz frames and labels
     # Rollout length cap; episodes end hold_s after phase 5 starts, and a chunk stops with its
     # longest episode, so the cap only bounds a stalled run. The slowest users need ~480-500 s

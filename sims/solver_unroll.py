@@ -5,7 +5,7 @@ line search in a ``lax.scan`` of ``lax.cond`` (``opt.ls_iterations`` steps). On 
 while-loop step hands its predicate to the host and each loop boundary cuts XLA's command
 buffers (CUDA graphs) short; at the dataset's 46 scenes a physics step is launch- and
 sync-bound (1.29 ms on an H100, docs/BENCHMARKS.md, session 6). Inside
-:func:`unrolled_solver` both loops become their fixed maximum of masked steps: a step runs
+:func:`masked_solver` both loops become their fixed maximum of masked steps: a step runs
 only where the loop would still be running, so per scene the result is the loop's (under
 ``vmap`` the loops already run every scene's body and select). The price is a larger
 program (compile time). ``PegRingEnv(solver="unrolled")``; config ``sim.solver``,
@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 from mujoco.mjx._src import solver as _solver
 
-__all__ = ["masked_solver", "unrolled_solver"]
+__all__ = ["masked_solver", "patched_loops"]
 
 MODES = ("unrolled", "scanned")
 
@@ -68,6 +68,19 @@ class _Forward:
 
 
 @contextlib.contextmanager
+def patched_loops(newton_loop, line_search_loop):
+    """While tracing inside, MJX's solver runs its Newton loop as ``newton_loop(cond, body,
+    init)`` (for ``lax.while_loop``) and its line search as ``line_search_loop(cond, body,
+    init, max_iter)`` (for ``_while_loop_scan``); MJX's module is restored on exit."""
+    saved = (_solver.jax, _solver._while_loop_scan)
+    _solver.jax = _Forward(jax, lax=_Forward(jax.lax, while_loop=newton_loop))
+    _solver._while_loop_scan = line_search_loop
+    try:
+        yield
+    finally:
+        _solver.jax, _solver._while_loop_scan = saved
+
+
 def masked_solver(iterations: int, mode: str = "unrolled"):
     """While tracing inside, MJX's solver loop runs ``iterations`` masked steps (the cap its
     own condition applies) and the line search ``ls_iterations`` masked steps, unrolled or
@@ -75,16 +88,4 @@ def masked_solver(iterations: int, mode: str = "unrolled"):
     if mode not in MODES:
         raise ValueError(f"masked solver mode {mode!r}: use one of {MODES}")
     fixed = _unrolled if mode == "unrolled" else _scanned
-    lax = _Forward(jax.lax, while_loop=lambda c, b, v: fixed(c, b, v, int(iterations)))
-    saved = (_solver.jax, _solver._while_loop_scan)
-    _solver.jax = _Forward(jax, lax=lax)
-    _solver._while_loop_scan = fixed
-    try:
-        yield
-    finally:
-        _solver.jax, _solver._while_loop_scan = saved
-
-
-def unrolled_solver(iterations: int):
-    """``masked_solver(iterations, "unrolled")``."""
-    return masked_solver(iterations, "unrolled")
+    return patched_loops(lambda c, b, v: fixed(c, b, v, int(iterations)), fixed)

@@ -134,7 +134,7 @@ def make_chunk_runner(cfg):
         """Returns a function that gives this chunk's segment program. On one device its XLA
         compile runs in a thread while the initial board compiles and runs (a cold start pays
         the longer of the two, not their sum); traced here, as MJX is patched while tracing
-        (``unrolled_solver``).
+        (``sims.solver_unroll.masked_solver``).
         """
         if split:
             return lambda: segment_b

@@ -26,10 +26,6 @@ for step in ${STEPS:-mpc model sim generate stats loop}; do
     generate) JAX_LOG_COMPILES=1 run generate ${GEN_T:-300} python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 0 --out ${D46:-/tmp/spartan46} ;;  # progress (simulated s) to generate.err
     # The same on the compiled programs of an earlier generate (JSPARTAN_CACHE_DIR kept): seed 1.
     generate_warm) JAX_LOG_COMPILES=1 run generate_warm ${GEN_T:-300} python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 1 --out ${D46:-/tmp/spartan46}_seed1 ;;
-    # The same with MJX's solver loops as fixed-length masked scans (sims.solver_unroll, mode
-    # scanned: no host syncs like unrolled, compiles like the loops).
-    generate_scan) JAX_LOG_COMPILES=1 run generate_scan ${GEN_T:-300} python3 -m jspartan.cli generate --task spartan --episodes 46 --users 15 --seed 0 --set sim.solver=scanned --out ${D46:-/tmp/spartan46}_scan ;;
-    stats_scan) run stats_scan 20 python3 -m jspartan.cli stats ${D46:-/tmp/spartan46}_scan --json ;;
     stats) run stats 20 python3 -m jspartan.cli stats ${D46:-/tmp/spartan46} --json ;;
     stats_warm) run stats_warm 20 python3 -m jspartan.cli stats ${D46:-/tmp/spartan46}_seed1 --json ;;
     # The dataset with whichever of loops / unrolled (config sim.solver) gave the faster
@@ -62,12 +58,10 @@ for step in ${STEPS:-mpc model sim generate stats loop}; do
     # opt_N_I_L: physics at N envs with solver caps iterations=I, ls_iterations=L (a sensitivity
     # probe: how much of the step is the solver; the asset's caps are 4 / 8).
     opt_*) IFS=_ read -r _ n i l <<< "$step"; run bench_$step 90 python3 -m jspartan.cli bench sim --parts physics --envs $n --steps 200 --option iterations=$i --option ls_iterations=$l --json ;;
-    # physN: the default solver mode (auto: scanned on a GPU); physloopsN: the loops;
-    # physscanN: the masked scans.
-    physscan*) run bench_$step 90 python3 -m jspartan.cli bench sim --solver scanned --parts physics --envs ${step#physscan} --steps 200 --json ;;
+    # physN: the default solver mode (auto: scanned on a GPU); physloopsN: the loops.
     physloops*) run bench_$step 90 python3 -m jspartan.cli bench sim --solver loops --parts physics --envs ${step#physloops} --steps 200 --json ;;
     phys*) run bench_$step 90 python3 -m jspartan.cli bench sim --parts physics --envs ${step#phys} --steps 200 --json ;;
-    *) echo "unknown step $step (mpc model sim generate stats loop profile lat lat_cb lat_unroll phys_unroll phys_old lat_old latp latp_unroll generate_best physN physloopsN physscanN generate_cb generate_scan stats_scan latp_scan)"; exit 2 ;;
+    *) echo "unknown step $step (mpc model sim generate stats loop profile lat lat_cb lat_unroll phys_unroll phys_old lat_old latp latp_unroll generate_best physN physloopsN generate_cb latp_scan)"; exit 2 ;;
   esac
 done
 for f in $OUT/*.err; do echo "== $f"; grep -v -i "warp\|warning" $f | tail -n 4; done > $OUT/errors.txt 2>/dev/null

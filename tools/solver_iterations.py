@@ -21,7 +21,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from mujoco import mjx
-from mujoco.mjx._src import solver as _solver
 
 from sims import solver_unroll as U
 from sims.env import PegRingEnv
@@ -72,14 +71,9 @@ def main():
 
     def physics_step(data):
         newton = counting("newton")
-        lax = U._Forward(jax.lax, while_loop=lambda c, b, v: newton(c, b, v, iters))
-        saved = (_solver.jax, _solver._while_loop_scan)
-        _solver.jax, _solver._while_loop_scan = U._Forward(jax, lax=lax), counting("line_search")
-        try:
-            with jax.default_matmul_precision("highest"):
-                return mjx.step(env.model, data)
-        finally:
-            _solver.jax, _solver._while_loop_scan = saved
+        loops = U.patched_loops(lambda c, b, v: newton(c, b, v, iters), counting("line_search"))
+        with loops, jax.default_matmul_precision("highest"):
+            return mjx.step(env.model, data)
 
     env.physics_step = physics_step
     keys = jax.random.split(jax.random.PRNGKey(0), a.envs)

@@ -25,7 +25,7 @@ def sim_config() -> ml_collections.ConfigDict:
     c.chunk = 15  # recordings per vmapped call (keep <= 16 on CPU: SIM-NOTES deadlock)
     c.balanced = True  # colour = index % 3 (5 per colour for 15 recordings)
     c.adversarial = False  # MS cuts into the AS path and dawdles at the exchange
-    # MJX's solver loops: loops, unrolled, scanned, or auto = scanned on an accelerator, loops
+    # MJX's solver loops: loops, unrolled, scanned, or auto = unrolled on an accelerator, loops
     # on CPU (configs/spartan.py; docs/BENCHMARKS.md sessions 7 and 11).
     c.solver = "auto"
     return c

@@ -48,7 +48,7 @@ def add_arguments(p):
         "--solver",
         default="auto",
         help="MJX's solver loops: loops, unrolled, scanned, or auto (the datasets' default: "
-        "scanned on an accelerator, loops on CPU; sims.env.solver_mode)",
+        "unrolled on an accelerator, loops on CPU; sims.env.solver_mode)",
     )
     p.add_argument(
         "--scene-xml",

@@ -63,12 +63,13 @@ SOLVER_MODES = ("loops", "unrolled", "scanned", "auto")
 def solver_mode(mode: str, what: str = "sim.solver") -> str:
     """The solver mode that config ``sim.solver`` names: ``loops`` (MJX's own), ``unrolled``
     or ``scanned`` (fixed-length masked loops, :mod:`sims.solver_unroll`), or ``auto``:
-    scanned on an accelerator, loops on CPU. ``what`` names the setting in the error for a
-    bad ``mode``."""
+    unrolled on an accelerator (on one H100, session 12: 1.30x the scanned step at the dataset's
+    46 scenes and 1.13x at 4096 envs, docs/BENCHMARKS.md), loops on CPU. ``what`` names the
+    setting in the error for a bad ``mode``."""
     if mode not in SOLVER_MODES:
         raise UserError(f"{what}={mode!r}: use one of {', '.join(SOLVER_MODES)}")
     if mode == "auto":
-        return "loops" if jax.devices()[0].platform == "cpu" else "scanned"
+        return "loops" if jax.devices()[0].platform == "cpu" else "unrolled"
     return mode
 
 

@@ -18,8 +18,11 @@ loops there.
 (a scan's trip count is static) and no ``lax.cond`` is left, while the program holds one
 Newton step and one line-search step (unrolled: ``iterations x (1 + ls_iterations)``
 copies), so it compiles about as fast as the loops. The results equal the unrolled ones
-(test: ``test_masked_solver_loops_match_the_loops``). ``auto``, the default, picks it on an
-accelerator.
+(test: ``test_masked_solver_loops_match_the_loops``). On one H100 (session 12) its step is
+slower, 0.89 ms against unrolled's 0.69 ms at 46 scenes (each of the 4 + 16 loop trips per
+step is a separate launch sequence) and 0.90M against 1.02M env-steps/s at 4096, so ``auto``
+picks ``unrolled`` on an accelerator; ``scanned`` stays for short runs, where compile time
+dominates.
 """
 
 from __future__ import annotations

@@ -259,7 +259,7 @@ def test_solver_mode_of_the_config():
         "unrolled",
         "scanned",
     ]
-    assert solver_mode("auto") == ("loops" if jax.devices()[0].platform == "cpu" else "scanned")
+    assert solver_mode("auto") == ("loops" if jax.devices()[0].platform == "cpu" else "unrolled")
     with pytest.raises(
         UserError, match="sim.solver='fast': use one of loops, unrolled, scanned, auto"
     ):

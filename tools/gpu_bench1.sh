@@ -58,7 +58,7 @@ for step in ${STEPS:-mpc model sim generate stats loop}; do
     # opt_N_I_L: physics at N envs with solver caps iterations=I, ls_iterations=L (a sensitivity
     # probe: how much of the step is the solver; the asset's caps are 4 / 8).
     opt_*) IFS=_ read -r _ n i l <<< "$step"; run bench_$step 90 python3 -m jspartan.cli bench sim --parts physics --envs $n --steps 200 --option iterations=$i --option ls_iterations=$l --json ;;
-    # physN: the default solver mode (auto: scanned on a GPU); physloopsN: the loops.
+    # physN: the default solver mode (auto: unrolled on a GPU); physloopsN: the loops.
     physloops*) run bench_$step 90 python3 -m jspartan.cli bench sim --solver loops --parts physics --envs ${step#physloops} --steps 200 --json ;;
     phys*) run bench_$step 90 python3 -m jspartan.cli bench sim --parts physics --envs ${step#phys} --steps 200 --json ;;
     *) echo "unknown step $step (mpc model sim generate stats loop profile lat lat_cb lat_unroll phys_unroll phys_old lat_old latp latp_unroll generate_best physN physloopsN generate_cb latp_scan)"; exit 2 ;;

@@ -26,7 +26,7 @@ def sim_config() -> ml_collections.ConfigDict:
     c.balanced = True  # colour = index % 3 (5 per colour for 15 recordings)
     c.adversarial = False  # MS cuts into the AS path and dawdles at the exchange
     # MJX's solver loops: loops, unrolled, scanned, or auto = unrolled on an accelerator, loops
-    # on CPU (configs/spartan.py; docs/BENCHMARKS.md sessions 7 and 11).
+    # on CPU (sims.env.solver_mode).
     c.solver = "auto"
     return c
 

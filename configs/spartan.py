@@ -26,9 +26,8 @@ def sim_config() -> ml_collections.ConfigDict:
     c.place_miss_scale = 1.0  # scales each user's chance of a misaimed release (0: none)
     c.chunk = 16  # scenes per vmapped call on CPU (keep <= 16: SIM-NOTES deadlock)
     c.chunk_gpu = 1024  # scenes per vmapped call on an accelerator
-    # MJX's solver loops: loops, unrolled, scanned, or auto = unrolled on an accelerator (masked
-    # straight-line steps: no host syncs; 1.30x scanned's step at 46 scenes on an H100, which
-    # compiles ~2x faster), loops on CPU (docs/BENCHMARKS.md sessions 7, 11 and 12).
+    # MJX's solver loops: loops, unrolled, scanned, or auto = unrolled on an accelerator, loops
+    # on CPU (why, with the measured figures: sims.env.solver_mode).
     c.solver = "auto"
     return c
 

@@ -56,7 +56,7 @@ for step in ${STEPS:-mpc model sim generate stats loop}; do
     # profiled trace's kernels per physics step (tools/gpu_profile46.py).
     profile) run profile46 200 python3 tools/gpu_profile46.py ;;
     # opt_N_I_L: physics at N envs with solver caps iterations=I, ls_iterations=L (a sensitivity
-    # probe: how much of the step is the solver; the asset's caps are 4 / 8).
+    # probe: how much of the step is the solver; the asset's caps are 4 / 4 since session 11).
     opt_*) IFS=_ read -r _ n i l <<< "$step"; run bench_$step 90 python3 -m jspartan.cli bench sim --parts physics --envs $n --steps 200 --option iterations=$i --option ls_iterations=$l --json ;;
     # physN: the default solver mode (auto: unrolled on a GPU); physloopsN: the loops.
     physloops*) run bench_$step 90 python3 -m jspartan.cli bench sim --solver loops --parts physics --envs ${step#physloops} --steps 200 --json ;;

@@ -37,6 +37,7 @@ leaves = jax.tree_util.tree_leaves(out["state"].params)
 np.savez(sys.argv[1] + "/params.npz", *[np.asarray(x) for x in leaves])
 print("INFO" + json.dumps(out["info"]))
 """
+FAST_COMPILE = "--xla_backend_optimization_level=0"
 BASE = [
     "train.renderer=splat",
     "train.keep_checkpoints=10",
@@ -56,7 +57,10 @@ def env(tmp_path_factory):
         JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
         JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="-1",
     )
-    e.pop("XLA_FLAGS", None)
+    # These runs are a few steps each, so their compiles are nearly all of their time: LLVM at
+    # -O0 cuts one cold training run 55 -> 37 s on a 2-core box (docs/BENCHMARKS.md). Every run
+    # here uses the same flags, so the bit-identity checks compare like with like.
+    e["XLA_FLAGS"] = FAST_COMPILE
     return root, e
 
 
@@ -115,7 +119,7 @@ def test_sigkill_resume_sharding_and_cli(env, capsys):
         e,
         "four",
         ["train.max_steps=2"],
-        {"XLA_FLAGS": "--xla_force_host_platform_device_count=4"},
+        {"XLA_FLAGS": FAST_COMPILE + " --xla_force_host_platform_device_count=4"},
     )
     assert p.returncode == 0, p.stderr[-3000:]
     assert info4["devices"] == 4

@@ -103,15 +103,14 @@ def main(argv: list[str] | None = None) -> int:
     except ModuleNotFoundError as e:
         return _fail(f"this subcommand is not available in this install ({e.name} missing)")
     args = parser.parse_args(argv)
-    if module is not None:
-        from jspartan import jaxcache
-
-        jaxcache.enable()
-        _maybe_distributed()
     if module is None:
         parser.print_help()
         return 0 if not argv else 2
     try:
+        from jspartan import jaxcache
+
+        jaxcache.enable()
+        _maybe_distributed()
         return int(module.run(args) or 0)
     except UserError as e:
         return _fail(str(e))

@@ -3,7 +3,8 @@
 Compiles of the batched rollouts and of the networks take tens of seconds on
 CPU; JAX's on-disk cache makes repeated CLI calls and the test workers reuse
 them. Location: ``$JSPARTAN_CACHE_DIR`` or ``~/.cache/jspartan/xla``; set
-``JSPARTAN_CACHE_DIR=off`` to disable.
+``JSPARTAN_CACHE_DIR=off`` to disable. Programs of every compile time are kept
+(``JSPARTAN_CACHE_MIN_COMPILE_S``, default 0, sets a threshold in seconds).
 """
 
 from __future__ import annotations
@@ -21,6 +22,18 @@ def enable(path: str | None = None) -> str | None:
 
     os.makedirs(path, exist_ok=True)
     jax.config.update("jax_compilation_cache_dir", path)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    # Every program, not only those over JAX's default 1 s: a run traces and compiles hundreds
+    # of small ones (eager ops, RNG splits, metric reductions), ~20% of a warm SARAS training
+    # stage on CPU (docs/BENCHMARKS.md). JSPARTAN_CACHE_MIN_COMPILE_S sets another threshold.
+    raw = os.environ.get("JSPARTAN_CACHE_MIN_COMPILE_S", "0")
+    try:
+        min_s = float(raw)
+    except ValueError:
+        from jspartan.errors import UserError
+
+        raise UserError(
+            f"JSPARTAN_CACHE_MIN_COMPILE_S='{raw}' is not a number of seconds: unset it or set e.g. 1.0"
+        ) from None
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", min_s)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return path

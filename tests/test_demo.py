@@ -44,3 +44,12 @@ def test_gl_default_only_where_egl_exists(monkeypatch):
     monkeypatch.setenv("MUJOCO_GL", "osmesa")
     cli._default_gl()
     assert os.environ["MUJOCO_GL"] == "osmesa"
+
+
+def test_bad_cache_threshold_is_one_clear_line(monkeypatch, capsys):
+    from jspartan import cli
+
+    monkeypatch.setenv("JSPARTAN_CACHE_MIN_COMPILE_S", "soon")
+    assert cli.main(["stats", "no-such-dir"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "JSPARTAN_CACHE_MIN_COMPILE_S='soon'" in err[0], err

@@ -18,13 +18,9 @@ def enable(path: str | None = None) -> str | None:
     )
     if path == "off":
         return None
-    import jax
-
-    os.makedirs(path, exist_ok=True)
-    jax.config.update("jax_compilation_cache_dir", path)
     # Every program, not only those over JAX's default 1 s: a run traces and compiles hundreds
     # of small ones (eager ops, RNG splits, metric reductions), ~20% of a warm SARAS training
-    # stage on CPU (docs/BENCHMARKS.md). JSPARTAN_CACHE_MIN_COMPILE_S sets another threshold.
+    # stage on CPU (docs/BENCHMARKS.md). Read first, so a bad value leaves nothing behind.
     raw = os.environ.get("JSPARTAN_CACHE_MIN_COMPILE_S", "0")
     try:
         min_s = float(raw)
@@ -34,6 +30,10 @@ def enable(path: str | None = None) -> str | None:
         raise UserError(
             f"JSPARTAN_CACHE_MIN_COMPILE_S='{raw}' is not a number of seconds: unset it or set e.g. 1.0"
         ) from None
+    import jax
+
+    os.makedirs(path, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", path)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", min_s)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     return path

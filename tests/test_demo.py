@@ -46,10 +46,12 @@ def test_gl_default_only_where_egl_exists(monkeypatch):
     assert os.environ["MUJOCO_GL"] == "osmesa"
 
 
-def test_bad_cache_threshold_is_one_clear_line(monkeypatch, capsys):
+def test_bad_cache_threshold_is_one_clear_line(monkeypatch, capsys, tmp_path):
     from jspartan import cli
 
     monkeypatch.setenv("JSPARTAN_CACHE_MIN_COMPILE_S", "soon")
+    monkeypatch.setenv("JSPARTAN_CACHE_DIR", str(tmp_path / "cache"))
     assert cli.main(["stats", "no-such-dir"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "JSPARTAN_CACHE_MIN_COMPILE_S='soon'" in err[0], err
+    assert not (tmp_path / "cache").exists()  # refused before anything is created

@@ -10,7 +10,7 @@ import ml_collections
 
 
 def sim_config() -> ml_collections.ConfigDict:
-    from sims import scene
+    from sims import scene, users
 
     c = ml_collections.ConfigDict()
     c.timestep = scene.TIMESTEP  # physics step, s (the asset's)
@@ -24,6 +24,10 @@ def sim_config() -> ml_collections.ConfigDict:
     c.hold_s = 5.0
     c.speed_scale = 1.0  # operators' speed multiplier (demo episodes are faster)
     c.place_miss_scale = 1.0  # scales each user's chance of a misaimed release (0: none)
+    # Two-handed overlap of the population in [0, 1] (sims.users): 0 one hand at a time but
+    # for handovers, 1 every free hand takes work at once (the fully parallel operator).
+    c.bimanual = users.BIMANUAL_DEFAULT
+    c.pause_scale = 1.0  # planning pauses and looks between pieces of work (0: none)
     c.chunk = 16  # scenes per vmapped call on CPU (keep <= 16: SIM-NOTES deadlock)
     c.chunk_gpu = 1024  # scenes per vmapped call on an accelerator
     # MJX's solver loops: loops, unrolled, scanned, or auto = unrolled on an accelerator, loops

@@ -115,6 +115,13 @@ def stage_dataset(args, out, report, **_):
         f"`jspartan generate --config configs/spartan.py:{_variant(args)} --out {data}` "
         f"({summary['generated']} episodes generated in {time.time() - t0:.0f} s on {summary['device']}).\n"
     )
+    report.append(
+        f"Demo scale: {cfg.episodes} episodes of {cfg.users} users, at most "
+        f"{cfg.sim.episode_s_max:g} s each, operators {cfg.sim.speed_scale:g}x the default "
+        f"pace (two-handed overlap level {cfg.sim.bimanual:g}, pauses x{cfg.sim.pause_scale:g}), "
+        f"{cfg.render.height}x{cfg.render.width} frames; the benchmark's default is "
+        "`configs/spartan.py` (46 six-minute episodes of 15 users).\n"
+    )
     report.append("| statistic | value |\n|---|---|")
     for k in (
         "episodes",
@@ -122,6 +129,7 @@ def stage_dataset(args, out, report, **_):
         "frames",
         "duration_s_mean",
         "phases_in_order",
+        "episodes_complete",
         "distinct_triplets",
         "triplet_duration_s_p5",
         "triplet_duration_s_p95",

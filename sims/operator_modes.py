@@ -111,6 +111,10 @@ class OperatorState:
     give: bool, the ring in hand goes to the other arm (a handover).
     place_off: (2, 3) lateral error of the current release (zero unless misaimed).
     place_misses: int32 misaimed releases of the current ring in a row.
+    par_u: (2,) uniform draw, made each time the hand becomes free: the hand may start work
+    of its own while the other hand works when ``par_u < user.parallel``. pre_u: (2,) the
+    same for pre-positioning (``user.anticipate``). think: () int32 ticks before either
+    hand may take up new work (a planning pause or a look at the board; 0: none).
     ring_prio: (6, 4) per-phase ring priorities. loc_prio: (6, 12). route_u: (6, 4) uniform
     draws per phase and ring that pick the route of a ring bound for the other half (across,
     relay or handover: ``sims.operator_choice.choose_work``). (episode constants)
@@ -132,12 +136,16 @@ class OperatorState:
     ring_prio: jax.Array
     loc_prio: jax.Array
     route_u: jax.Array
+    par_u: jax.Array
+    pre_u: jax.Array
+    think: jax.Array
 
 
 def init_operator(key: jax.Array) -> OperatorState:
     """Both arms idle at home; per-episode ring and location priorities drawn from ``key``.
 
-    The route draws come from a fold of ``key``: the priorities are the draws of before.
+    The route draws come from a fold of ``key`` and the coordination draws from another, so
+    the priorities do not depend on them.
     """
     k1, k2 = jax.random.split(key)
     return OperatorState(
@@ -157,6 +165,9 @@ def init_operator(key: jax.Array) -> OperatorState:
         ring_prio=jax.random.uniform(k1, (6, 4)),
         loc_prio=jax.random.uniform(k2, (6, B.N_LOC)),
         route_u=jax.random.uniform(jax.random.fold_in(key, 2), (6, 4)),
+        par_u=jax.random.uniform(jax.random.fold_in(key, 3), (2,)),
+        pre_u=jax.random.uniform(jax.random.fold_in(key, 4), (2,)),
+        think=jnp.zeros((), jnp.int32),
     )
 
 

@@ -171,7 +171,10 @@ NEAR_SPEED = 0.8  # speed close to a goal, fraction of the user's speed (far: fa
 # tolerance became a random chase (descend p95 3.9 s against 1.8 s without tremor for
 # user 2 of seed 0, simulated); at 0.4 the pull dominates (2.5 s).
 NEAR_FLOOR = 0.4
-TRANSPORT_SPEED = 0.8  # own reach and carry moves, fraction of the hand's speed
+# Own reach and carry moves, fraction of the hand's speed: the long free-space moves, sped up
+# so that one hand at a time still completes the task in about six minutes while the
+# shortest actions (releases, missed grasps) keep their length.
+TRANSPORT_SPEED = 1.0
 # SPARTAN-only pace (``sims.users`` is shared with the SARAS task): reaction delays are this
 # times the user's; with NEAR_SPEED it sets the default episodes to about 5-6 minutes.
 REACT_SCALE = 1.0
@@ -186,7 +189,9 @@ HANDOFF_S = 0.5
 # time keep this fraction of their log-distance from the population's midpoint. With the
 # full spread the slowest users' actions ran past 6 s (user 2 of seed 0: 18 of the 27
 # segments over 6 s in 4 episodes) while the quickest finished in under 4 minutes.
-PACE_SPREAD = 0.5
+PACE_SPREAD = 0.7
+# Tremor of a hand resting idle, fraction of the user's (it rests, not holding a pose).
+REST_TREMOR = 0.3
 # Misaimed releases (``UserParams.place_miss``, ``place_err``): at most this many in a row
 # for one ring (then the hand takes more care and the release is aimed right).
 PLACE_MISS_MAX = 2
@@ -289,7 +294,14 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     recv_taken = jnp.isin(op.mode[arm], jnp.arange(RECV_GO, RECV_HOLD + 1))
     free = (mode == IDLE) | (mode == PRE)
     start_recv = free & other_giving & ~recv_taken
-    start_work = free & ~start_recv & ~reserved & (choice_ring >= 0)
+    # One hand at a time (``sims.users``: ``parallel``): a free hand takes up work of its own
+    # while the other hand works only if this free spell's draw allows it, and only once the
+    # operator's planning pause is over. A hand hovering over its next ring (PRE) takes it
+    # as soon as the board is ready: it was waiting for that moment.
+    other_works = ~jnp.isin(op.mode[other], jnp.array([IDLE, PRE]))
+    turn_ok = ~other_works | (op.par_u[arm] < user.parallel)
+    may_start = (mode == PRE) | (turn_ok & (op.think <= 0))
+    start_work = free & ~start_recv & ~reserved & (choice_ring >= 0) & may_start
     # Pre-positioning: a hand with nothing left to do in this phase, while the other hand puts
     # its last ring down, moves over the ring it will take next (reach <ring>) and waits there
     # for the board to reach the configuration; a ring it will hand over, one still to be
@@ -310,6 +322,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
         & settled_next[pr]
         & ~(other_busy & (ring_loc[pr] == op.dest_loc[other]))
         & jnp.isin(op.mode[other], jnp.asarray(_ENDING))
+        & (op.pre_u[arm] < user.anticipate)
     )
     start_pre = (mode == IDLE) & ~start_recv & ~reserved & (choice_ring < 0) & pre_ok
     # The ring hovered over was taken, moved or covered, or the other hand took up new work
@@ -478,11 +491,28 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     tremor = 0.85 * op.tremor[arm] + jnp.sqrt(1 - 0.85**2) * user.tremor * jax.random.normal(
         k_trem, (3,)
     )
-    # Nothing happens while waiting but the tremor (and the jaws keep their command).
-    v = jnp.where(op.wait[arm] > 0, jnp.zeros(3), v) + tremor
+    # Nothing happens while waiting but the tremor (and the jaws keep their command). A
+    # hand resting idle trembles less (REST_TREMOR): it is not holding a pose in the air.
+    tremor_v = jnp.where(mode == IDLE, REST_TREMOR, 1.0) * tremor
+    v = jnp.where(op.wait[arm] > 0, jnp.zeros(3), v) + tremor_v
     grip_cmd = jnp.asarray(_GRIP)[mode]
     nxt = jnp.where(op.wait[arm] > 0, mode, nxt)
     keep = op.wait[arm] > 0
+    # A hand that becomes free draws afresh whether it may overlap the other and whether it
+    # will pre-position, and the operator pauses before the next piece of work: a planning
+    # pause (gamma, shape 4, mean ``think_s`` times this phase's factor) and, with the user's
+    # ``look_p``, a long look at the board (gamma, shape 2, mean ``look_s``).
+    k_par, k_pre, k_think, k_look, k_llen = jax.random.split(jax.random.fold_in(key, 8), 5)
+    became_free = ~keep & changed & (nxt == IDLE) & (mode != PRE)
+    par_u = jnp.where(became_free, jax.random.uniform(k_par), op.par_u[arm])
+    pre_u = jnp.where(became_free, jax.random.uniform(k_pre), op.pre_u[arm])
+    ph = jnp.clip(phase + 1, 0, 5)  # the phase being worked towards
+    think_s = jax.random.gamma(k_think, 4.0) / 4.0 * user.think_s * user.phase_think[ph]
+    look = jax.random.uniform(k_look) < user.look_p
+    think_s = think_s + jnp.where(look, jax.random.gamma(k_llen, 2.0) / 2.0 * user.look_s, 0.0)
+    think = jnp.where(
+        became_free, jnp.maximum(op.think, (think_s / ctrl_dt).astype(jnp.int32)), op.think
+    )
 
     def pick(new, old):
         return jnp.where(keep, old, new)
@@ -501,6 +531,9 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
         give=op.give.at[arm].set(pick(role_give, op.give[arm])),
         place_off=op.place_off.at[arm].set(pick(place_off, op.place_off[arm])),
         place_misses=op.place_misses.at[arm].set(pick(p_misses, op.place_misses[arm])),
+        par_u=op.par_u.at[arm].set(par_u),
+        pre_u=op.pre_u.at[arm].set(pre_u),
+        think=think,
     )
     # Roll: turn the jaws across the rim while approaching a ring, else hold.
     u = gp[:2] - rpos[:2]
@@ -519,6 +552,7 @@ def operator_step(user: UserParams, op: OperatorState, env: EnvState, phase, key
     k1, k2 = jax.random.split(key)
     op, v1, g1 = _arm_update(first, user, op, env, phase, k1, ctrl_dt)
     op, v2, g2 = _arm_update(1 - first, user, op, env, phase, k2, ctrl_dt)
+    op = op.replace(think=jnp.maximum(op.think - 1, 0))
     vel = jnp.where(first == 0, jnp.stack([v1, v2]), jnp.stack([v2, v1]))
     grip = jnp.where(first == 0, jnp.stack([g1, g2]), jnp.stack([g2, g1]))
     action = jnp.concatenate([vel, grip[:, None]], axis=1)

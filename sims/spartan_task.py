@@ -21,7 +21,7 @@ from jspartan.errors import UserError
 from sims import vocab
 from sims.env import PegRingEnv, solver_mode
 from sims.rollout import episode_end, rollout_segment, rollout_start
-from sims.users import sample_users
+from sims.users import BIMANUAL_DEFAULT, sample_users
 
 
 @functools.lru_cache(maxsize=8)
@@ -67,6 +67,8 @@ def users_of(cfg):
         cfg.users,
         cfg.sim.speed_scale,
         place_miss_scale=cfg.sim.get("place_miss_scale", 1.0),
+        bimanual=cfg.sim.get("bimanual", BIMANUAL_DEFAULT),
+        pause_scale=cfg.sim.get("pause_scale", 1.0),
     )
 
 

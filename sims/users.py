@@ -36,6 +36,13 @@ class UserParams:
     # Routes of a ring that must cross to the other half (SPARTAN only):
     reach_across: jax.Array  # probability of carrying it across to the peg oneself
     relay: jax.Array  # probability of parking it on one's inner black peg for the other hand
+    # Bimanual coordination and pauses (SPARTAN only; ``sims.operators``):
+    parallel: jax.Array  # probability that a free hand starts work while the other works
+    anticipate: jax.Array  # probability of pre-positioning over the next phase's ring
+    think_s: jax.Array  # mean planning pause before each new piece of work
+    phase_think: jax.Array  # (6,) per-phase factor of think_s (this user's hard phases)
+    look_p: jax.Array  # probability that a finished piece of work is followed by a long look
+    look_s: jax.Array  # mean length of such a look (re-planning, checking the board)
 
 
 # Geometric midpoints of the drawn speed and reaction ranges (before ``speed_scale``).
@@ -48,7 +55,7 @@ REACTION_MID = (0.3 * 1.2) ** 0.5
 # peg (hole radius 6.5 mm, peg 2.5 mm), 6 mm jams it tilted on the peg or tips it off, 7-12 mm
 # drops it beside the peg (scratch drops, docs/bench/operator.md session 4).
 PLACE_ERR_RANGE = (0.006, 0.011)
-PLACE_MISS_RANGE = (0.15, 0.5)
+PLACE_MISS_RANGE = (0.1, 0.35)
 # Routing of a ring bound for the other half (the SPARTAN operator, ``sims.operator_choice``):
 # instead of handing it over, a user sometimes carries it across (``reach_across``) or parks
 # it on the black peg by the middle of their own half for the other hand to take (``relay``).
@@ -56,21 +63,59 @@ PLACE_MISS_RANGE = (0.15, 0.5)
 REACH_ACROSS_RANGE = (0.0, 0.3)
 RELAY_RANGE = (0.0, 0.3)
 
+# Bimanual coordination. Novices mostly move one instrument at a time: a free hand starts
+# work of its own while the other hand works only with the user's ``parallel`` probability
+# (drawn once each time the hand becomes free), and pre-positions over the next phase's
+# ring with ``anticipate``. Both come from the population's level ``bimanual`` in [0, 1]:
+# ``parallel = bimanual ** e`` with ``e`` uniform in PARALLEL_EXP per user, and
+# ``anticipate = bimanual ** e'`` with ``e'`` in ANTICIPATE_EXP; ``bimanual = 1`` makes every
+# user fully parallel (each free hand takes work at once, the operator's parallel mode),
+# 0 strictly one hand at a time but for handovers. Handovers always overlap (the giver
+# holds, the receiver reaches and grasps).
+BIMANUAL_DEFAULT = 0.1
+PARALLEL_EXP = (0.6, 1.8)
+ANTICIPATE_EXP = (0.15, 1.0)
+# Pauses between pieces of work (labelled null: the operator looks and plans). Per user the
+# mean planning pause is log-uniform in THINK_S_RANGE, times a per-phase factor
+# log-uniform in PHASE_THINK_RANGE drawn independently for each phase (a user slow to plan
+# transfers may be quick to plan placements). After a piece of work the operator looks at
+# the board for longer with probability LOOK_P_RANGE (per user, uniform), for a mean
+# LOOK_S_RANGE (per user, log-uniform; each look gamma-distributed, shape 2).
+THINK_S_RANGE = (0.1, 4.0)
+PHASE_THINK_RANGE = (0.3, 3.0)
+LOOK_P_RANGE = (0.0, 0.3)
+LOOK_S_RANGE = (3.0, 20.0)
+
+
+def _log_uniform(key, lo, hi, shape=()):
+    return jnp.exp(jax.random.uniform(key, shape, minval=jnp.log(lo), maxval=jnp.log(hi)))
+
 
 def sample_user(
-    key: jax.Array, speed_scale: float = 1.0, place_miss_scale: float = 1.0
+    key: jax.Array,
+    speed_scale: float = 1.0,
+    place_miss_scale: float = 1.0,
+    bimanual: float = BIMANUAL_DEFAULT,
+    pause_scale: float = 1.0,
 ) -> UserParams:
     """Draws one user from the population.
 
-    The placement fields come from a separate fold of ``key`` and the routing fields
-    (``reach_across``, ``relay``) from another, so every other field is the draw of before
-    (the SARAS operators, which read neither, see the same users).
-    ``place_miss_scale`` multiplies the probability of a misaimed release (0: none).
+    The placement fields come from a separate fold of ``key``, the routing fields
+    (``reach_across``, ``relay``) from another and the coordination and pause fields from a
+    third, so the motion fields are independent of them (the SARAS operators, which read
+    none of them, see the same users).
+    ``place_miss_scale`` multiplies the probability of a misaimed release (0: none);
+    ``bimanual`` in [0, 1] is the population's level of two-handed overlap (above);
+    ``pause_scale`` multiplies the planning pauses and looks (0: none).
     """
     k = jax.random.split(key, 10)
     kp = jax.random.split(jax.random.fold_in(key, 1), 2)
     kr = jax.random.split(jax.random.fold_in(key, 2), 2)
+    kc = jax.random.split(jax.random.fold_in(key, 3), 6)
     u = lambda i, lo, hi: jax.random.uniform(k[i], (), minval=lo, maxval=hi)
+    level = jnp.clip(jnp.asarray(bimanual, jnp.float32), 0.0, 1.0)
+    e_par = jax.random.uniform(kc[0], (), minval=PARALLEL_EXP[0], maxval=PARALLEL_EXP[1])
+    e_pre = jax.random.uniform(kc[1], (), minval=ANTICIPATE_EXP[0], maxval=ANTICIPATE_EXP[1])
     return UserParams(
         speed=u(0, 0.012, 0.024) * speed_scale,
         offhand=u(1, 0.75, 0.95),
@@ -94,14 +139,25 @@ def sample_user(
             kr[0], (), minval=REACH_ACROSS_RANGE[0], maxval=REACH_ACROSS_RANGE[1]
         ),
         relay=jax.random.uniform(kr[1], (), minval=RELAY_RANGE[0], maxval=RELAY_RANGE[1]),
+        parallel=level**e_par,
+        anticipate=level**e_pre,
+        think_s=_log_uniform(kc[2], *THINK_S_RANGE) * pause_scale / speed_scale,
+        phase_think=_log_uniform(kc[3], *PHASE_THINK_RANGE, shape=(6,)),
+        look_p=jax.random.uniform(kc[4], (), minval=LOOK_P_RANGE[0], maxval=LOOK_P_RANGE[1]),
+        look_s=_log_uniform(kc[5], *LOOK_S_RANGE) * pause_scale / speed_scale,
     )
 
 
 def sample_users(
-    key: jax.Array, n: int, speed_scale: float = 1.0, place_miss_scale: float = 1.0
+    key: jax.Array,
+    n: int,
+    speed_scale: float = 1.0,
+    place_miss_scale: float = 1.0,
+    bimanual: float = BIMANUAL_DEFAULT,
+    pause_scale: float = 1.0,
 ) -> UserParams:
     """``n`` users, stacked on a leading axis."""
-    return jax.vmap(lambda k: sample_user(k, speed_scale, place_miss_scale))(
+    return jax.vmap(lambda k: sample_user(k, speed_scale, place_miss_scale, bimanual, pause_scale))(
         jax.random.split(key, n)
     )
 

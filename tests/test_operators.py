@@ -11,6 +11,7 @@ from types import SimpleNamespace
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from sims import layout as L
 from sims import operators as O
@@ -231,7 +232,16 @@ def _still_user():
     from sims.users import sample_user
 
     u = sample_user(jax.random.PRNGKey(0))
-    return u.replace(tremor=jnp.float32(0.0), hesitation_rate=jnp.float32(0.0))
+    # Fully two-handed and without planning pauses: the hand-built boards below test the
+    # task's own gating (handovers, pre-positioning, retries), not the turn-taking.
+    return u.replace(
+        tremor=jnp.float32(0.0),
+        hesitation_rate=jnp.float32(0.0),
+        parallel=jnp.float32(1.0),
+        anticipate=jnp.float32(1.0),
+        think_s=jnp.float32(0.0),
+        look_p=jnp.float32(0.0),
+    )
 
 
 def test_a_receivers_missed_grasp_is_retried_from_above_and_counted():
@@ -696,3 +706,139 @@ def test_a_forced_placement_miss_is_recovered_in_mjx(monkeypatch):
     # peg, 16-25 degrees in MJX runs (chaotic); a ring standing in the hole would be > 60.
     qx, qy = rq[-1, 1], rq[-1, 2]
     assert abs(1 - 2 * (qx**2 + qy**2)) > 0.866  # |normal_z|: within 30 degrees of vertical
+
+
+# ------------------------------------------------------- bimanual coordination
+
+
+def _phase4_board():
+    """Phase 4 -> 5: one ring on each coloured peg, all bound outside the board: each arm has
+    rings of its own on its half."""
+    t = L.RING_TUBE + 1e-4
+    pos = jnp.array(
+        [(*L.PEG_XY[L.PEG_OF_COLOUR[c]], t) for c in ("yellow", "blue", "green", "red")],
+        jnp.float32,
+    )
+    return SimpleNamespace(
+        ring_pos=pos,
+        ring_quat=jnp.tile(jnp.array([1.0, 0.0, 0.0, 0.0]), (4, 1)),
+        data=SimpleNamespace(qvel=jnp.zeros(36)),
+        held=-jnp.ones(2, jnp.int32),
+        grip=jnp.ones(2),
+        tip=jnp.concatenate([jnp.asarray(L.TIP_HOME), jnp.zeros((2, 1))], 1),
+    )
+
+
+def _coordinated_user(parallel, anticipate=0.0):
+    return _still_user().replace(
+        parallel=jnp.float32(parallel),
+        anticipate=jnp.float32(anticipate),
+        think_s=jnp.float32(0.0),
+        look_p=jnp.float32(0.0),
+    )
+
+
+def test_a_waiting_arm_stays_idle_and_still_while_the_other_works():
+    """Hand-built phase-4 board, both arms with rings of their own. With the left arm at work
+    (reaching, carrying, lowering) the idle right arm of a one-hand-at-a-time user
+    (``parallel`` 0) takes no work and holds still at home (no motion but its resting
+    tremor, which this user has none of); once the left arm is idle it starts; a user whose
+    free spell's draw allows overlap (``par_u < parallel``) starts at once; and during the
+    operator's planning pause (``think``) neither starts."""
+    env = _phase4_board()
+    phase = jnp.int32(4)
+    for arm in (0, 1):  # both arms have work on this board
+        ring, *_ = O._choose_work(
+            arm, _ops([O.IDLE, O.IDLE]), env, phase, O.B.ring_location(env.ring_pos)
+        )
+        assert int(ring) >= 0
+    key = jax.random.PRNGKey(5)
+    for left in (O.REACH, O.CARRY, O.LOWER):
+        op = _ops([left, O.IDLE], ring=jnp.array([0, -1], jnp.int32), par_u=jnp.array([0.5, 0.5]))
+        op1, vel, _ = O._arm_update(1, _coordinated_user(0.0), op, env, phase, key, 0.1)
+        assert int(op1.mode[1]) == O.IDLE, O.MODES[left]
+        assert float(jnp.linalg.norm(vel[:3])) < 1e-6
+        op1, _, _ = O._arm_update(1, _coordinated_user(0.6), op, env, phase, key, 0.1)
+        assert int(op1.mode[1]) == O.REACH, O.MODES[left]  # 0.5 < 0.6: this spell overlaps
+    op = _ops([O.IDLE, O.IDLE], par_u=jnp.array([0.5, 0.5]))
+    op1, _, _ = O._arm_update(1, _coordinated_user(0.0), op, env, phase, key, 0.1)
+    assert int(op1.mode[1]) == O.REACH
+    op1, _, _ = O._arm_update(
+        1, _coordinated_user(0.0), op.replace(think=jnp.int32(3)), env, phase, key, 0.1
+    )
+    assert int(op1.mode[1]) == O.IDLE
+
+
+def test_a_handover_still_overlaps_for_a_one_hand_at_a_time_user():
+    """The receiver of a handover sets off while the giver is still working (lifting the
+    ring to give, going to the exchange point), whatever the user's ``parallel``: the
+    handover is the one place two hands must work together."""
+    user = _coordinated_user(0.0)
+    env = _left_only_board()
+    env = SimpleNamespace(
+        **vars(env),
+        ring_quat=jnp.tile(jnp.array([1.0, 0.0, 0.0, 0.0]), (4, 1)),
+        grip=jnp.ones(2),
+        tip=jnp.concatenate([jnp.asarray(L.TIP_HOME), jnp.zeros((2, 1))], 1),
+    )
+    for giver_mode in (O.GIVE_GO, O.GIVE_WAIT):
+        op = _ops(
+            [giver_mode, O.IDLE],
+            ring=jnp.array([1, -1], jnp.int32),
+            give=jnp.array([True, False]),
+            dest_loc=jnp.array([L.PEG_OF_COLOUR["red"], 0], jnp.int32),
+            par_u=jnp.array([0.9, 0.9]),
+        )
+        op1, _, _ = O._arm_update(1, user, op, env, jnp.int32(1), jax.random.PRNGKey(3), 0.1)
+        assert int(op1.mode[1]) == O.RECV_GO, O.MODES[giver_mode]
+
+
+def test_becoming_free_starts_a_planning_pause_and_redraws_the_overlap():
+    """An arm whose withdrawal ends (retreat -> idle) sets the operator's pause ``think`` to
+    at least ``think_s`` times the phase's factor in expectation (gamma draw: checked as
+    positive and below 3x the mean), and draws a new ``par_u``; ``operator_step`` counts the
+    pause down by one tick."""
+    user = _coordinated_user(0.0).replace(think_s=jnp.float32(2.0), phase_think=jnp.ones(6))
+    env = _phase4_board()
+    op = _ops(
+        [O.RETREAT, O.IDLE],
+        ring=jnp.array([0, -1], jnp.int32),
+        dest_loc=jnp.array([O.B.LOC_OUTSIDE, 0], jnp.int32),
+        anchor=jnp.asarray(env.tip[:, :3]),
+        par_u=jnp.array([0.123, 0.5]),
+    )
+    env = SimpleNamespace(
+        **{**vars(env), "ring_pos": env.ring_pos.at[0].set(jnp.array([-0.14, 0.0, L.RING_TUBE]))}
+    )
+    op1, _, _ = O._arm_update(0, user, op, env, jnp.int32(4), jax.random.PRNGKey(2), 0.1)
+    assert int(op1.mode[0]) == O.IDLE
+    assert 0 < int(op1.think) < 60
+    assert float(op1.par_u[0]) != 0.123
+
+
+@pytest.mark.slow
+def test_the_bimanual_level_moves_both_arms_active_the_way_it_says():
+    """Six 40 s demo-pace episodes (speed x3) in MJX, two per population level ``bimanual``
+    0, 0.3 and 1, same users' other fields, boards and keys: the share of 1 Hz label frames
+    with both arms active rises with the level (strictly, 0 -> 0.3 -> 1)."""
+    from sims import spartan_task
+    from sims.rollout import rollout_segment, rollout_start
+    from sims.users import sample_users
+
+    env = spartan_task.make_env(20, "loops", 0.005)
+    levels = (0.0, 0.3, 1.0)
+    users = [sample_users(jax.random.PRNGKey(3), 2, 3.0, bimanual=b) for b in levels]
+    user = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *users)
+    keys = jnp.tile(jax.random.split(jax.random.PRNGKey(4), 2), (3, 1))
+
+    @jax.jit
+    @jax.vmap
+    def run(u, k):
+        carry, k_run = rollout_start(env, k)
+        _, frames = rollout_segment(env, u, carry, jax.random.split(k_run, 400))
+        return frames.verb
+
+    verb = np.asarray(run(user, keys))[:, ::10]  # (6, 40, 2) at 1 Hz
+    both = ((verb[..., 0] != V.NULL_VERB) & (verb[..., 1] != V.NULL_VERB)).reshape(3, -1)
+    frac = both.mean(axis=1)
+    assert frac[0] < frac[1] < frac[2], frac

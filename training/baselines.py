@@ -4,9 +4,10 @@
   same heads, applied to the current frame's embedding alone: no temporal
   branch, so whatever it gains over the prior comes from vision, and whatever
   the unified network gains over it comes from time.
-* :class:`PhasePrior`: no image at all: per elapsed-time bin, the training
-  frequency of each phase, verb and target and the mean anticipation target.
-  It is what "knowing the clock" is worth on a task with a fixed phase order.
+* :class:`PhasePrior` (:mod:`jspartan.models.prior`, re-exported here): no image at
+  all: per elapsed-time bin, the training frequency of each phase, verb and target
+  and the mean anticipation target. It is what "knowing the clock" is worth on a
+  task with a fixed phase order.
 
 Both produce the prediction dict of :func:`training.evaluate.predict_episode`.
 """
@@ -18,10 +19,9 @@ from typing import Any
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
-import numpy as np
-from flax import struct
 
 from jspartan.models.layers import MLP, SpatialAttentionPool
+from jspartan.models.prior import PhasePrior
 from jspartan.models.resnet import make_backbone
 from jspartan.models.spartan import embed_frames
 
@@ -89,55 +89,4 @@ class FrameOnlyNet(nn.Module):
         return self.temporal(emb, train)
 
 
-@struct.dataclass
-class PhasePrior:
-    """Training statistics per elapsed-time bin (all arrays over bins on axis 0).
-
-    Fields:
-      phase: (nb, C) phase frequencies. ant: (nb, C) mean anticipation (min).
-      verb: (nb, 2, V) and target: (nb, 2, U) per-arm frequencies.
-      bin_s: () bin width in seconds (static).
-    """
-
-    phase: np.ndarray
-    ant: np.ndarray
-    verb: np.ndarray
-    target: np.ndarray
-    bin_s: float = struct.field(pytree_node=False, default=10.0)
-
-    @classmethod
-    def fit(
-        cls, episodes, label_hz: float, bin_s: float, n_phases: int, n_verbs: int, n_targets: int
-    ) -> PhasePrior:
-        """Fits on label-rate episodes: dicts with ``phase`` (n,), ``ant`` (n, C), ``verb``/``target`` (n, 2)."""
-        nb = 1 + max(int(len(e["phase"]) / label_hz // bin_s) for e in episodes)
-        ph, ant = np.zeros((nb, n_phases)), np.zeros((nb, n_phases))
-        vb, tg, cnt = np.zeros((nb, 2, n_verbs)), np.zeros((nb, 2, n_targets)), np.zeros(nb)
-        for e in episodes:
-            b = _bins(len(e["phase"]), label_hz, bin_s, nb)
-            np.add.at(ph, (b, e["phase"]), 1.0)
-            np.add.at(ant, b, e["ant"])
-            np.add.at(cnt, b, 1.0)
-            for arm in range(2):
-                np.add.at(vb, (b, arm, e["verb"][:, arm]), 1.0)
-                np.add.at(tg, (b, arm, e["target"][:, arm]), 1.0)
-        # Bins no training episode reached (long test episodes) copy the last seen bin.
-        seen = np.flatnonzero(cnt)
-        fill = seen[np.maximum(np.searchsorted(seen, np.arange(nb), side="right") - 1, 0)]
-        c = np.maximum(cnt, 1.0)
-        norm = lambda a: a / c.reshape((-1,) + (1,) * (a.ndim - 1))
-        return cls(norm(ph)[fill], norm(ant)[fill], norm(vb)[fill], norm(tg)[fill], float(bin_s))
-
-    def predict(self, n: int, label_hz: float) -> dict[str, np.ndarray]:
-        """Predictions for the n label-rate frames of an episode (same keys as the networks)."""
-        b = _bins(n, label_hz, self.bin_s, len(self.phase))
-        return {
-            "phase_probs": self.phase[b],
-            "anticipation": self.ant[b],
-            "verb_probs": self.verb[b],
-            "target_probs": self.target[b],
-        }
-
-
-def _bins(n: int, label_hz: float, bin_s: float, nb: int) -> np.ndarray:
-    return np.minimum((np.arange(n) / label_hz // bin_s).astype(int), nb - 1)
+__all__ = ["FrameOnlyNet", "PhasePrior"]

@@ -9,6 +9,9 @@ import numpy as np
 from jspartan import metrics
 from jspartan.data import dataset as D
 from jspartan.data import labels as LB
+from jspartan.data import splits as SP
+from jspartan.metrics.anticipation import anticipation_targets
+from jspartan.models.prior import clock_scores
 from sims import vocab
 from sims.layout import WORKSPACE_HI, WORKSPACE_LO
 
@@ -16,6 +19,65 @@ from sims.layout import WORKSPACE_HI, WORKSPACE_LO
 def add_arguments(p):
     p.add_argument("dir", help="dataset directory (made by `jspartan generate`)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+# The clock baseline's settings (those of ``configs/spartan.py``: ``train.prior_bin_s``,
+# ``model.horizon``) and how many disjoint test folds of the paper's size it is scored on.
+CLOCK_BIN_S = 10.0
+CLOCK_HORIZON_MIN = 2.0
+CLOCK_FOLDS = 5
+
+
+def _spread(x) -> dict:
+    p10, p50, p90 = np.percentile(np.asarray(x, float), [10, 50, 90])
+    return {
+        "p10": float(p10),
+        "p50": float(p50),
+        "p90": float(p90),
+        "p90_p10": float(p90 / p10) if p10 > 0 else None,
+    }
+
+
+def _finite(x):
+    return float(x) if np.isfinite(x) else None
+
+
+def clock_figures(labels: list, label_hz: float) -> dict:
+    """How much elapsed time alone explains: the phase prior (:mod:`jspartan.models.prior`,
+    10 s bins, H = 2 min) fitted on the train episodes and scored on the test episodes of
+    the paper's split (``splits.episode_split``, seed 0: 41/5 of 46 episodes), and the mean
+    over ``CLOCK_FOLDS`` disjoint test folds of the same size from the same permutation
+    (fold 0 is the paper split). Empty when the dataset has fewer than 2 episodes."""
+    n = len(labels)
+    if n < 2:
+        return {}
+    paper = SP.episode_split(n, seed=0)
+    n_test = len(paper["test"])
+    perm = [int(i) for i in np.random.default_rng(0).permutation(n)]  # episode_split's
+    assert sorted(perm[:n_test]) == paper["test"]
+    folds = []
+    for k in range(min(CLOCK_FOLDS, n // n_test)):
+        test = sorted(perm[k * n_test : (k + 1) * n_test])
+        train = [i for i in range(n) if i not in test]
+        folds.append(
+            clock_scores(
+                [labels[i] for i in train],
+                [labels[i] for i in test],
+                label_hz,
+                CLOCK_BIN_S,
+                CLOCK_HORIZON_MIN,
+            )
+        )
+    return {
+        "split": f"paper ({n - n_test}/{n_test}, seed 0)",
+        "bin_s": CLOCK_BIN_S,
+        "horizon_min": CLOCK_HORIZON_MIN,
+        "phase_accuracy": _finite(folds[0]["phase_accuracy"]),
+        "wMAE_min": _finite(folds[0]["wMAE"]),
+        "folds": len(folds),
+        "phase_accuracy_folds_mean": _finite(np.nanmean([f["phase_accuracy"] for f in folds])),
+        "wMAE_min_folds_mean": _finite(np.nanmean([f["wMAE"] for f in folds])),
+    }
 
 
 def dataset_stats(root: str) -> dict:
@@ -29,6 +91,7 @@ def dataset_stats(root: str) -> dict:
     durations, phase_dur = [], {k: [] for k in range(vocab.N_PHASES)}
     in_order, trip_set, trip_durs = [], set(), []
     users = set()
+    clock_labels = []
     max_speed, lost, below = 0.0, 0, float("inf")
     for e in m["episodes"]:
         ep = D.read_episode(root, e["index"])
@@ -56,7 +119,10 @@ def dataset_stats(root: str) -> dict:
                     trip_set.add(int(lab))
                     trip_durs.append(n / fps)
         lab = LB.sample_labels(ep, fps, label_hz)
-        phases.append(lab["phase"].astype(np.int32))
+        lab["phase"] = lab["phase"].astype(np.int32)
+        lab["ant"] = anticipation_targets(lab["phase"], vocab.N_PHASES, CLOCK_HORIZON_MIN, label_hz)
+        clock_labels.append({k: lab[k] for k in ("phase", "ant", "verb", "target")})
+        phases.append(lab["phase"])
         lefts.append(LB.arm_action_ids(lab["verb"][:, 0], lab["target"][:, 0]))
         rights.append(LB.arm_action_ids(lab["verb"][:, 1], lab["target"][:, 1]))
     cx = metrics.complexity(phases, lefts, rights, null_action=LB.NULL_ACTION)
@@ -70,6 +136,14 @@ def dataset_stats(root: str) -> dict:
         "label_hz": label_hz,
         "duration_s_mean": float(np.mean(durations)),
         "phase_durations_s": {str(k): float(np.mean(v)) for k, v in phase_dur.items()},
+        "duration_s_spread": _spread(durations),
+        "phase_durations_s_spread": {str(k): _spread(v) for k, v in phase_dur.items()},
+        # Each phase's share of its episode, spread over episodes: a clock can read the phase
+        # off the elapsed time only when these shares hardly vary.
+        "phase_share_spread": {
+            str(k): _spread(np.asarray(v) / np.asarray(durations)) for k, v in phase_dur.items()
+        },
+        "clock_baseline": clock_figures(clock_labels, label_hz),
         "phases_in_order": bool(all(in_order)),
         "episodes_complete": int(sum(in_order)),
         "distinct_triplets": len(trip_set),

@@ -28,6 +28,9 @@ def sim_config() -> ml_collections.ConfigDict:
     # for handovers, 1 every free hand takes work at once (the fully parallel operator).
     c.bimanual = users.BIMANUAL_DEFAULT
     c.pause_scale = 1.0  # planning pauses and looks between pieces of work (0: none)
+    # Ring physics: mjx, mujoco (MuJoCo C on the host, several times MJX's pace on a CPU) or
+    # auto = mujoco on CPU, mjx on an accelerator (sims.mjc_physics).
+    c.physics = "auto"
     c.chunk = 16  # scenes per vmapped call on CPU (keep <= 16: SIM-NOTES deadlock)
     c.chunk_gpu = 1024  # scenes per vmapped call on an accelerator
     # MJX's solver loops: loops, unrolled, scanned, or auto = unrolled on an accelerator, loops
@@ -94,8 +97,12 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
     elif variant == "demo":
         c.episodes = 8
         c.users = 4
-        c.sim.episode_s_max = 60.0
-        c.sim.speed_scale = 3.0
+        # A task that finishes in about a minute: quick, two-handed operators without
+        # planning pauses (all six phases in every episode; the cap only bounds a stall).
+        c.sim.episode_s_max = 120.0
+        c.sim.speed_scale = 4.0
+        c.sim.bimanual = 1.0
+        c.sim.pause_scale = 0.0
         c.sim.chunk = 4
         c.render.height = c.render.width = 64
         # A few CPU minutes: a small backbone on 64x64 frames, short schedule.

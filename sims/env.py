@@ -267,25 +267,34 @@ class PegRingEnv:
         )
 
     # ------------------------------------------------------------ tool poses
-    def _place_tools(self, data, tip, grip):
-        """Writes the instruments' mocap poses (tip bodies and jaws) from the arm state."""
+    def mocap_poses(self, tip, grip):
+        """The instruments' mocap poses from the arm state, in mocap order when the tools
+        are every mocap body (else in ``_mocap_ids`` order): (pos (6, 3), quat (6, 4))."""
         q, jaw_q = tool_poses(tip, grip)
         pos = jnp.concatenate([tip[:, :3], tip[:, :3], tip[:, :3]])  # tips, jaws 0, jaws 1
         quat = jnp.concatenate([q, jaw_q[:, 0], jaw_q[:, 1]])
+        if self._mocap_perm is not None:
+            return pos[self._mocap_perm], quat[self._mocap_perm]
+        return pos, quat
+
+    def _place_tools(self, data, tip, grip):
+        """Writes the instruments' mocap poses (tip bodies and jaws) from the arm state."""
+        pos, quat = self.mocap_poses(tip, grip)
         # One gather into mocap order when these are all the mocap bodies (one fused write
         # per array; six scatters before), else a scatter.
         if self._mocap_perm is not None:
-            return data.replace(mocap_pos=pos[self._mocap_perm], mocap_quat=quat[self._mocap_perm])
+            return data.replace(mocap_pos=pos, mocap_quat=quat)
         ids = self._mocap_ids
         return data.replace(
             mocap_pos=data.mocap_pos.at[ids].set(pos), mocap_quat=data.mocap_quat.at[ids].set(quat)
         )
 
     # ------------------------------------------------------------------ step
-    def _carry(self, state: EnvState, data, tip, vel):
-        """Writes held rings' poses and velocities from the tips (all rings at once)."""
+    def held_poses(self, state, tip, vel):
+        """Poses and velocities of the held rings from the tips, all rings at once:
+        (held (4,) bool, qpos (4, 7), qvel (4, 6)); rows of rings not held are unused.
+        A ring held by both arms follows the arm that grasped it first."""
         by = state.held[None, :] == jnp.arange(N_RINGS)[:, None]  # (rings, arms)
-        # Follow the arm that grasped first.
         since = jnp.where(by, state.held_since[None, :], jnp.iinfo(jnp.int32).max)
         arm = jnp.argmin(since, axis=1)  # (rings,)
         held = jnp.any(by, axis=1)
@@ -294,9 +303,14 @@ class PegRingEnv:
         pos = tip[arm, :3] + R.rotate(dyaw, state.held_off[arm])
         lin = vel[arm, :3]
         ang = jnp.array([0.0, 0.0, 1.0]) * vel[arm, 3:4]
+        return held, jnp.concatenate([pos, rq], 1), jnp.concatenate([lin, ang], 1)
+
+    def _carry(self, state: EnvState, data, tip, vel):
+        """Writes held rings' poses and velocities from the tips (all rings at once)."""
+        held, hq, hv = self.held_poses(state, tip, vel)
         qp, qv = self._ring_q  # (rings, 7), (rings, 6) static addresses
-        ring_qpos = jnp.where(held[:, None], jnp.concatenate([pos, rq], 1), data.qpos[qp])
-        ring_qvel = jnp.where(held[:, None], jnp.concatenate([lin, ang], 1), data.qvel[qv])
+        ring_qpos = jnp.where(held[:, None], hq, data.qpos[qp])
+        ring_qvel = jnp.where(held[:, None], hv, data.qvel[qv])
         if self._rings_first:  # the rings' free joints lead qpos and qvel: one fused write
             n = N_RINGS
             qpos = jnp.concatenate([ring_qpos.reshape(-1), data.qpos[7 * n :]])
@@ -316,23 +330,71 @@ class PegRingEnv:
         with masked_solver(self.mj_model.opt.iterations, self.solver):
             return mjx.step(self.model, data)
 
-    @full_precision
-    def step(self, state: EnvState, action: jax.Array) -> EnvState:
-        """Advances one control tick (``substeps`` physics steps)."""
+    def _command(self, action):
+        """The clipped tick command: (velocity (2, 4), grip command (2,))."""
         action = jnp.nan_to_num(action)
         v = jnp.clip(action[:, :3], -self.v_max, self.v_max)
         w = jnp.clip(action[:, 3:4], -self.roll_max, self.roll_max)
-        vel = jnp.concatenate([v, w], 1)
-        grip_cmd = jnp.clip(action[:, 4], 0.0, 1.0)
+        return jnp.concatenate([v, w], 1), jnp.clip(action[:, 4], 0.0, 1.0)
+
+    def _move_tools(self, tip, grip, vel, grip_cmd):
+        """One physics substep of the arms: (tip, grip, effective velocity (2, 4)); the tips
+        stop at the workspace box."""
         lo, hi = jnp.asarray(L.WORKSPACE_LO), jnp.asarray(L.WORKSPACE_HI)
+        new_xyz = jnp.clip(tip[:, :3] + self.dt * vel[:, :3], lo, hi)
+        eff = jnp.concatenate([(new_xyz - tip[:, :3]) / self.dt, vel[:, 3:]], 1)
+        tip = jnp.concatenate([new_xyz, tip[:, 3:] + self.dt * vel[:, 3:]], 1)
+        dg = jnp.clip(grip_cmd - grip, -self.grip_rate * self.dt, self.grip_rate * self.dt)
+        return tip, grip + dg, eff
+
+    @full_precision
+    def tick_writes(self, state, action):
+        """What a control tick writes into the physics before each of its substeps, without
+        stepping it (the MuJoCo C path, :mod:`sims.mjc_physics`): per substep (leading axis
+        ``substeps``) the mocap poses ``mocap_pos`` (S, 6, 3), ``mocap_quat`` (S, 6, 4), and
+        the held rings' ``ring_qpos`` (S, 4, 7), ``ring_qvel`` (S, 4, 6) with the mask
+        ``held`` (4,); plus the arms after the tick: ``tip``, ``grip``, ``vel``. ``state``
+        needs the arm fields of :class:`EnvState` only."""
+        vel, grip_cmd = self._command(action)
+
+        def substep(carry, _):
+            tip, grip = carry
+            tip, grip, eff = self._move_tools(tip, grip, vel, grip_cmd)
+            pos, quat = self.mocap_poses(tip, grip)
+            _, hq, hv = self.held_poses(state, tip, eff)
+            return (tip, grip), (pos, quat, hq, hv)
+
+        (tip, grip), (pos, quat, hq, hv) = jax.lax.scan(
+            substep, (state.tip, state.grip), None, length=self.substeps
+        )
+        held = jnp.any(state.held[None, :] == jnp.arange(N_RINGS)[:, None], axis=1)
+        return dict(
+            mocap_pos=pos,
+            mocap_quat=quat,
+            ring_qpos=hq,
+            ring_qvel=hv,
+            held=held,
+            tip=tip,
+            grip=grip,
+            vel=vel,
+        )
+
+    def finish_tick(self, state, tip, grip, vel):
+        """The state after a tick's physics (whose ring poses ``state`` already holds): the
+        arms, then grasps started and ended on this tick. Any state type with the fields
+        of :class:`EnvState` that the grasp rule reads (both physics paths)."""
+        closing = (state.grip >= GRASP_CLOSE) & (grip < GRASP_CLOSE)
+        state = state.replace(tip=tip, tip_vel=vel, grip=grip)
+        return self._update_grasps(state, closing)
+
+    @full_precision
+    def step(self, state: EnvState, action: jax.Array) -> EnvState:
+        """Advances one control tick (``substeps`` physics steps)."""
+        vel, grip_cmd = self._command(action)
 
         def substep(carry, _):
             data, tip, grip = carry
-            new_xyz = jnp.clip(tip[:, :3] + self.dt * vel[:, :3], lo, hi)
-            eff = jnp.concatenate([(new_xyz - tip[:, :3]) / self.dt, vel[:, 3:]], 1)
-            tip = jnp.concatenate([new_xyz, tip[:, 3:] + self.dt * vel[:, 3:]], 1)
-            dg = jnp.clip(grip_cmd - grip, -self.grip_rate * self.dt, self.grip_rate * self.dt)
-            grip = grip + dg
+            tip, grip, eff = self._move_tools(tip, grip, vel, grip_cmd)
             data = self._place_tools(data, tip, grip)
             data = self._carry(state, data, tip, eff)
             data = _guard(data, self.physics_step(data))
@@ -341,11 +403,9 @@ class PegRingEnv:
         (data, tip, grip), _ = jax.lax.scan(
             substep, (state.data, state.tip, state.grip), None, length=self.substeps
         )
-        closing = (state.grip >= GRASP_CLOSE) & (grip < GRASP_CLOSE)
-        state = state.replace(data=data, tip=tip, tip_vel=vel, grip=grip)
-        return self._update_grasps(state, closing)
+        return self.finish_tick(state.replace(data=data), tip, grip, vel)
 
-    def _update_grasps(self, state: EnvState, closing) -> EnvState:
+    def _update_grasps(self, state, closing):
         ring_pos, ring_quat = state.ring_pos, state.ring_quat
         dist = ring_axis_distance(state.tip[:, :3], ring_pos, ring_quat)  # (2, 4)
         nearest = jnp.argmin(dist, -1)

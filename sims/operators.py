@@ -38,9 +38,20 @@ peg, and MJX decides whether it slides on, hangs on the top or falls beside it. 
 put-down the hand waits for the ring to rest and checks the board (``placed``: the peg through
 the ring's hole); a ring that is not where it should be is taken and placed again (reach
 <ring>, grasp <ring>, release <peg>), after any handover the other hand is making to this
-one. Both arms work at the same
-time, so two-arm activity overlaps. Grasp points are on the rim in the ring's
-own plane, so tilted rings are grasped where they are.
+one. Grasp points are on the rim in the ring's own plane, so tilted rings are grasped where
+they are.
+
+One hand at a time, as novices work (``sims.users``: ``parallel``, ``anticipate``, from the
+population level ``sim.bimanual``): a free hand takes up work of its own while the other
+hand works only when the draw made as it became free allows it, and pre-positions (``PRE``)
+only with the user's ``anticipate``; otherwise it waits, idle (labelled null) and resting at
+home. Handovers always overlap: the receiver sets off as the giver lifts the ring.
+``sim.bimanual = 1`` gives every free hand work at once (the fully two-handed operator).
+Between pieces of work the operator pauses to plan (``think_s`` times the user's factor for
+the phase) and now and then looks at the board for longer (``look_p``, ``look_s``): the
+pauses, the per-user pace, the board (distances, handovers, relays) and the misses and
+retries make a phase's share of the episode vary between episodes, so that elapsed time
+alone does not tell the phase.
 
 Human-like motion: speed per hand (dominant hand faster; the users' spread of
 speed and reaction time narrowed by ``PACE_SPREAD``, SPARTAN only), faster over long
@@ -277,6 +288,12 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     )
     tol = jnp.where(fine, TOL_FINE, jnp.where(mode == RECV_IN, TOL_RECV, TOL_COARSE))
     reached = dist < tol
+    # A hand does not overshoot a goal it has not reached: a tick's step is at most the
+    # distance left. At the default pace the step near a goal (under 1 mm) is shorter than
+    # every tolerance, so this never binds there; a quick operator (``speed_scale`` 4: over
+    # 2 mm a tick at the slow-down floor) would otherwise oscillate around a 1.6 mm goal.
+    step = jnp.linalg.norm(v) * ctrl_dt
+    v = jnp.where(~reached & (step > dist), v * dist / jnp.maximum(step, 1e-12), v)
     grip = env.grip[arm]
 
     # --- transitions

@@ -91,26 +91,39 @@ def rollout_segment(env: PegRingEnv, user: UserParams, carry, keys):
 
     def tick(carry, k):
         state, op, phase = carry
-        op, action, (verb, target) = operator_step(user, op, state, phase, k, env.ctrl_dt)
-        frame = Frame(
-            ring_pos=state.ring_pos,
-            ring_quat=state.ring_quat,
-            tip=state.tip,
-            tip_vel=state.tip_vel,
-            grip=state.grip,
-            held=state.held,
-            phase=phase,
-            verb=verb,
-            target=target,
-            mode=op.mode,
-        )
+        op, action, frame = operate(env, user, state, op, phase, k)
         state = env.step(state, action)
-        speed = B.ring_speeds(state.data.qvel)
-        nxt = jnp.minimum(phase + 1, 5)
-        done = B.configuration_holds(state.ring_pos, speed, state.held >= 0, nxt) & (phase < 5)
-        return (state, op, phase + done.astype(jnp.int32)), frame
+        return (state, op, next_phase(state, phase)), frame
 
     return jax.lax.scan(tick, carry, keys)
+
+
+def operate(env, user: UserParams, state, op, phase, key):
+    """The first half of a tick: the operator's action and the frame stored for this tick
+    (the state before the physics). ``state``: an :class:`sims.env.EnvState` or any state
+    with the fields the operator reads (:class:`sims.mjc_physics.HostState`)."""
+    op, action, (verb, target) = operator_step(user, op, state, phase, key, env.ctrl_dt)
+    frame = Frame(
+        ring_pos=state.ring_pos,
+        ring_quat=state.ring_quat,
+        tip=state.tip,
+        tip_vel=state.tip_vel,
+        grip=state.grip,
+        held=state.held,
+        phase=phase,
+        verb=verb,
+        target=target,
+        mode=op.mode,
+    )
+    return op, action, frame
+
+
+def next_phase(state, phase):
+    """The second half of a tick: the phase label after the physics (the rule above)."""
+    speed = B.ring_speeds(state.data.qvel)
+    nxt = jnp.minimum(phase + 1, 5)
+    done = B.configuration_holds(state.ring_pos, speed, state.held >= 0, nxt) & (phase < 5)
+    return phase + done.astype(jnp.int32)
 
 
 def episode_end(phase, n_ticks: int, hold_ticks: int):

@@ -20,6 +20,7 @@ import numpy as np
 from jspartan.errors import UserError
 from sims import vocab
 from sims.env import PegRingEnv, solver_mode
+from sims.mjc_physics import physics_mode
 from sims.rollout import episode_end, rollout_segment, rollout_start
 from sims.users import BIMANUAL_DEFAULT, sample_users
 
@@ -100,7 +101,9 @@ def chunk_ended(phase, n_ticks: int, hold_ticks: int) -> bool:
 
 
 def make_chunk_runner(cfg):
-    """Returns ``run(indices (C,), progress=None) -> dict of numpy arrays (C, T, ...)``.
+    """Returns ``run(indices (C,), progress=None) -> dict of numpy arrays (C, T, ...)``,
+    with the physics that ``sim.physics`` names (:func:`sims.mjc_physics.physics_mode`):
+    MJX (below) or MuJoCo C (:func:`make_mjc_chunk_runner`).
 
     A chunk runs in device calls of ``SEGMENT_S`` simulated seconds (two compiles: the
     initial board and one segment; both shared by configs of any episode length and
@@ -110,6 +113,8 @@ def make_chunk_runner(cfg):
     ``rollout`` of ``n_ticks`` (same keys, same tick function); ``T`` is the ticks run, at
     most ``n_ticks``. ``progress(ticks_done)`` is called after each segment.
     """
+    if physics_mode(cfg.sim.get("physics", "mjx")) == "mujoco":
+        return make_mjc_chunk_runner(cfg)
     env = env_of(cfg)
     users = users_of(cfg)
     n = n_ticks(cfg)
@@ -173,6 +178,91 @@ def make_chunk_runner(cfg):
         out = {
             k: np.concatenate([getattr(f, k) for f in parts], axis=1)[:, :done]
             for k in parts[0].__dataclass_fields__
+        }
+        out["end"] = episode_end(out["phase"], n, hold)
+        return out
+
+    return run
+
+
+def make_mjc_chunk_runner(cfg, threads: int | None = None):
+    """The chunk runner of :func:`make_chunk_runner` with MuJoCo C physics
+    (:mod:`sims.mjc_physics`): the same episode keys, initial boards, operator, arms and
+    labels; the rings stepped by ``mj_step`` on ``threads`` host threads (default: every
+    core, at most one per scene). A scene is no longer stepped once its episode has ended,
+    and the chunk stops when every episode has (frames past an episode's end are not
+    stored), so a chunk costs the sum of its episodes' lengths."""
+    import os
+
+    from sims.mjc_physics import MjcScenes, home_tip, host_state, ring_qpos0
+    from sims.operators import init_operator
+    from sims.rollout import initial_rings, next_phase, operate
+
+    env = env_of(cfg)
+    users = users_of(cfg)
+    n = n_ticks(cfg)
+    hold = int(round(float(cfg.sim.hold_s) / env.ctrl_dt))
+    seg = max(1, int(round(SEGMENT_S / env.ctrl_dt)))
+    tip0 = jnp.asarray(home_tip())
+
+    @jax.jit
+    @jax.vmap
+    def start(i):
+        k_init, k_op, k_run = jax.random.split(episode_key(cfg, i), 3)
+        ring_pos, ring_yaw = initial_rings(k_init)
+        pos, quat = env.mocap_poses(tip0, jnp.ones(2))
+        return ring_qpos0(ring_pos, ring_yaw), pos, quat, init_operator(k_op), k_run
+
+    split_b = jax.jit(jax.vmap(lambda k: jax.random.split(k, n)))
+
+    @jax.jit
+    @jax.vmap
+    def first_half(user, hs, op, phase, key):
+        op, action, frame = operate(env, user, hs, op, phase, key)
+        return op, frame, env.tick_writes(hs, action)
+
+    @jax.jit
+    @jax.vmap
+    def second_half(hs, tip, grip, vel, ring_pos, ring_quat, qvel, phase):
+        hs = hs.replace(ring_pos=ring_pos, ring_quat=ring_quat, qvel=qvel)
+        hs = env.finish_tick(hs, tip, grip, vel)
+        return hs, next_phase(hs, phase)
+
+    def run(indices, progress=None):
+        idx = np.asarray(indices, np.int32)
+        c = len(idx)
+        pick = idx % cfg.users
+        user = jax.tree_util.tree_map(lambda a: jnp.asarray(np.asarray(a)[pick]), users)
+        qpos0, mpos, mquat, op, k_run = start(jnp.asarray(idx))
+        keys = np.asarray(split_b(k_run))  # (C, n, 2): rollout_init's per-tick keys
+        scenes = MjcScenes(env, c, threads or min(os.cpu_count() or 1, c))
+        try:
+            scenes.reset(np.asarray(qpos0), np.asarray(mpos), np.asarray(mquat))
+            rp, rq, qv = scenes.read()
+            hs = jax.vmap(host_state)(jnp.tile(tip0, (c, 1, 1)), rp, rq, qv)
+            phase = jnp.zeros(c, jnp.int32)
+            end = np.full(c, n, np.int64)  # episode ends known so far
+            frames, t = [], 0
+            while t < n:
+                op, frame, w = first_half(user, hs, op, phase, jnp.asarray(keys[:, t]))
+                frames.append(frame)
+                w = jax.device_get(w)
+                scenes.step(w, active=t < end)
+                rp, rq, qv = scenes.read()
+                hs, phase = second_half(hs, w["tip"], w["grip"], w["vel"], rp, rq, qv, phase)
+                t += 1
+                ph = np.asarray(frame.phase)
+                end = np.where((ph == 5) & (end == n), np.minimum(t - 1 + hold, n), end)
+                if progress is not None and (t % seg == 0 or t == n):
+                    progress(t)
+                if np.all(end <= t):
+                    break
+        finally:
+            scenes.close()
+        frames = jax.device_get(frames)
+        out = {
+            k: np.stack([getattr(f, k) for f in frames], axis=1)
+            for k in frames[0].__dataclass_fields__
         }
         out["end"] = episode_end(out["phase"], n, hold)
         return out

@@ -99,7 +99,7 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
         c.users = 4
         # A task that finishes in about a minute: quick, two-handed operators without
         # planning pauses (all six phases in every episode; the cap only bounds a stall).
-        c.sim.episode_s_max = 120.0
+        c.sim.episode_s_max = 150.0
         c.sim.speed_scale = 4.0
         c.sim.bimanual = 1.0
         c.sim.pause_scale = 0.0

@@ -24,6 +24,7 @@ episode has ended is no longer stepped.
 from __future__ import annotations
 
 import concurrent.futures
+import math
 
 import jax
 import jax.numpy as jnp
@@ -37,6 +38,10 @@ from sims import rotations as R
 from sims.env import MAX_ANG, MAX_LIN, PegRingEnv
 
 PHYSICS_MODES = ("mjx", "mujoco", "auto")
+# A velocity can exceed its cap only if one of its components exceeds cap / sqrt(3); the
+# smaller (linear) bound is applied to every component, so the exact cap runs whenever it
+# could bind (and, harmlessly, when a ring spins faster than 0.46 rad/s).
+_LIN_BOUND = MAX_LIN / 3.0**0.5
 
 
 def physics_mode(mode: str, what: str = "sim.physics") -> str:
@@ -126,20 +131,26 @@ class MjcScenes:
         return pos, quat, qvel
 
     def _step(self, d, mocap_pos, mocap_quat, held, ring_qpos, ring_qvel):
-        """One substep of one scene, as ``PegRingEnv.step`` does it in MJX."""
+        """One substep of one scene, as ``PegRingEnv.step`` does it in MJX; ``held``: a
+        boolean mask of the held rings, or None when no ring is held."""
         d.mocap_pos[:] = mocap_pos
         d.mocap_quat[:] = mocap_quat
-        if held.any():
+        if held is not None:
             d.qpos[self.qp[held]] = ring_qpos[held]
             d.qvel[self.qv[held]] = ring_qvel[held]
-        old = (d.qpos.copy(), d.xpos.copy(), d.xquat.copy(), d.time, d.act.copy())
+        old = (d.qpos.copy(), d.xpos.copy(), d.xquat.copy(), d.time)
         mujoco.mj_step(self.m, d)
-        v = d.qvel.reshape(-1, 6)
-        for part, cap in ((v[:, :3], MAX_LIN), (v[:, 3:], MAX_ANG)):
-            norm = np.linalg.norm(part, axis=-1, keepdims=True)
-            part *= np.minimum(1.0, cap / np.maximum(norm, 1e-12))
-        if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
-            d.qpos[:], d.xpos[:], d.xquat[:], d.time, d.act[:] = old
+        # This runs every physics step: small-array checks in plain Python (numpy's
+        # reductions cost several microseconds each at this size), norms only when a
+        # component could be over its cap.
+        qv = d.qvel.tolist()
+        if max(qv) > _LIN_BOUND or min(qv) < -_LIN_BOUND:
+            v = d.qvel.reshape(-1, 6)
+            for part, cap in ((v[:, :3], MAX_LIN), (v[:, 3:], MAX_ANG)):
+                norm = np.sqrt(np.einsum("ij,ij->i", part, part))[:, None]
+                part *= np.minimum(1.0, cap / np.maximum(norm, 1e-12))
+        if not math.isfinite(sum(qv) + sum(d.qpos.tolist())):
+            d.qpos[:], d.xpos[:], d.xquat[:], d.time = old
             d.qvel[:] = 0.0
             d.qacc_warmstart[:] = 0.0
 
@@ -158,9 +169,9 @@ class MjcScenes:
 
         def run(group):
             for i in group:
-                d = self.data[i]
+                d, h = self.data[i], (held[i] if held[i].any() else None)
                 for s in range(n_sub):
-                    self._step(d, mp[i, s], mq[i, s], held[i], rq[i, s], rv[i, s])
+                    self._step(d, mp[i, s], mq[i, s], h, rq[i, s], rv[i, s])
 
         groups = [g for g in np.array_split(idx, self.threads) if len(g)]
         for f in [self.pool.submit(run, g) for g in groups]:

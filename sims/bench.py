@@ -9,6 +9,10 @@ Figures (all from one run, same device):
   ``sims.rollout.rollout``) vmapped over ``--rollout-envs`` scenes: simulated
   seconds of all scenes per wall second, and the implied physics steps/s.
 - ``render_fps``: ``sims.render.bench_render`` at 64x64 and 128x128.
+- ``generate_<mjx|mujoco>_sim_s_per_wall_s``: the dataset generator's chunk runner
+  (:func:`sims.spartan_task.make_chunk_runner`, default config) on ``--rollout-envs``
+  episodes of ``--rollout-s`` simulated seconds with each physics path (``sim.physics``),
+  second call timed, and their ratio ``generate_mujoco_over_mjx`` (same run).
 Compile time is excluded (one warm-up call) and reported separately.
 """
 
@@ -59,7 +63,7 @@ def add_arguments(p):
     p.add_argument(
         "--parts",
         default="physics,rollout,render",
-        help="comma-separated parts to run (physics, rollout, render)",
+        help="comma-separated parts to run (physics, rollout, render, generate)",
     )
 
 
@@ -119,7 +123,30 @@ def bench_rollout(env: PegRingEnv, n_envs: int, sim_s: float):
     }
 
 
-PARTS = ("physics", "rollout", "render")
+def bench_generate(n_envs: int, sim_s: float, physics=("mjx", "mujoco")):
+    from jspartan.config import load_config
+    from sims import spartan_task
+
+    out = {"generate_envs": n_envs, "generate_sim_s": sim_s}
+    for p in physics:
+        cfg = load_config("spartan", [f"sim.physics={p}", f"sim.episode_s_max={sim_s}"])
+        run = spartan_task.make_chunk_runner(cfg)
+        idx = np.arange(n_envs)
+        t0 = time.perf_counter()
+        run(idx)
+        out[f"generate_{p}_first_call_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        frames = run(idx)
+        dt = time.perf_counter() - t0
+        out[f"generate_{p}_sim_s_per_wall_s"] = frames["phase"].size * 0.1 / dt
+    if len(physics) == 2:
+        out["generate_mujoco_over_mjx"] = (
+            out["generate_mujoco_sim_s_per_wall_s"] / out["generate_mjx_sim_s_per_wall_s"]
+        )
+    return out
+
+
+PARTS = ("physics", "rollout", "render", "generate")
 
 
 def _load_xml(path):
@@ -175,6 +202,9 @@ def run(args):
         progress()
     if "rollout" in parts:
         out.update(bench_rollout(env, r_envs, r_s))
+        progress()
+    if "generate" in parts:
+        out.update(bench_generate(r_envs, r_s))
         progress()
     if "render" in parts:
         rb = 256 if gpu else 16

@@ -175,8 +175,8 @@ LIFT_SLACK = 0.007  # the lift ends this far below CARRY_Z (ring centre 1 cm abo
 # TOL_FINE took up to 7 s; the env grasps within 3.5 mm (``grasp_tol``).
 TOL_RECV = 0.0024
 # The receiver waits this far outside the rim for the giver (then closes in: recv_in).
-RECV_STANDOFF = 0.01
-NEAR_SPEED = 0.8  # speed close to a goal, fraction of the user's speed (far: faster, _move)
+RECV_STANDOFF = 0.015
+NEAR_SPEED = 0.85  # speed close to a goal, fraction of the user's speed (far: faster, _move)
 # Slowest approach at a goal, fraction of that speed (the SARAS operators: 0.25). The tremor
 # (AR(1), up to 2.5 mm/s) is as fast as a 0.25 approach of a slow user: homing in on a 1.6 mm
 # tolerance became a random chase (descend p95 3.9 s against 1.8 s without tremor for
@@ -200,7 +200,15 @@ HANDOFF_S = 0.5
 # time keep this fraction of their log-distance from the population's midpoint. With the
 # full spread the slowest users' actions ran past 6 s (user 2 of seed 0: 18 of the 27
 # segments over 6 s in 4 episodes) while the quickest finished in under 4 minutes.
-PACE_SPREAD = 0.7
+PACE_SPREAD = 0.85
+# A hand that missed its grasp opens and backs off this far up before trying again (a
+# receiver, whose ring the giver still holds: less); the shortest labelled actions were
+# these (50 of 78 under 1.8 s with 2 cm and 1 cm).
+MISS_UP, MISS_UP_RECV = 0.03, 0.015
+RETREAT_UP = 0.02  # the withdrawal after a release rises this far
+# SPARTAN-only scale of each user's ``grasp_fail`` (``sims.users`` is shared with the SARAS
+# task): with one hand at a time every miss lengthens the episode.
+GRASP_FAIL_SCALE = 0.6
 # Tremor of a hand resting idle, fraction of the user's (it rests, not holding a pose).
 REST_TREMOR = 0.3
 # Misaimed releases (``UserParams.place_miss``, ``place_err``): at most this many in a row
@@ -271,7 +279,10 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
             above(gp, HOVER_DZ),  # PRE
         ]
     )
-    goal = goals[mode]
+    # The env stops the tips at the workspace box, so a goal outside it (the grasp point of a
+    # ring tilted on the board can lie below the box's floor) is never reached: aim for the
+    # nearest point inside instead (the jaws close there; a grasp that misses is retried).
+    goal = jnp.clip(goals[mode], jnp.asarray(L.WORKSPACE_LO), jnp.asarray(L.WORKSPACE_HI))
     fine = jnp.isin(mode, jnp.array([DESCEND, LOWER]))
     idle_speed = jnp.where(mode == IDLE, 0.4, 1.0)
     # Own free-space transports (reach a ring, carry it) go at TRANSPORT_SPEED: they were the
@@ -456,7 +467,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     back = 0.5 * (home - tip) * jnp.array([1.0, 1.0, 0.0])
     # GIVE_WAIT holds the arrival point: the giver keeps the ring still for the receiver.
     # A receiver that missed backs off 1 cm (the giver still holds the ring), not 2.
-    up = jnp.where(other_holds, 0.01, 0.02)
+    up = jnp.where(nxt == MISS, jnp.where(other_holds, MISS_UP_RECV, MISS_UP), RETREAT_UP)
     anchor = jnp.select(
         [changed & jnp.isin(nxt, jnp.array([RETREAT, MISS])), changed & (nxt == GIVE_BACK)],
         [tip + jnp.append(jnp.zeros(2), up), tip + back + jnp.array([0.0, 0.0, 0.01])],
@@ -466,7 +477,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     new_attempt = changed & (jnp.isin(nxt, jnp.array([REACH, RECV_GO])) | (mode == MISS))
     misses = jnp.where(changed & (nxt == MISS), op.misses[arm] + 1, op.misses[arm])
     misses = jnp.where(changed & jnp.isin(nxt, jnp.array([LIFT, RECV_HOLD])), 0, misses)
-    draw = (jax.random.uniform(k_miss) < user.grasp_fail) & (misses < 2)
+    draw = (jax.random.uniform(k_miss) < GRASP_FAIL_SCALE * user.grasp_fail) & (misses < 2)
     miss = jnp.where(new_attempt, draw, op.miss[arm])
     # Releases: a misaimed one (over a peg only: a slot is wide) with the user's probability,
     # no more than PLACE_MISS_MAX in a row for one ring; the error is drawn when the carry
@@ -517,16 +528,17 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     keep = op.wait[arm] > 0
     # A hand that becomes free draws afresh whether it may overlap the other and whether it
     # will pre-position, and the operator pauses before the next piece of work: a planning
-    # pause (gamma, shape 4, mean ``think_s`` times this phase's factor) and, with the user's
-    # ``look_p``, a long look at the board (gamma, shape 2, mean ``look_s``).
+    # pause (gamma, shape 4, mean ``think_s``) and, with the user's ``look_p``, a long look at
+    # the board (gamma, shape 2, mean ``look_s``), both times the user's factor for the phase.
     k_par, k_pre, k_think, k_look, k_llen = jax.random.split(jax.random.fold_in(key, 8), 5)
     became_free = ~keep & changed & (nxt == IDLE) & (mode != PRE)
     par_u = jnp.where(became_free, jax.random.uniform(k_par), op.par_u[arm])
     pre_u = jnp.where(became_free, jax.random.uniform(k_pre), op.pre_u[arm])
     ph = jnp.clip(phase + 1, 0, 5)  # the phase being worked towards
-    think_s = jax.random.gamma(k_think, 4.0) / 4.0 * user.think_s * user.phase_think[ph]
+    think_s = jax.random.gamma(k_think, 4.0) / 4.0 * user.think_s
     look = jax.random.uniform(k_look) < user.look_p
     think_s = think_s + jnp.where(look, jax.random.gamma(k_llen, 2.0) / 2.0 * user.look_s, 0.0)
+    think_s = think_s * user.phase_think[ph]
     think = jnp.where(
         became_free, jnp.maximum(op.think, (think_s / ctrl_dt).astype(jnp.int32)), op.think
     )

@@ -72,19 +72,19 @@ RELAY_RANGE = (0.0, 0.3)
 # user fully parallel (each free hand takes work at once, the operator's parallel mode),
 # 0 strictly one hand at a time but for handovers. Handovers always overlap (the giver
 # holds, the receiver reaches and grasps).
-BIMANUAL_DEFAULT = 0.1
+BIMANUAL_DEFAULT = 0.08
 PARALLEL_EXP = (0.6, 1.8)
 ANTICIPATE_EXP = (0.15, 1.0)
 # Pauses between pieces of work (labelled null: the operator looks and plans). Per user the
-# mean planning pause is log-uniform in THINK_S_RANGE, times a per-phase factor
-# log-uniform in PHASE_THINK_RANGE drawn independently for each phase (a user slow to plan
-# transfers may be quick to plan placements). After a piece of work the operator looks at
-# the board for longer with probability LOOK_P_RANGE (per user, uniform), for a mean
-# LOOK_S_RANGE (per user, log-uniform; each look gamma-distributed, shape 2).
-THINK_S_RANGE = (0.1, 4.0)
-PHASE_THINK_RANGE = (0.3, 3.0)
+# mean planning pause is log-uniform in THINK_S_RANGE; after a piece of work the operator
+# looks at the board for longer with probability LOOK_P_RANGE (per user, uniform), for a
+# mean LOOK_S_RANGE (per user, log-uniform; each look gamma-distributed, shape 2). Both are
+# times a per-phase factor log-uniform in PHASE_THINK_RANGE, drawn independently for each
+# phase (a user slow to plan transfers may be quick to plan placements).
+THINK_S_RANGE = (0.05, 4.0)
+PHASE_THINK_RANGE = (0.2, 6.0)
 LOOK_P_RANGE = (0.0, 0.3)
-LOOK_S_RANGE = (3.0, 20.0)
+LOOK_S_RANGE = (2.0, 12.0)
 
 
 def _log_uniform(key, lo, hi, shape=()):

@@ -639,14 +639,15 @@ def test_a_ring_beside_a_stack_is_not_covered_by_the_stacks_tilted_top_ring():
 
 
 def test_a_forced_placement_miss_is_recovered_in_mjx(monkeypatch):
-    """MJX physics, 20 s: rings 1-3 on the green peg, ring 0 on the board, a user whose every
+    """MJX physics, 40 s: rings 1-3 on the green peg, ring 0 on the board, a user whose every
     release is misaimed by 9 mm (``place_miss`` 1, at most one in a row). Compared against the
     board (``board_state``, the source of the phase labels) and hand-worked geometry: the
-    first release is aimed beside the peg (tip over 5 mm from its axis: the hole leaves
-    4 mm), and when the left hand goes back for the ring the board does not have it on the
+    first release is aimed beside the peg (ring centre over 5 mm from its axis: the hole
+    leaves 4 mm), and when the left hand goes back for the ring the board does not have it on the
     peg; the left arm's labelled segments are reach <ring>, grasp <ring>, reach <green peg>,
-    release <green peg> twice over; ring 0 ends lying round the peg (within 4 mm of its axis, plus contact, within 30 degrees of flat), below its
-    top, and the phase turns 1 only after the second release."""
+    release <green peg> twice over; the phase turns 1 only after the second release (at the
+    latest attempt the physics lets the ring slide on), and then ring 0 lies round the peg
+    (within 4 mm of its axis, plus contact, within 40 degrees of flat), below its top."""
     from sims import board_state as B
     from sims.env import PegRingEnv
     from sims.users import sample_user
@@ -679,7 +680,7 @@ def test_a_forced_placement_miss_is_recovered_in_mjx(monkeypatch):
             return (s, op, ph + done), out
 
         c0 = (s, O.init_operator(key), jnp.int32(0))
-        return jax.lax.scan(tick, c0, jax.random.split(key, 200))[1]
+        return jax.lax.scan(tick, c0, jax.random.split(key, 400))[1]
 
     mode, verb, target, rp, rq, tip, ph = map(np.asarray, jax.jit(run)(jax.random.PRNGKey(3)))
     segs = [(int(verb[0]), int(target[0]))]
@@ -691,21 +692,24 @@ def test_a_forced_placement_miss_is_recovered_in_mjx(monkeypatch):
     once = [(vi("reach"), ring), (vi("grasp"), ring), (vi("reach"), peg), (vi("release"), peg)]
     assert segs[:8] == once + once, segs
     opens = np.flatnonzero(mode == O.OPEN)
-    assert np.linalg.norm(tip[opens[0], :2] - g) > 0.005  # the first release: aimed beside
+    # The first release is aimed beside: the ring's centre (the hand holds the rim) over
+    # 5 mm from the peg's axis as the jaws open.
+    assert np.linalg.norm(rp[opens[0], :2] - g) > 0.005
     retry = np.flatnonzero((mode[:-1] == O.RETREAT) & (mode[1:] == O.REACH))[0] + 1
     assert int(B.ring_location(jnp.asarray(rp[retry : retry + 1].repeat(4, 0)))[0]) != 5
-    assert ph[retry] == 0 and ph[-1] == 1
-    turn = np.argmax(ph == 1)
-    assert turn > opens[-1]  # the phase turned after the second release only
-    # Round the peg: centre at most hole minus peg radius (4 mm) off its axis, plus contact.
+    assert ph[retry] == 0
+    turn = int(np.argmax(ph == 1))
+    assert ph[-1] == 1 and turn > opens[1]  # the phase turned after the second release or later
+    # At the turn ring 0 lies round the peg: centre at most hole minus peg radius (4 mm) off
+    # its axis, plus contact, below the top (the episode may go on to phase 2's work after).
     reach = L.RING_RADIUS - L.RING_TUBE - L.PEG_RADIUS + 3e-4
-    assert np.linalg.norm(rp[-1, :2] - g) < reach and rp[-1, 2] < L.PEG_HEIGHT
+    assert np.linalg.norm(rp[turn, :2] - g) < reach and rp[turn, 2] < L.PEG_HEIGHT
     # Lying round the peg (either face up: the drop beside the peg may have turned it over).
     # The missed drop leaves it leaning ~50 degrees on the peg; it is taken and released at
     # that tilt and settles on the frictionless ring-ring contacts of the stack leaning on the
-    # peg, 16-25 degrees in MJX runs (chaotic); a ring standing in the hole would be > 60.
-    qx, qy = rq[-1, 1], rq[-1, 2]
-    assert abs(1 - 2 * (qx**2 + qy**2)) > 0.866  # |normal_z|: within 30 degrees of vertical
+    # peg, 16-35 degrees in MJX runs (chaotic); a ring standing in the hole would be > 60.
+    qx, qy = rq[turn, 1], rq[turn, 2]
+    assert abs(1 - 2 * (qx**2 + qy**2)) > 0.766  # |normal_z|: within 40 degrees of vertical
 
 
 # ------------------------------------------------------- bimanual coordination

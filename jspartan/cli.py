@@ -57,13 +57,32 @@ BENCHES: dict[str, tuple[str, str]] = {
 }
 
 
+# Commands that read a dataset: they take --no-verify (skip the checksum check, for speed).
+READS_DATASET = ("stats", "render", "train", "eval")
+
+
 def _fail(msg: str) -> int:
     print(f"jspartan: error: {msg}", file=sys.stderr)
     return 2
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one-line UserErrors (no usage block)."""
+
+    def error(self, message: str):
+        raise UserError(f"{self.prog}: {message} (see `{self.prog} --help`)")
+
+
+def _add_no_verify(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--no-verify",
+        action="store_true",
+        help="do not check the dataset's files against its manifest's checksums (faster)",
+    )
+
+
 def _build(argv: list[str]) -> tuple[argparse.ArgumentParser, object]:
-    parser = argparse.ArgumentParser(prog="jspartan", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="jspartan", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     chosen = argv[0] if argv else None
     module = None
@@ -72,6 +91,8 @@ def _build(argv: list[str]) -> tuple[argparse.ArgumentParser, object]:
         if name == chosen:
             module = importlib.import_module(modname)
             module.add_arguments(p)
+            if name in READS_DATASET:
+                _add_no_verify(p)
     pb = sub.add_parser("bench", help="speed benchmarks (see docs/BENCHMARKS.md)")
     bsub = pb.add_subparsers(dest="target", metavar="TARGET")
     for name, (modname, help_) in BENCHES.items():
@@ -102,11 +123,18 @@ def main(argv: list[str] | None = None) -> int:
         parser, module = _build(argv)
     except ModuleNotFoundError as e:
         return _fail(f"this subcommand is not available in this install ({e.name} missing)")
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except UserError as e:
+        return _fail(str(e))
     if module is None:
         parser.print_help()
         return 0 if not argv else 2
     try:
+        if hasattr(args, "no_verify"):
+            from jspartan.data import dataset
+
+            dataset.set_verify_default(not args.no_verify)
         from jspartan import jaxcache
 
         jaxcache.enable()

@@ -5,6 +5,12 @@ Each episode i is rolled out from ``fold_in(PRNGKey(seed), i)`` by user
 depend on the chunking or on which episodes were already on disk: re-running
 skips finished episodes and a run killed mid-way resumes where it stopped.
 Same seed and platform give identical files (checked by a test).
+
+The manifest is written before the first episode and rewritten after each
+finished one (every file atomically), so a run killed at any moment, even
+inside its first chunk, resumes on the next run of the same command and ends
+with the same bytes as an uninterrupted run. Every check (config values, the
+output folder, a dataset of another config) runs before anything is written.
 """
 
 from __future__ import annotations
@@ -17,9 +23,11 @@ import time
 import jax
 import numpy as np
 
+from jspartan import files
 from jspartan.config import load_config
 from jspartan.data import dataset as D
 from jspartan.errors import UserError
+from jspartan.options import nonneg_int, positive_int
 
 TASKS = ("spartan", "saras")
 
@@ -29,9 +37,11 @@ def add_arguments(p):
     p.add_argument(
         "--config", default=None, help="configs/<task>.py[:variant] (default: the task's)"
     )
-    p.add_argument("--episodes", type=int, default=None, help="number of episodes (config default)")
-    p.add_argument("--users", type=int, default=None, help="number of simulated users")
-    p.add_argument("--seed", type=int, default=None)
+    p.add_argument(
+        "--episodes", type=positive_int, default=None, help="number of episodes (config default)"
+    )
+    p.add_argument("--users", type=positive_int, default=None, help="number of simulated users")
+    p.add_argument("--seed", type=nonneg_int, default=None)
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE", help="config override"
@@ -46,8 +56,6 @@ def config_from_args(args):
     for flag in ("episodes", "users", "seed"):
         v = getattr(args, flag)
         if v is not None:
-            if flag != "seed" and v <= 0:
-                raise UserError(f"--{flag} must be positive, got {v}")
             overrides.append(f"{flag}={v}")
     return load_config(args.config or f"{args.task}", overrides, task=args.task)
 
@@ -92,50 +100,70 @@ def scene_checksum(task: str) -> str:
         return hashlib.sha256(f.read()).hexdigest()
 
 
-def generate(cfg, out: str, progress: bool = True) -> dict:
-    """Generates (or completes) the dataset of ``cfg`` in ``out``; returns a summary."""
-    from tqdm import tqdm
+def _new_manifest(cfg, config_json: dict, scene_sha: str) -> dict:
+    return {
+        "format": D.FORMAT_VERSION,
+        "task": cfg.task,
+        "config": config_json,
+        "seed": cfg.seed,
+        "scene_sha256": scene_sha,
+        "versions": D.package_versions(),
+        "episodes": [],
+    }
 
-    if cfg.episodes <= 0 or cfg.users <= 0:
-        raise UserError("episodes and users must be positive")
-    if os.path.exists(out) and not os.path.isdir(out):
-        raise UserError(f"--out '{out}' is a file: choose a directory")
+
+def open_output(cfg, out: str) -> dict:
+    """The manifest to complete in ``out`` (a new one for a new folder); writes nothing.
+
+    Refuses a file, an unwritable folder, a folder that is not a dataset, and a
+    dataset of another config or scene.
+    """
+    files.check_output_dir(out, "--out")
     config_json = json.loads(cfg.to_json(sort_keys=True))
     scene_sha = scene_checksum(cfg.task)
     manifest = D.read_manifest(out)
-    if manifest is not None and manifest.get("config") != config_json:
+    if manifest is None:
+        if os.path.isdir(out) and any(not n.startswith(".") for n in os.listdir(out)):
+            raise UserError(
+                f"--out '{out}' exists and is not a jspartan dataset: choose an empty or new folder"
+            )
+        return _new_manifest(cfg, config_json, scene_sha)
+    if manifest.get("config") != config_json:
+        old = manifest.get("config") or {}
         raise UserError(
-            f"'{out}' holds a dataset of another config ({manifest.get('config', {}).get('variant')}, "
-            f"{manifest.get('config', {}).get('episodes')} episodes): choose another --out or delete it"
+            f"'{out}' holds a dataset of another config ({old.get('variant')}, "
+            f"{old.get('episodes')} episodes): choose another --out or delete it"
         )
-    if manifest is not None and manifest.get("scene_sha256") != scene_sha:
+    if manifest.get("scene_sha256") != scene_sha:
         raise UserError(
             f"'{out}' was generated with another {cfg.task} scene (sims/assets/{cfg.task}.xml "
             "changed since): resuming would mix physics; choose another --out or delete it"
         )
-    if manifest is None:
-        if os.path.isdir(out) and any(not n.startswith(".") for n in os.listdir(out)):
-            raise UserError(
-                f"'{out}' exists and is not a jspartan dataset: choose an empty or new directory"
-            )
-        manifest = {
-            "format": D.FORMAT_VERSION,
-            "task": cfg.task,
-            "config": config_json,
-            "seed": cfg.seed,
-            "scene_sha256": scene_sha,
-            "versions": D.package_versions(),
-            "episodes": [],
-        }
+    return manifest
+
+
+def generate(cfg, out: str, progress: bool = True) -> dict:
+    """Generates (or completes) the dataset of ``cfg`` in ``out``; returns a summary."""
+    from tqdm import tqdm
+
+    manifest = open_output(cfg, out)
     task = _task_module(cfg.task)
+    meta = task.dataset_meta(cfg)
     done = D.finished_episodes(out, manifest)
     entries = {e["index"]: e for e in manifest["episodes"] if e["index"] in done}
     todo = [i for i in range(cfg.episodes) if i not in done]
-    meta = task.dataset_meta(cfg)
     manifest.update(meta)
+
+    def record():
+        manifest["episodes"] = [entries[k] for k in sorted(entries)]
+        D.write_manifest(out, manifest)
+
     t0 = time.time()
+    run_chunk = task.make_chunk_runner(cfg) if todo else None
+    record()  # before the first episode: a run killed from here on resumes
+    for folder in (out, os.path.join(out, "episodes")):
+        files.remove_stale_temporaries(folder)
     if todo:
-        run_chunk = task.make_chunk_runner(cfg)
         chunk = chunk_size(cfg, jax.devices()[0].platform, jax.device_count())
         bar = tqdm(total=len(todo), desc=f"generate {cfg.task}", unit="ep", disable=not progress)
         for s in range(0, len(todo), chunk):
@@ -155,12 +183,9 @@ def generate(cfg, out: str, progress: bool = True) -> dict:
                     "frames": int(len(arrays["phase"])),
                     **task.episode_summary(arrays),
                 }
-            manifest["episodes"] = [entries[k] for k in sorted(entries)]
-            D.write_manifest(out, manifest)
-            bar.update(len(idx))
+                record()
+                bar.update(1)
         bar.close()
-    manifest["episodes"] = [entries[k] for k in sorted(entries)]
-    D.write_manifest(out, manifest)
     return {
         "out": out,
         "episodes": len(entries),
@@ -168,7 +193,7 @@ def generate(cfg, out: str, progress: bool = True) -> dict:
         "skipped": cfg.episodes - len(todo),
         # Episodes that reached the task's end before the length cap (SPARTAN: phase 5 held;
         # SARAS: the ring released on target): fewer than ``episodes`` at default lengths means
-        # operators that stalled (session 9 found 11 of 16 stuck at the cap this way).
+        # operators that stalled.
         "complete": sum(bool(e.get("complete", False)) for e in entries.values()),
         "seconds": round(time.time() - t0, 2),
         "device": jax.devices()[0].platform,

@@ -27,11 +27,27 @@ from sims.generate import chunk_size, generate
 pytestmark = pytest.mark.xdist_group("sim-data")
 
 
+# The raw output of the fixture's one chunk (``make_chunk_runner``), for the kill test.
+_CHUNKS = []
+
+
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
+    from sims import spartan_task as T
+
     cfg = load_config("configs/spartan.py:tiny")
     out = str(tmp_path_factory.mktemp("ds") / "tiny")
-    generate(cfg, out, progress=False)
+    real = T.make_chunk_runner
+
+    def recording(cfg):
+        run = real(cfg)
+        return lambda idx, progress=None: _CHUNKS.append(run(idx, progress)) or _CHUNKS[-1]
+
+    T.make_chunk_runner = recording
+    try:
+        generate(cfg, out, progress=False)
+    finally:
+        T.make_chunk_runner = real
     return cfg, out
 
 
@@ -93,6 +109,71 @@ def test_same_seed_same_bytes_and_resume(tiny, tmp_path):
     with open(os.path.join(other, m["episodes"][1]["file"]), "wb") as f:
         f.write(b"corrupt")
     assert generate(cfg, other, progress=False)["generated"] == 1
+
+
+# A generation that SIGKILLs itself at one point (argv: point, out, chunk.npz). The chunk's
+# simulation is replaced by its recorded output (the fixture's): it writes nothing, so the
+# disk at a kill inside it is that of a kill inside the real one, without its compile.
+_KILLED_RUN = """
+import os, signal, sys
+import numpy as np
+import sims.generate as G
+from jspartan.config import load_config
+from jspartan.data import dataset as D
+from sims import spartan_task as task
+
+point, out, chunk = sys.argv[1:]
+die = lambda *a, **k: os.kill(os.getpid(), signal.SIGKILL)
+arrays = dict(np.load(chunk))  # episodes 0, 1
+recorded = lambda idx, progress=None: {k: v[np.asarray(idx)] for k, v in arrays.items()}
+task.make_chunk_runner = lambda cfg: recorded
+if point == "chunk-start":
+    task.make_chunk_runner = lambda cfg: die
+elif point == "chunk-end":
+    task.make_chunk_runner = lambda cfg: lambda idx, progress=None: die(recorded(idx))
+elif point == "episode-rename":
+    replace = os.replace
+    os.replace = lambda a, b: die() if b.endswith("ep_00001.npz") else replace(a, b)
+elif point == "manifest-update":
+    write = D.write_manifest
+    D.write_manifest = lambda root, m: die() if len(m["episodes"]) == 2 else write(root, m)
+G.generate(load_config("configs/spartan.py:tiny"), out, progress=False)
+"""
+
+
+def _tree(root):
+    out = {}
+    for folder, _, names in os.walk(root):
+        for n in names:
+            path = os.path.join(folder, n)
+            out[os.path.relpath(path, root)] = open(path, "rb").read()
+    return out
+
+
+def test_sigkill_anywhere_then_resume_is_byte_identical(tiny, tmp_path, monkeypatch):
+    """A generation SIGKILLed at several points (entering and leaving the first chunk's
+    simulation, while renaming an episode file, before the manifest lists the last episode),
+    each time re-run on the same folder, ends with the same files and bytes as an
+    uninterrupted run (the fixture's; no temporaries left)."""
+    from sims import spartan_task as T
+
+    cfg, ref = tiny
+    out, chunk = str(tmp_path / "killed"), str(tmp_path / "chunk.npz")
+    np.savez(chunk, **_CHUNKS[0])
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    for point in ("chunk-start", "chunk-end", "episode-rename", "manifest-update"):
+        r = subprocess.run(
+            [sys.executable, "-c", _KILLED_RUN, point, out, chunk], env=env, capture_output=True
+        )
+        assert r.returncode == -9, (point, r.stderr[-2000:])
+        assert D.read_manifest(out) is not None, point  # a manifest from the start
+        if point == "episode-rename":  # a half-done rename leaves a temporary behind
+            assert any(n.startswith(".tmp-") for n in os.listdir(os.path.join(out, "episodes")))
+    recorded = lambda idx, progress=None: {k: v[np.asarray(idx)] for k, v in _CHUNKS[0].items()}
+    monkeypatch.setattr(T, "make_chunk_runner", lambda cfg: recorded)
+    s = generate(cfg, out, progress=False)
+    assert s["generated"] == 1 and s["skipped"] == 1
+    assert _tree(out) == _tree(ref)
 
 
 def test_chunk_depends_on_config_and_machine_only():
@@ -191,10 +272,10 @@ def _cli(*args, cwd=None):
     "args, msg",
     [
         (["generate", "--task", "juggling", "--out", "X"], "unknown task"),
-        (["generate", "--episodes", "0", "--out", "X"], "--episodes must be positive"),
-        (["generate", "--users", "-3", "--out", "X"], "--users must be positive"),
+        (["generate", "--episodes", "0", "--out", "X"], "argument --episodes: must be >= 1"),
+        (["generate", "--users", "-3", "--out", "X"], "argument --users: must be >= 1"),
         (
-            ["generate", "--config", "configs/spartan.py:huge", "--out", "X"],
+            ["generate", "--config", "spartan:huge", "--out", "X"],
             "unknown spartan config variant",
         ),
         (["generate", "--set", "sim.teleport=1", "--out", "X"], "unknown config key"),

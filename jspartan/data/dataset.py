@@ -5,11 +5,17 @@ Layout of ``DIR``::
     manifest.json          config, seed, package versions, per-episode checksums
     episodes/ep_00000.npz  arrays over frames (axis 0), see EPISODE_FIELDS
 
-Episodes are written atomically (temporary file, fsync, rename), and the
-manifest is rewritten atomically after each chunk, so a run killed at any
-moment leaves only complete episodes; re-running the same command skips the
-episodes whose file matches its checksum. A directory holding a dataset of
-another config is refused, never overwritten.
+Every file is written atomically (temporary file, fsync, rename, mode 0644).
+The generator writes the manifest before its first episode and rewrites it after
+each finished one, so a run killed at any moment leaves a manifest listing only
+complete episodes; re-running the same command skips the episodes whose file
+matches its checksum. A directory holding a dataset of another config is
+refused, never overwritten.
+
+Readers (:func:`open_dataset`) check every episode file against the manifest's
+checksum and name the first that differs; ``verify=False`` (the CLI's
+``--no-verify``) skips that for speed. A file that is not an episode archive
+(truncated, foreign) is reported by name by :func:`read_episode`.
 """
 
 from __future__ import annotations
@@ -19,12 +25,31 @@ import io
 import json
 import os
 import platform
-import tempfile
+import zipfile
+import zlib
 from importlib import metadata
 
 import numpy as np
 
 from jspartan.errors import UserError
+from jspartan.files import atomic_write_bytes, remove_stale_temporaries
+
+__all__ = [
+    "EPISODE_FIELDS",
+    "FORMAT_VERSION",
+    "MANIFEST",
+    "atomic_write_bytes",
+    "episode_name",
+    "finished_episodes",
+    "open_dataset",
+    "read_episode",
+    "read_manifest",
+    "remove_stale_temporaries",
+    "set_verify_default",
+    "sha256_file",
+    "write_episode",
+    "write_manifest",
+]
 
 MANIFEST = "manifest.json"
 FORMAT_VERSION = 1
@@ -54,21 +79,6 @@ def sha256_file(path: str) -> str:
     return h.hexdigest()
 
 
-def atomic_write_bytes(path: str, data: bytes) -> None:
-    os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path) or ".", prefix=".tmp-")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def write_episode(root: str, index: int, arrays: dict) -> str:
     """Writes one episode atomically; returns its sha256."""
     buf = io.BytesIO()
@@ -80,8 +90,20 @@ def write_episode(root: str, index: int, arrays: dict) -> str:
 
 
 def read_episode(root: str, index: int) -> dict:
-    with np.load(os.path.join(root, episode_name(index))) as z:
-        return {k: z[k] for k in z.files}
+    """The arrays of episode ``index``; a missing or unreadable file is a UserError naming it."""
+    path = os.path.join(root, episode_name(index))
+    if not os.path.isfile(path):
+        raise UserError(
+            f"episode file '{path}' is missing: re-run the dataset's `jspartan generate` command"
+        )
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error) as e:
+        raise UserError(
+            f"episode file '{path}' is not a readable episode archive ({type(e).__name__}): "
+            "re-run the dataset's `jspartan generate` command to rewrite it"
+        ) from e
 
 
 def package_versions() -> dict:
@@ -98,23 +120,65 @@ def read_manifest(root: str) -> dict | None:
     path = os.path.join(root, MANIFEST)
     if not os.path.exists(path):
         return None
+    if os.path.isdir(path):
+        raise UserError(f"{path} is a folder, not a manifest: move the directory away")
     try:
-        with open(path) as f:
-            return json.load(f)
-    except json.JSONDecodeError as e:
+        with open(path, encoding="utf-8") as f:
+            m = json.load(f)
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
         raise UserError(
-            f"{path} is not valid JSON ({e}): move the directory away or delete it"
+            f"{path} is not valid JSON ({str(e).splitlines()[0]}): move the directory away or delete it"
         ) from e
+    _check_manifest(path, m)
+    return m
 
 
-def write_manifest(root: str, manifest: dict) -> None:
-    atomic_write_bytes(
-        os.path.join(root, MANIFEST), json.dumps(manifest, indent=1, sort_keys=True).encode()
+def _is_entry(e) -> bool:
+    return (
+        isinstance(e, dict)
+        and isinstance(e.get("index"), int)
+        and isinstance(e.get("sha256"), str)
+        and e.get("file") == episode_name(e["index"])
     )
 
 
-def open_dataset(root: str) -> dict:
-    """Checks that ``root`` holds a complete dataset and returns its manifest."""
+def _check_manifest(path: str, m) -> None:
+    """The manifest's shape: an object with an episode list of index, file and sha256."""
+    episodes = m.get("episodes") if isinstance(m, dict) else None
+    if not isinstance(episodes, list) or not all(_is_entry(e) for e in episodes):
+        raise UserError(
+            f"{path} is not a jspartan manifest (no episode list of index, file, sha256): "
+            "move the directory away or delete it"
+        )
+
+
+def write_manifest(root: str, manifest: dict) -> None:
+    """Writes ``manifest`` atomically (left untouched when it already holds these bytes)."""
+    path = os.path.join(root, MANIFEST)
+    data = json.dumps(manifest, indent=1, sort_keys=True).encode()
+    if os.path.isfile(path):
+        with open(path, "rb") as f:
+            if f.read() == data:
+                return
+    atomic_write_bytes(path, data)
+
+
+_VERIFY = {"default": True}
+
+
+def set_verify_default(verify: bool) -> None:
+    """Whether :func:`open_dataset` checks checksums when not told (the CLI's ``--no-verify``)."""
+    _VERIFY["default"] = bool(verify)
+
+
+def open_dataset(root: str, verify: bool | None = None) -> dict:
+    """Checks that ``root`` holds a complete, intact dataset and returns its manifest.
+
+    ``verify`` (default: True, or as set by :func:`set_verify_default`): every episode
+    file must match the manifest's sha256; the first that does not is named.
+    """
+    if os.path.exists(root) and not os.path.isdir(root):
+        raise UserError(f"dataset '{root}' is a file: pass the dataset folder")
     m = read_manifest(root)
     if m is None:
         raise UserError(
@@ -127,7 +191,20 @@ def open_dataset(root: str) -> dict:
         raise UserError(
             f"dataset '{root}' lacks episodes {missing[:5]}: re-run its `jspartan generate` command to finish it"
         )
+    if _VERIFY["default"] if verify is None else verify:
+        _verify_checksums(root, m)
     return m
+
+
+def _verify_checksums(root: str, manifest: dict) -> None:
+    for e in manifest["episodes"]:
+        path = os.path.join(root, e["file"])
+        if sha256_file(path) != e["sha256"]:
+            raise UserError(
+                f"episode file '{path}' does not match the manifest's checksum (edited, swapped "
+                "or damaged): re-run the dataset's `jspartan generate` command, or pass "
+                "--no-verify to use it anyway"
+            )
 
 
 def finished_episodes(root: str, manifest: dict | None) -> set[int]:

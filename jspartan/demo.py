@@ -24,6 +24,7 @@ import time
 import jax
 import numpy as np
 
+from jspartan import files
 from jspartan.config import load_config
 from jspartan.errors import UserError
 
@@ -36,6 +37,11 @@ def add_arguments(p):
         help="tiny sizes, splat frames for training (smoke test, ~4 min on CPU)",
     )
     p.add_argument("--full", action="store_true", help="full-size defaults even without a GPU")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="run in a non-empty --out (finished stages resume, reports and videos are replaced)",
+    )
 
 
 def _variant(args) -> str:
@@ -101,7 +107,8 @@ def stage_dataset(args, out, report, **_):
         )
     )
     sheet = os.path.join(out, "contact_sheet.png")
-    contact_sheet(data, 0, sheet)
+    with files.atomic_path(sheet) as tmp:
+        contact_sheet(data, 0, tmp)
     from jspartan.data import dataset as D
 
     ep = D.read_episode(data, 0)
@@ -109,7 +116,8 @@ def stage_dataset(args, out, report, **_):
     frames = {k: ep[k][:seconds] for k in ("ring_pos", "ring_quat", "tip", "grip")}
     video = os.path.join(out, "episode0.mp4")
     w, h = (360, 288) if not args.quick else (180, 144)
-    render_video_mujoco(frames, video, width=w, height=h, fps=30)
+    with files.atomic_path(video) as tmp:
+        render_video_mujoco(frames, tmp, width=w, height=h, fps=30)
     report.append("## SPARTAN dataset\n")
     report.append(
         f"`jspartan generate --config configs/spartan.py:{_variant(args)} --out {data}` "
@@ -242,10 +250,11 @@ def stage_closed_loop(args, out, report, saras_workdir=None, saras_variant="demo
         "--workdir",
         saras_workdir or "",
         "--config",
-        f"configs/saras.py:{saras_variant}",
+        f"saras:{saras_variant}",
         "--out",
         lo,
         "--json",
+        "--overwrite",
     ]
     if on_cpu:  # MJX ticks of many scenes are slow on CPU: the kinematic stand-in physics
         argv += ["--physics", "kinematic"]
@@ -300,8 +309,11 @@ STAGES = [
 
 def run(args):
     out = args.out
-    if os.path.exists(out) and not os.path.isdir(out):
-        raise UserError(f"--out '{out}' is a file: choose a directory")
+    files.check_output_dir(out, "--out")
+    if os.path.isdir(out) and os.listdir(out) and not args.overwrite:
+        raise UserError(
+            f"--out '{out}' is not empty: choose a new folder, or pass --overwrite to reuse it"
+        )
     os.makedirs(out, exist_ok=True)
     report = [
         f"# jspartan demo report\n\nDevice: {jax.devices()[0].device_kind} "
@@ -315,8 +327,6 @@ def run(args):
         ctx.update(fn(args, out, report, **ctx) or {})
         print(f"== {name}: {time.time() - t1:.0f} s", flush=True)
     report.append(f"\nTotal demo time: {time.time() - t0:.0f} s.\n")
-    from jspartan.data.dataset import atomic_write_bytes
-
-    atomic_write_bytes(os.path.join(out, "report.md"), "\n".join(report).encode())
+    files.atomic_write_bytes(os.path.join(out, "report.md"), "\n".join(report).encode())
     print(f"report: {os.path.join(out, 'report.md')}")
     return 0

@@ -31,7 +31,11 @@ import time
 
 import numpy as np
 
+from jspartan import files
 from jspartan.errors import UserError
+from jspartan.options import add_overwrite, float_in, int_at_least, nonneg_int, positive_float
+
+OUTPUTS = ("fig8.png", "episode.mp4", "summary.json")
 
 _ACTION_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
                    "#7f7f7f")  # fmt: skip
@@ -40,26 +44,58 @@ _STATE_COLOURS = ("#dddddd", "#aec7e8", "#ffbb78", "#98df8a", "#c5b0d5", "#c49c9
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--episodes", type=int, default=64)
+    p.add_argument("--episodes", type=int_at_least(1), default=64)
     p.add_argument("--perception", choices=("model", "oracle", "noisy"), default="oracle")
     p.add_argument("--workdir", default="", help="training workdir (models/EdSkResNet.msgpack)")
-    p.add_argument("--config", default="configs/saras.py", help="SARAS config of the model")
+    p.add_argument("--config", default="saras", help="SARAS config of the model")
     p.add_argument("--physics", choices=("mjx", "kinematic"), default="mjx")
-    p.add_argument("--episode-s", type=float, default=None, help="episode length (default 40)")
-    p.add_argument("--batch", type=int, default=0, help="episodes per vmapped call (0: auto)")
-    p.add_argument("--adversarial", type=float, default=1.0, help="fraction of adversarial MS")
+    p.add_argument(
+        "--episode-s", type=positive_float, default=None, help="episode length (default 40)"
+    )
+    p.add_argument(
+        "--batch", type=nonneg_int, default=0, help="episodes per vmapped call (0: auto)"
+    )
+    p.add_argument(
+        "--adversarial", type=float_in(0.0, 1.0), default=1.0, help="fraction of adversarial MS"
+    )
     p.add_argument(
         "--yield-alpha",
-        type=float,
+        type=float_in(0.0, 1.0),
         default=0.0,
         help="stopped arm (Error/UserInput) yields to the surgeon at this alpha (0: stops)",
     )
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=nonneg_int, default=0)
     p.add_argument("--random-weights", action="store_true", help="model mode without a checkpoint")
-    p.add_argument("--image-size", type=int, default=0, help="frame size (0: the model config's)")
+    p.add_argument(
+        "--image-size", type=nonneg_int, default=0, help="frame size (0: the model config's)"
+    )
     p.add_argument("--out", default="", help="folder for fig8.png, episode.mp4, summary.json")
     p.add_argument("--no-video", action="store_true")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    add_overwrite(p, "fig8.png, episode.mp4 or summary.json in --out")
+
+
+def output_dir(args) -> str:
+    """The output folder, checked (writable, none of its outputs there unless --overwrite)."""
+    dest = args.out or os.path.join(args.workdir or ".", "closed_loop")
+    names = [n for n in OUTPUTS if not (args.no_video and n == "episode.mp4")]
+    files.check_new_files(dest, names, "--out", args.overwrite)
+    return dest
+
+
+def check_inputs(args) -> None:
+    """The model's inputs exist before anything runs (--workdir, --config)."""
+    if args.perception != "model":
+        return
+    if args.workdir:
+        files.check_input_dir(args.workdir, "--workdir")
+    if not args.random_weights:
+        path = os.path.join(args.workdir, "models", "EdSkResNet.msgpack")
+        if not args.workdir or not os.path.isfile(path):
+            raise UserError(
+                f"--workdir: no trained EdSkResNet at '{path}': pass the --workdir of `jspartan "
+                "train --config configs/saras.py`, or --random-weights for a smoke run"
+            )
 
 
 def load_variables(model_cfg, workdir: str, random_weights: bool, seed: int = 0):
@@ -86,7 +122,14 @@ def load_variables(model_cfg, workdir: str, random_weights: bool, seed: int = 0)
     shapes = jax.eval_shape(lambda: model.init(jax.random.PRNGKey(0), frame, kin))
     target = jax.tree_util.tree_map(lambda s: np.zeros(s.shape, s.dtype), shapes)
     with open(path, "rb") as f:
-        return flax.serialization.from_bytes(target, f.read())
+        data = f.read()
+    try:
+        return flax.serialization.from_bytes(target, data)
+    except Exception as e:  # noqa: BLE001 - msgpack and flax raise many types
+        raise UserError(
+            f"'{path}' is not EdSkResNet weights of --config {model_cfg.get('variant', '')} "
+            f"({type(e).__name__}): pass the workdir and config that trained it"
+        ) from e
 
 
 def build(args):
@@ -230,10 +273,8 @@ def write_video(traj, orient: int, ctrl_dt: float, path: str) -> str:
 def run(args) -> int:
     import jax
 
-    if args.episodes < 1:
-        raise UserError("--episodes must be >= 1")
-    if not 0.0 <= args.yield_alpha <= 1.0:
-        raise UserError("--yield-alpha must be in [0, 1] (0: a stopped arm does not move)")
+    dest = output_dir(args)
+    check_inputs(args)
     cl, variables = build(args)
     gpu = jax.default_backend() != "cpu"
     batch = args.batch or (min(args.episodes, 4096 if gpu else 8))
@@ -244,15 +285,14 @@ def run(args) -> int:
     out = aggregate(s)
     out.update(perception=args.perception, physics=args.physics, episode_s=cl.n_ticks * cl.ctrl_dt,
                wall_s=round(wall, 2), device=jax.devices()[0].device_kind)  # fmt: skip
-    dest = args.out or os.path.join(args.workdir or ".", "closed_loop")
-    os.makedirs(dest, exist_ok=True)
-    plot_fig8(traj0, cl.ctrl_dt, cl.mpc.u_max, os.path.join(dest, "fig8.png"))
     out["fig8"] = os.path.join(dest, "fig8.png")
+    with files.atomic_path(out["fig8"]) as tmp:
+        plot_fig8(traj0, cl.ctrl_dt, cl.mpc.u_max, tmp)
     if not args.no_video:
         out["video"] = os.path.join(dest, "episode.mp4")
-        out["video_renderer"] = write_video(traj0, int(s["orient"][0]), cl.ctrl_dt, out["video"])
-    with open(os.path.join(dest, "summary.json"), "w") as f:
-        json.dump(out, f, indent=1)
+        with files.atomic_path(out["video"]) as tmp:
+            out["video_renderer"] = write_video(traj0, int(s["orient"][0]), cl.ctrl_dt, tmp)
+    files.atomic_write_bytes(os.path.join(dest, "summary.json"), json.dumps(out, indent=1).encode())
     if args.json:
         print(json.dumps(out))
     else:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import os
 
 from jspartan.config import load_config
 from jspartan.errors import UserError
@@ -18,7 +19,9 @@ TRAINERS = {"spartan": "training.spartan", "saras": "training.saras"}
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--config", default="configs/spartan.py", help="configs/<task>.py[:variant]")
+    p.add_argument(
+        "--config", default="spartan", help="configs/<task>.py[:variant] or spartan[:variant]"
+    )
     p.add_argument("--workdir", required=True, help="checkpoints, logs and eval.json go here")
     p.add_argument(
         "--data",
@@ -36,6 +39,21 @@ def add_arguments(p) -> None:
     p.add_argument("--json", action="store_true", help="print the final metrics as JSON")
 
 
+def check_spartan_run(cfg, workdir: str, data: str | None) -> None:
+    """Every check of a SPARTAN run that can fail on the user's input, before anything is written."""
+    from jspartan.data import dataset as D
+    from training import checkpoint as ckpt
+
+    manifest = None
+    if data is not None:
+        manifest = D.open_dataset(data)
+        if manifest.get("task") != "spartan":
+            raise UserError(
+                f"--data '{data}' is a {manifest.get('task')} dataset: pass a SPARTAN one"
+            )
+    ckpt.check_workdir(workdir, cfg, data or os.path.join(workdir, "data"), manifest)
+
+
 def run(args) -> int:
     cfg = load_config(args.config, args.set)
     task = cfg.get("task")
@@ -46,6 +64,7 @@ def run(args) -> int:
         )
     mod = importlib.import_module(TRAINERS[task])
     if task == "spartan":
+        check_spartan_run(cfg, args.workdir, args.data)
         result = mod.train_and_evaluate(cfg, args.workdir, args.data, progress=not args.quiet)
     else:
         if args.data is not None:

@@ -27,12 +27,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jspartan import files
 from jspartan import metrics as M
 from jspartan.data import dataset as D
 from jspartan.data import splits as S
 from jspartan.data import windows as W
 from jspartan.data.labels import label_stride
 from jspartan.errors import UserError
+from jspartan.options import add_overwrite
 from sims import vocab
 from training import pipeline as PL
 
@@ -45,6 +47,7 @@ def add_arguments(p) -> None:
     p.add_argument("--split", default=None, choices=S.KINDS, help="test split (default: config's)")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     p.add_argument("--predictions", default=None, help="also write per-frame predictions (npz)")
+    add_overwrite(p, "--predictions file")
 
 
 def label_episode(ep: dict, stride: int, n_phases: int, horizon: float, label_hz: float) -> dict:
@@ -185,9 +188,8 @@ def save_predictions(path: str, pred: dict) -> None:
     for i, lab, pr in zip(pred["episodes"], pred["labels"], pred["preds"]):
         arrays.update({f"ep{i}_label_{k}": v for k, v in lab.items()})
         arrays.update({f"ep{i}_pred_{k}": v for k, v in pr.items()})
-    tmp = path + ".tmp.npz"
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, path)
+    with files.atomic_path(path) as tmp:
+        np.savez_compressed(tmp, **arrays)
 
 
 def evaluate_workdir(workdir: str, data: str | None = None, split: str | None = None) -> dict:
@@ -199,6 +201,8 @@ def evaluate_workdir(workdir: str, data: str | None = None, split: str | None = 
 
     rec = ckpt.read_workdir(workdir)
     cfg = ml_collections.ConfigDict(rec["config"])
+    if cfg.model.name != "prior" and not ckpt.has_checkpoint(workdir):
+        raise UserError(f"workdir '{workdir}' has no checkpoint yet: run `jspartan train` on it")
     data = data or rec["data"]
     manifest = D.open_dataset(data)
     tc = cfg.train
@@ -228,6 +232,8 @@ def evaluate_workdir(workdir: str, data: str | None = None, split: str | None = 
 
 
 def run(args) -> int:
+    if args.predictions is not None:
+        files.check_output_file(args.predictions, "--predictions", args.overwrite)
     result = evaluate_workdir(args.workdir, args.data, args.split)
     pred = result.pop("predictions")
     if args.predictions:

@@ -214,7 +214,7 @@ def train(cfg, workdir: str, data: str, progress: bool = True) -> dict:
     repl, shard = NamedSharding(mesh, P()), NamedSharding(mesh, P("data"))
     state = jax.device_put(init_state(model, cfg, k_init, tx), repl)
     mgr = ckpt.manager(workdir, tc.checkpoint_every, tc.keep_checkpoints)
-    restored = ckpt.restore(mgr, state)
+    restored = ckpt.restore(mgr, state, set_aside=True)
     if restored is not None:
         state = jax.device_put(restored, repl)
     start = int(state.step)

@@ -23,6 +23,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from jspartan.shapes import check_shape
 from mpc.geometry import segment_distance
 from mpc.qp import halfspace_violation, objective, project_velocity, solve_halfspaces
 from mpc.types import MPCConfig, MPCParams, MPCState
@@ -79,6 +80,7 @@ class MPCInfo:
 
 def init(config: MPCConfig, x0: jax.Array) -> MPCState:
     """Initial solver state: a zero plan. x0: (4,) sets the dtype."""
+    check_shape("mpc.init", "x0", x0, (4,))
     p = config.horizon
     return MPCState(u_plan=jnp.zeros((p, 4), x0.dtype), dual=jnp.zeros((p, 8), x0.dtype))
 
@@ -102,6 +104,13 @@ def _all_finite(tree) -> jax.Array:
 
 def _shift(a: jax.Array) -> jax.Array:
     return jnp.concatenate([a[1:], a[-1:]], axis=0)
+
+
+def _check_solve_shapes(x, goal, alpha, obstacle_capsule, own_trocar) -> None:
+    for name, a, shape in (("x", x, (4,)), ("goal", goal, (4,)), ("own_trocar", own_trocar, (3,))):
+        check_shape("mpc.solve", name, a, shape)
+    check_shape("mpc.solve", "alpha", alpha, ())
+    check_shape("mpc.solve", "obstacle_capsule", obstacle_capsule, (2, 3), (None, 2, 3))
 
 
 def solve(
@@ -129,6 +138,7 @@ def solve(
     Returns:
       (new state, u (4,) velocity to apply now, ``MPCInfo``).
     """
+    _check_solve_shapes(x, goal, alpha, obstacle_capsule, own_trocar)
     dtype = x.dtype
     defaults = config.params(dtype)
     params = defaults if params is None else params

@@ -34,6 +34,7 @@ from flax import struct
 from mujoco import mjx
 
 from jspartan.errors import UserError
+from jspartan.shapes import check_shape
 from sims import layout as L
 from sims import rotations as R
 from sims import scene
@@ -241,7 +242,14 @@ class PegRingEnv:
     # ----------------------------------------------------------------- reset
     @full_precision
     def reset(self, ring_pos: jax.Array, ring_yaw: jax.Array, tip=None) -> EnvState:
-        """A scene with rings at ``ring_pos`` (4, 3), flat, rotated by ``ring_yaw`` (4,)."""
+        """A scene with rings at ``ring_pos`` (4, 3), flat, rotated by ``ring_yaw`` (4,).
+
+        ``tip``: (2, 4) arm states (default: home). Wrong shapes are refused at trace time.
+        """
+        check_shape("PegRingEnv.reset", "ring_pos", ring_pos, (N_RINGS, 3))
+        check_shape("PegRingEnv.reset", "ring_yaw", ring_yaw, (N_RINGS,))
+        if tip is not None:
+            check_shape("PegRingEnv.reset", "tip", tip, (2, 4))
         qpos = self._qpos0
         for i in range(N_RINGS):
             a = int(self.ids.ring_qpos[i])
@@ -318,7 +326,11 @@ class PegRingEnv:
 
     @full_precision
     def step(self, state: EnvState, action: jax.Array) -> EnvState:
-        """Advances one control tick (``substeps`` physics steps)."""
+        """Advances one control tick (``substeps`` physics steps).
+
+        ``action``: (2, 5), refused at trace time otherwise; NaN entries act as 0 (no motion).
+        """
+        check_shape("PegRingEnv.step", "action", action, (2, 5))
         action = jnp.nan_to_num(action)
         v = jnp.clip(action[:, :3], -self.v_max, self.v_max)
         w = jnp.clip(action[:, 3:4], -self.roll_max, self.roll_max)

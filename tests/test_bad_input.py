@@ -183,6 +183,20 @@ CASES = [
     ([*T, "--workdir", "newwd", "--data", "data", "--set", "train.renderer=foo"], "train.renderer"),
     ([*T, "--workdir", "wd", "--data", "data", "--set", "train.seed=3"], "another config"),
     ([*T, "--workdir", "wd_broken", "--data", "data"], "config.json"),
+    (
+        [
+            *T,
+            "--workdir",
+            "newwd",
+            "--data",
+            "data",
+            "--set",
+            "train.split=users",
+            "--set",
+            "train.n_users_out=2",
+        ],
+        "n_users_out",
+    ),  # fmt: skip
     (["train", "--config", "saras:tiny", "--workdir", "newwd", "--data", "data"], "--data"),
     # eval
     (["eval", "--workdir", "nowhere"], "nowhere"),
@@ -205,6 +219,7 @@ CASES = [
     ([*CV, "--out", "data"], "--out"),
     ([*CV, "--out", "v", "--size", "0"], "--size"),
     ([*CV, "--out", "v", "--index", "-1"], "--index"),
+    ([*CV, "--out", "v", "--size", "5000"], "--size"),
     # closed-loop: options and outputs, before any episode runs
     ([*CL, "--episodes", "0"], "--episodes"),
     ([*CL, "--yield-alpha", "2"], "--yield-alpha"),

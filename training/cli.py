@@ -42,6 +42,7 @@ def add_arguments(p) -> None:
 def check_spartan_run(cfg, workdir: str, data: str | None) -> None:
     """Every check of a SPARTAN run that can fail on the user's input, before anything is written."""
     from jspartan.data import dataset as D
+    from jspartan.data import splits as S
     from training import checkpoint as ckpt
 
     manifest = None
@@ -51,6 +52,8 @@ def check_spartan_run(cfg, workdir: str, data: str | None) -> None:
             raise UserError(
                 f"--data '{data}' is a {manifest.get('task')} dataset: pass a SPARTAN one"
             )
+        tc = cfg.train  # a split the dataset cannot give
+        S.make_split(manifest, tc.split, tc.split_seed, n_users_out=tc.n_users_out)
     ckpt.check_workdir(workdir, cfg, data or os.path.join(workdir, "data"), manifest)
 
 

@@ -97,3 +97,24 @@ def test_cli(tmp_path):
     assert r.returncode == 0, r.stderr
     r = _convert_cli(tmp_path / "nope.mp4", tmp_path / "a.csv", tmp_path / "ds2")
     assert r.returncode == 2 and "not found" in r.stderr
+
+
+def test_same_index_needs_overwrite(tmp_path):
+    """A second recording for episode 0 is refused (files unchanged) unless ``overwrite``;
+    the dataset's files are readable by the group (0644)."""
+    _video(tmp_path / "v.mp4", n=5)
+    (tmp_path / "a.csv").write_text(CSV)
+    args = (str(tmp_path / "v.mp4"), str(tmp_path / "a.csv"), str(tmp_path / "ds"))
+    first = videos.convert(*args, size=16)
+    ep = tmp_path / "ds" / "episodes" / "ep_00000.npz"
+    before = ep.read_bytes(), (tmp_path / "ds" / "manifest.json").read_bytes()
+    with pytest.raises(UserError, match="already holds episode 0: .*--overwrite"):
+        videos.convert(*args, size=16)
+    with pytest.raises(UserError, match="--size 16"):
+        videos.convert(*args, index=1, size=8)
+    assert (ep.read_bytes(), (tmp_path / "ds" / "manifest.json").read_bytes()) == before
+    _video(tmp_path / "v.mp4", n=7)
+    second = videos.convert(*args, size=16, overwrite=True)
+    assert second["sha256"] != first["sha256"]
+    for path in (ep, tmp_path / "ds" / "manifest.json"):
+        assert path.stat().st_mode & 0o777 == 0o644, path

@@ -211,6 +211,11 @@ def convert(
         raise UserError(
             f"{labels_csv}: the first annotation starts after the video does; add a row at time 0"
         )
+    if m is not None and m.get("image_size", size) != size:
+        raise UserError(
+            f"'{out}' holds {m.get('image_size')}-pixel frames: pass --size {m.get('image_size')} "
+            "or use another --out"
+        )
     if m is not None and m.get("fps") != fps:
         raise UserError(
             f"'{out}' holds videos at {m.get('fps')} fps, this one is {fps}: use another --out"

@@ -127,8 +127,8 @@ def load_variables(model_cfg, workdir: str, random_weights: bool, seed: int = 0)
         return flax.serialization.from_bytes(target, data)
     except Exception as e:  # noqa: BLE001 - msgpack and flax raise many types
         raise UserError(
-            f"'{path}' is not EdSkResNet weights of --config {model_cfg.get('variant', '')} "
-            f"({type(e).__name__}): pass the workdir and config that trained it"
+            f"'{path}' is not EdSkResNet weights of this --config ({type(e).__name__}): "
+            "pass the workdir and the config that trained it"
         ) from e
 
 

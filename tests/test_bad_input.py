@@ -108,6 +108,7 @@ def _setup(root):
         "fake.mp4": "not a video",
         "preds.npz": "earlier predictions",
         "loop/summary.json": "{}",
+        "badweights/models/EdSkResNet.msgpack": "not msgpack",
     }
     for name, text in files.items():
         os.makedirs(os.path.dirname(os.path.join(root, name)) or root, exist_ok=True)
@@ -230,6 +231,10 @@ CASES = [
     ([*CL, "--out", "loop"], "--out"),
     ([*CL, "--out", "afile"], "--out"),
     ([*CL, "--perception", "model", "--out", "new"], "--workdir"),
+    (
+        [*CL, "--perception", "model", "--workdir", "badweights", "--config", "saras:tiny"],
+        "EdSkResNet.msgpack",
+    ),  # fmt: skip
     # demo and the command itself
     (["demo", "--out", "notds"], "--out"),
     (["demo", "--out", "afile"], "--out"),

@@ -8,6 +8,7 @@ Each subcommand lives in its own module exposing ``add_arguments(parser)`` and
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import sys
@@ -131,19 +132,31 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0 if not argv else 2
     try:
-        if hasattr(args, "no_verify"):
-            from jspartan.data import dataset
+        with _verify_setting(getattr(args, "no_verify", False)):
+            from jspartan import jaxcache
 
-            dataset.set_verify_default(not args.no_verify)
-        from jspartan import jaxcache
-
-        jaxcache.enable()
-        _maybe_distributed()
-        return int(module.run(args) or 0)
+            jaxcache.enable()
+            _maybe_distributed()
+            return int(module.run(args) or 0)
     except UserError as e:
         return _fail(str(e))
     except KeyboardInterrupt:
         return _fail("interrupted; finished outputs are kept, re-run the same command to resume")
+
+
+@contextlib.contextmanager
+def _verify_setting(no_verify: bool):
+    """``--no-verify`` for the duration of one command (restored after it)."""
+    if not no_verify:
+        yield
+        return
+    from jspartan.data import dataset
+
+    dataset.set_verify_default(False)
+    try:
+        yield
+    finally:
+        dataset.set_verify_default(True)
 
 
 if __name__ == "__main__":

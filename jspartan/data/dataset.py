@@ -32,7 +32,7 @@ from importlib import metadata
 import numpy as np
 
 from jspartan.errors import UserError
-from jspartan.files import atomic_write_bytes, remove_stale_temporaries
+from jspartan.files import atomic_write_bytes
 
 __all__ = [
     "EPISODE_FIELDS",
@@ -44,7 +44,6 @@ __all__ = [
     "open_dataset",
     "read_episode",
     "read_manifest",
-    "remove_stale_temporaries",
     "set_verify_default",
     "sha256_file",
     "write_episode",

@@ -45,6 +45,12 @@ def _swap_first_two(root):
     os.replace(tmp, b)
 
 
+def _drop_last_entry(root):
+    """A dataset whose generation stopped before its last episode."""
+    m = D.read_manifest(root)
+    D.write_manifest(root, dict(m, episodes=m["episodes"][:-1]))
+
+
 def _truncate(path, keep=100):
     with open(path, "r+b") as f:
         f.truncate(keep)
@@ -87,6 +93,7 @@ def _setup(root):
         ("trunc", lambda r: _truncate(os.path.join(r, D.episode_name(0)))),
         ("swapped", _swap_first_two),
         ("missing", lambda r: os.remove(os.path.join(r, D.episode_name(1)))),
+        ("partial", _drop_last_entry),
         ("badjson", lambda r: open(os.path.join(r, "manifest.json"), "wb").write(b"\x00\xff{")),
         ("foreign", lambda r: open(os.path.join(r, "manifest.json"), "w").write("[1, 2]")),
     ):
@@ -167,6 +174,7 @@ CASES = [
     (["stats", "trunc", "--no-verify"], "ep_00000.npz"),
     (["stats", "swapped"], "ep_00000.npz"),
     (["stats", "missing"], "missing"),
+    (["stats", "partial"], "partial"),
     (["stats", "badjson"], "manifest.json"),
     (["stats", "foreign"], "manifest.json"),
     # show-config

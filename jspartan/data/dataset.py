@@ -190,6 +190,13 @@ def open_dataset(root: str, verify: bool | None = None) -> dict:
         raise UserError(
             f"dataset '{root}' lacks episodes {missing[:5]}: re-run its `jspartan generate` command to finish it"
         )
+    config = m.get("config")
+    want = config.get("episodes") if isinstance(config, dict) else None
+    if isinstance(want, int) and len(m["episodes"]) < want:
+        raise UserError(
+            f"dataset '{root}' is incomplete ({len(m['episodes'])} of {want} episodes): re-run "
+            "its `jspartan generate` command to finish it"
+        )
     if _VERIFY["default"] if verify is None else verify:
         _verify_checksums(root, m)
     return m

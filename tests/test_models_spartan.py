@@ -139,6 +139,16 @@ def test_bad_input_raises_user_error(setup, shape, dtype, match):
         MODEL.apply(v, jnp.zeros(shape, dtype))
 
 
+@pytest.mark.parametrize("value, match", [(255.0, r"values in \[.*, 255\]"), (np.nan, "NaN")])
+def test_out_of_range_float_frames_are_refused_eagerly(setup, value, match):
+    """0-255 or NaN float frames: refused in an eager call; under jit values are not checked."""
+    frames, v, fwd = setup
+    bad = frames.at[0, 0, 0, 0, 0].set(value) if np.isnan(value) else frames * value
+    with pytest.raises(UserError, match=r"frames must be float in \[0, 1\], got " + match):
+        MODEL.apply(v, bad)
+    fwd(v, bad)  # traced: no value check
+
+
 def test_config_embedding_and_unknown_keys():
     """A `model` section embedded in an experiment config builds the net; a typo'd key
     or dtype raises UserError naming it."""

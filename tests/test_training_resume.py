@@ -1,7 +1,9 @@
 """Crash safety and data parallelism, each run in its own process (tiny config, CPU).
 
 * A run SIGKILLed after step 3 (checkpoint at step 2) and resumed ends with
-  bit-identical parameters and the same CSV log as an uninterrupted run.
+  bit-identical parameters and the same CSV log as an uninterrupted run; so does
+  a finished run whose latest checkpoint (step 6) was truncated, resumed from
+  step 4 (the damaged checkpoint named and set aside).
 * The same steps with the batch sharded over 4 host devices
   (``--xla_force_host_platform_device_count=4``) give the 1-device losses and
   gradient norms to float tolerance (only the reduction order differs).
@@ -16,6 +18,7 @@ programs compile once.
 import csv
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -110,6 +113,22 @@ def test_sigkill_resume_sharding_and_cli(env, capsys):
     for x, y in zip(a, b):
         np.testing.assert_array_equal(x, y)
     assert _csv(full) == _csv(killed)
+
+    # A damaged latest checkpoint (every file of step 6 truncated): named on stderr, set
+    # aside, and the run resumes from step 4 to the same parameters.
+    damaged = str(root / "damaged")
+    shutil.copytree(full, damaged)
+    os.remove(os.path.join(damaged, "params.npz"))
+    for d, _, names in os.walk(os.path.join(damaged, "checkpoints", "6")):
+        for n in names:
+            os.truncate(os.path.join(d, n), os.path.getsize(os.path.join(d, n)) // 3)
+    p, _, info = _train(root, e, "damaged")
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert info["resumed_from"] == 4
+    assert os.path.join("checkpoints", "6") in p.stderr
+    assert os.listdir(os.path.join(damaged, "checkpoints-damaged")) == ["6"]
+    for x, y in zip(a, _params(damaged)):
+        np.testing.assert_array_equal(x, y)
 
     # Data parallelism: the first 2 steps on 4 devices vs 1 device (the full run's
     # steps 1-2 draw the same batches). Loss and gradient norm are compared, not

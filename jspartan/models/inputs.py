@@ -2,6 +2,8 @@
 
 Checks run on static shapes while tracing, so a wrong input raises a
 :class:`~jspartan.errors.UserError` naming the argument, never an XLA shape error.
+Float frames must lie in [0, 1]: an eager call with NaN or 0-255 float frames is
+refused the same way; under ``jit`` values are unknown and are not checked.
 
 **Padding rule** (shared by the full-window forward and the streaming
 predictors): before the first frame of an episode the scene is taken to have
@@ -54,6 +56,22 @@ def check_frames(
         raise UserError(f"{name} must be uint8 in [0, 255] or float in [0, 1], got dtype {dt}")
     if ndim == 5 and max_len is not None and not 1 <= shape[1] <= max_len:
         raise UserError(f"{name} must hold 1 to {max_len} time steps, got {shape[1]}")
+    check_frame_values(frames, name)
+
+
+def check_frame_values(frames, name: str) -> None:
+    """Float frames of an eager call must be finite and in [0, 1] (a 0-255 float image or NaN
+    is refused); under ``jit`` the values are not known and this does nothing."""
+    if isinstance(frames, jax.core.Tracer) or not jnp.issubdtype(frames.dtype, jnp.floating):
+        return
+    x = np.asarray(frames)
+    if x.size and not (np.isfinite(x).all() and x.min() >= 0.0 and x.max() <= 1.0):
+        lo, hi = np.nanmin(x), np.nanmax(x)
+        nan = "NaN, " if not np.isfinite(x).all() else ""
+        raise UserError(
+            f"{name} must be float in [0, 1], got {nan}values in [{lo:.3g}, {hi:.3g}]: divide "
+            "0-255 images by 255 or pass them as uint8"
+        )
 
 
 def check_kinematics(kin: jax.Array, name: str, dim: int, lead: tuple[int, ...]) -> None:

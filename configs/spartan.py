@@ -10,7 +10,7 @@ import ml_collections
 
 
 def sim_config() -> ml_collections.ConfigDict:
-    from sims import scene
+    from sims import scene, users
 
     c = ml_collections.ConfigDict()
     c.timestep = scene.TIMESTEP  # physics step, s (the asset's)
@@ -24,6 +24,13 @@ def sim_config() -> ml_collections.ConfigDict:
     c.hold_s = 5.0
     c.speed_scale = 1.0  # operators' speed multiplier (demo episodes are faster)
     c.place_miss_scale = 1.0  # scales each user's chance of a misaimed release (0: none)
+    # Two-handed overlap of the population in [0, 1] (sims.users): 0 one hand at a time but
+    # for handovers, 1 every free hand takes work at once (the fully parallel operator).
+    c.bimanual = users.BIMANUAL_DEFAULT
+    c.pause_scale = 1.0  # planning pauses and looks between pieces of work (0: none)
+    # Ring physics: mjx, mujoco (MuJoCo C on the host, several times MJX's pace on a CPU) or
+    # auto = mujoco on CPU, mjx on an accelerator (sims.mjc_physics).
+    c.physics = "auto"
     c.chunk = 16  # scenes per vmapped call on CPU (keep <= 16: SIM-NOTES deadlock)
     c.chunk_gpu = 1024  # scenes per vmapped call on an accelerator
     # MJX's solver loops: loops, unrolled, scanned, or auto = unrolled on an accelerator, loops
@@ -90,8 +97,12 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
     elif variant == "demo":
         c.episodes = 8
         c.users = 4
-        c.sim.episode_s_max = 60.0
-        c.sim.speed_scale = 3.0
+        # A task that finishes in about a minute: quick, two-handed operators without
+        # planning pauses (all six phases in every episode; the cap only bounds a stall).
+        c.sim.episode_s_max = 120.0
+        c.sim.speed_scale = 4.0
+        c.sim.bimanual = 1.0
+        c.sim.pause_scale = 0.0
         c.sim.chunk = 4
         c.render.height = c.render.width = 64
         # A few CPU minutes: a small backbone on 64x64 frames, short schedule.

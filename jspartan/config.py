@@ -53,6 +53,7 @@ ZERO_OK = (
     "train.lookahead_s",
     "sim.hold_s",
     "sim.place_miss_scale",
+    "sim.pause_scale",
     "model.mhi_threshold",
     "render.dr",
 )
@@ -60,6 +61,7 @@ ZERO_OK = (
 SPECIAL = {
     "train.max_steps": (lambda v: v == -1 or v > 0, "-1 (no cap) or a positive integer"),
     "model.dropout": (lambda v: 0 <= v < 1, "in [0, 1)"),
+    "sim.bimanual": (lambda v: 0 <= v <= 1, "in [0, 1]"),
     "model.image_size": (
         lambda v: len(v) == 2 and all(x > 0 for x in v),
         "a (height, width) pair of positive integers",
@@ -69,6 +71,7 @@ SPECIAL = {
 CHOICES = {
     "task": PACKAGED,
     "sim.solver": "sims.env:SOLVER_MODES",
+    "sim.physics": "sims.mjc_physics:PHYSICS_MODES",
     "train.renderer": "training.pipeline:RENDERERS",
     "train.split": "jspartan.data.splits:KINDS",
     "model.name": "training.pipeline:ROWS",

@@ -63,7 +63,10 @@ READS_DATASET = ("stats", "render", "train", "eval")
 
 
 def _fail(msg: str) -> int:
-    print(f"jspartan: error: {msg}", file=sys.stderr)
+    """Prints the message's first line (JAX appends a traceback note to errors raised while
+    tracing) and returns the exit status of bad input."""
+    first = (msg.strip().splitlines() or [""])[0]
+    print(f"jspartan: error: {first}", file=sys.stderr)
     return 2
 
 

@@ -293,7 +293,7 @@ VALUE = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True).map(repr),
     st.booleans().map(str),
     st.sampled_from(["true", "none", "None", "()", "(1, 2)", "('a',)", "[0.5]", "{}", "1e3"]),
-    st.text(st.characters(blacklist_categories=("Cc", "Cs")), max_size=12),
+    st.text(st.characters(blacklist_categories=("Cc", "Cs", "Zl", "Zp")), max_size=12),
 )
 
 

@@ -131,9 +131,15 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except UserError as e:
         return _fail(str(e))
-    if module is None:
+    if module is None and not argv:
         parser.print_help()
-        return 0 if not argv else 2
+        return 0
+    if module is None:
+        if argv[0] == "bench":
+            return _fail(
+                f"bench needs a target: one of {', '.join(BENCHES)} (see `jspartan bench --help`)"
+            )
+        return _fail("choose a command (see `jspartan --help`)")
     try:
         with _verify_setting(getattr(args, "no_verify", False)):
             from jspartan import jaxcache

@@ -247,6 +247,8 @@ CASES = [
     (["demo", "--out", "notds"], "--out"),
     (["demo", "--out", "afile"], "--out"),
     (["frobnicate"], "frobnicate"),
+    (["bench"], "target"),
+    (["bench", "warp"], "warp"),
 ]
 
 

@@ -38,10 +38,15 @@ def test_reset_shapes(env, pos, yaw, msg):
         jax.eval_shape(env.reset, jnp.zeros(pos), jnp.zeros(yaw))
 
 
-@pytest.mark.parametrize("shape", [(2, 4), (2, 6), (5,), (1, 2, 5)])
-def test_step_action_shape(env, shape):
+@pytest.fixture(scope="module")
+def state(env):
     state = jax.eval_shape(env.reset, jnp.zeros((4, 3)), jnp.zeros(4))
-    jax.eval_shape(env.step, state, jnp.zeros((2, 5)))
+    jax.eval_shape(env.step, state, jnp.zeros((2, 5)))  # the right shape traces
+    return state
+
+
+@pytest.mark.parametrize("shape", [(2, 4), (2, 6), (5,), (1, 2, 5)])
+def test_step_action_shape(env, state, shape):
     with pytest.raises(
         UserError, match="PegRingEnv.step: argument 'action' .* got " + re.escape(str(shape))
     ):

@@ -318,3 +318,33 @@ def test_fuzz_set_values(spec, data, capsys):
         assert code == 2 and len(err) == 1 and err[0].startswith("jspartan: error: "), err
         assert key.split(".")[0] in err[0], err
     json.dumps(str(out.out))  # printable
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        [*G, "--out", "ro/new"],
+        [*T, "--workdir", "ro/wd", "--data", "data"],
+        [*CV, "--out", "ro/v"],
+        ["eval", "--workdir", "wd", "--predictions", "ro/p.npz"],
+        [*CL, "--out", "ro/loop"],
+    ],
+    ids=lambda a: a[0],
+)
+def test_unwritable_output_folder(argv, scratch, monkeypatch, capsys):
+    """An output under a folder the user cannot write (simulated: the suite may run as root,
+    whom permissions do not stop) is refused naming the option, before anything is written."""
+    root, before = scratch
+    monkeypatch.chdir(root)
+    ro = os.path.join(root, "ro")
+    real = os.access
+    monkeypatch.setattr(os, "access", lambda p, m: False if p == ro else real(p, m))
+    os.makedirs(ro)
+    try:
+        assert cli.main(list(argv)) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "is not writable" in err[0] and "--" in err[0], err
+        assert os.listdir(ro) == []
+    finally:
+        os.rmdir(ro)
+    assert _snapshot(root) == before

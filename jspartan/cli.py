@@ -8,6 +8,7 @@ Each subcommand lives in its own module exposing ``add_arguments(parser)`` and
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import sys
@@ -57,13 +58,35 @@ BENCHES: dict[str, tuple[str, str]] = {
 }
 
 
+# Commands that read a dataset: they take --no-verify (skip the checksum check, for speed).
+READS_DATASET = ("stats", "render", "train", "eval")
+
+
 def _fail(msg: str) -> int:
-    print(f"jspartan: error: {msg}", file=sys.stderr)
+    """Prints the message's first line (JAX appends a traceback note to errors raised while
+    tracing) and returns the exit status of bad input."""
+    first = (msg.strip().splitlines() or [""])[0]
+    print(f"jspartan: error: {first}", file=sys.stderr)
     return 2
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one-line UserErrors (no usage block)."""
+
+    def error(self, message: str):
+        raise UserError(f"{self.prog}: {message} (see `{self.prog} --help`)")
+
+
+def _add_no_verify(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--no-verify",
+        action="store_true",
+        help="do not check the dataset's files against its manifest's checksums (faster)",
+    )
+
+
 def _build(argv: list[str]) -> tuple[argparse.ArgumentParser, object]:
-    parser = argparse.ArgumentParser(prog="jspartan", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="jspartan", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     chosen = argv[0] if argv else None
     module = None
@@ -72,6 +95,8 @@ def _build(argv: list[str]) -> tuple[argparse.ArgumentParser, object]:
         if name == chosen:
             module = importlib.import_module(modname)
             module.add_arguments(p)
+            if name in READS_DATASET:
+                _add_no_verify(p)
     pb = sub.add_parser("bench", help="speed benchmarks (see docs/BENCHMARKS.md)")
     bsub = pb.add_subparsers(dest="target", metavar="TARGET")
     for name, (modname, help_) in BENCHES.items():
@@ -102,20 +127,45 @@ def main(argv: list[str] | None = None) -> int:
         parser, module = _build(argv)
     except ModuleNotFoundError as e:
         return _fail(f"this subcommand is not available in this install ({e.name} missing)")
-    args = parser.parse_args(argv)
-    if module is None:
-        parser.print_help()
-        return 0 if not argv else 2
     try:
-        from jspartan import jaxcache
+        args = parser.parse_args(argv)
+    except UserError as e:
+        return _fail(str(e))
+    if module is None and not argv:
+        parser.print_help()
+        return 0
+    if module is None:
+        if argv[0] == "bench":
+            return _fail(
+                f"bench needs a target: one of {', '.join(BENCHES)} (see `jspartan bench --help`)"
+            )
+        return _fail("choose a command (see `jspartan --help`)")
+    try:
+        with _verify_setting(getattr(args, "no_verify", False)):
+            from jspartan import jaxcache
 
-        jaxcache.enable()
-        _maybe_distributed()
-        return int(module.run(args) or 0)
+            jaxcache.enable()
+            _maybe_distributed()
+            return int(module.run(args) or 0)
     except UserError as e:
         return _fail(str(e))
     except KeyboardInterrupt:
         return _fail("interrupted; finished outputs are kept, re-run the same command to resume")
+
+
+@contextlib.contextmanager
+def _verify_setting(no_verify: bool):
+    """``--no-verify`` for the duration of one command (restored after it)."""
+    if not no_verify:
+        yield
+        return
+    from jspartan.data import dataset
+
+    dataset.set_verify_default(False)
+    try:
+        yield
+    finally:
+        dataset.set_verify_default(True)
 
 
 if __name__ == "__main__":

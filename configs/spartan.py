@@ -60,6 +60,11 @@ def train_config() -> ml_collections.ConfigDict:
     c.renderer = "raycast"  # sims.render; "splat" is a cheap stand-in for CPU tests
     c.augment = True  # randomised camera, light and colour per chunk
     c.offset_jitter = True  # sample the 1 Hz frames at a random offset within the stride
+    # Frame cache (training.frame_cache): > 0 renders every label-rate frame once per draw
+    # (K draws, each its own camera/light and sub-stride offset) and trains on those uint8
+    # frames; 0 renders every chunk on the fly (the GPU path).
+    c.cache_draws = 0
+    c.cache_seed = 0  # augmentation seed of the cached draws (shared by every row and seed)
     c.max_steps = -1  # > 0: stop after this many steps (tests, benches)
     c.checkpoint_every = 500  # steps
     c.keep_checkpoints = 2

@@ -36,6 +36,7 @@ class FrameOnlyNet(nn.Module):
     """
 
     backbone: str = "resnet18"
+    num_filters: int = 0
     image_size: tuple[int, int] = (224, 224)
     num_phases: int = 6
     num_verbs: int = 4
@@ -51,7 +52,7 @@ class FrameOnlyNet(nn.Module):
 
     def setup(self):
         kw = dict(dtype=self.dtype, param_dtype=self.param_dtype)
-        self.resnet = make_backbone(self.backbone, **kw)
+        self.resnet = make_backbone(self.backbone, self.num_filters, **kw)
         self.pool = SpatialAttentionPool(**kw)
         self.proj = nn.Dense(self.d_model, **kw)
         self.proj_norm = nn.LayerNorm(**kw)

@@ -55,6 +55,7 @@ def build_model(cfg: ml_collections.ConfigDict) -> nn.Module:
 
     keys = (
         "backbone",
+        "num_filters",
         "num_phases",
         "num_verbs",
         "num_targets",
@@ -107,6 +108,35 @@ def splat(frame: Frame, params, height: int, width: int, fovy: float) -> jax.Arr
     return jnp.clip(img * params.brightness, 0.0, 1.0)
 
 
+def chunk_render_inputs(key: jax.Array, n: int, randomize: bool, render_cfg=None):
+    """(render params, (n,) per-frame noise keys) of one chunk of ``n`` frames from ``key``.
+
+    The params are :func:`sims.render.sample_render_params` of the first half of
+    ``split(key)`` (nominal ones when not ``randomize``); the noise keys split the second.
+    """
+    from sims import render as R
+
+    kp, kn = jax.random.split(key)
+    params = R.sample_render_params(kp, render_cfg) if randomize else R.nominal_render_params()
+    return params, jax.random.split(kn, n)
+
+
+def render_frames(
+    states: dict, params, keys: jax.Array, height: int, width: int, renderer: str = "raycast"
+) -> jax.Array:
+    """Renders frames under one set of params. states: (N, ...) per field, keys (N,) ->
+    (N, H, W, 3) float32 in [0, 1]; frame i gets noise key ``keys[i]``."""
+    from sims import render as R
+
+    frames = Frame(**{k: states[k] for k in ("ring_pos", "ring_quat", "tip", "grip")})
+    if renderer == "splat":
+        fovy = float(R.render_scene("spartan").cam_fovy)
+        return jax.vmap(lambda f: splat(f, params, height, width, fovy))(frames)
+    if renderer != "raycast":
+        raise UserError(f"unknown train.renderer '{renderer}': use one of {', '.join(RENDERERS)}")
+    return jax.vmap(lambda f, k: R.render(f, params, height, width, key=k))(frames, keys)
+
+
 def render_chunk(
     states: dict,
     key: jax.Array,
@@ -118,20 +148,11 @@ def render_chunk(
 ) -> jax.Array:
     """Renders one chunk. states: (C, ...) per field -> (C, H, W, 3) float32 in [0, 1].
 
-    One set of render params per chunk (from ``key``), a noise key per frame.
+    One set of render params per chunk (from ``key``), a noise key per frame
+    (:func:`chunk_render_inputs`).
     """
-    from sims import render as R
-
-    kp, kn = jax.random.split(key)
-    params = R.sample_render_params(kp, render_cfg) if randomize else R.nominal_render_params()
-    frames = Frame(**{k: states[k] for k in ("ring_pos", "ring_quat", "tip", "grip")})
-    keys = jax.random.split(kn, states["tip"].shape[0])
-    if renderer == "splat":
-        fovy = float(R.render_scene("spartan").cam_fovy)
-        return jax.vmap(lambda f: splat(f, params, height, width, fovy))(frames)
-    if renderer != "raycast":
-        raise UserError(f"unknown train.renderer '{renderer}': use one of {', '.join(RENDERERS)}")
-    return jax.vmap(lambda f, k: R.render(f, params, height, width, key=k))(frames, keys)
+    params, keys = chunk_render_inputs(key, states["tip"].shape[0], randomize, render_cfg)
+    return render_frames(states, params, keys, height, width, renderer)
 
 
 def render_batch(

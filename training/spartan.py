@@ -10,7 +10,8 @@ switch costs no recompilation and a checkpoint is just (step, params,
 batch_stats, opt_state).
 
 Batches are chunks of consecutive 1 Hz frames (:mod:`jspartan.data.windows`)
-rendered on device with augmentation; every frame of a chunk goes through the
+rendered on device with augmentation (or, with ``train.cache_draws`` > 0, read
+as uint8 from the frame cache of :mod:`training.frame_cache`, rendered once); every frame of a chunk goes through the
 backbone once and the C - T + 1 windows of the chunk are gathered from the
 embeddings. Data parallelism: the batch axis is sharded over all local
 devices (``jax.sharding``), parameters are replicated, and XLA inserts the
@@ -43,6 +44,7 @@ from jspartan.data import splits as S
 from jspartan.data import windows as W
 from jspartan.errors import UserError
 from training import checkpoint as ckpt
+from training import frame_cache as FC
 from training import pipeline as PL
 from training.logs import MetricLogger
 
@@ -124,7 +126,10 @@ def make_train_step(model, cfg, tx, sched, stage1_steps: int):
 
     def step(state: TrainState, batch: dict, key: jax.Array):
         kr, kd = jax.random.split(jax.random.fold_in(key, state.step))
-        images = PL.render_batch(batch["states"], kr, h, w, randomize, tc.renderer)
+        if "frames" in batch:  # uint8 frames of the frame cache (training.frame_cache)
+            images = batch["frames"]
+        else:
+            images = PL.render_batch(batch["states"], kr, h, w, randomize, tc.renderer)
         b, c = images.shape[:2]
         flat = images.reshape((b * c,) + images.shape[2:])
         w_trip = tc.triplet_weight * (state.step >= stage1_steps).astype(jnp.float32)
@@ -195,6 +200,12 @@ def train(cfg, workdir: str, data: str, progress: bool = True) -> dict:
             f"train.batch_size {tc.batch_size} is not a multiple of the {n_dev} "
             f"local devices: set train.batch_size={n_dev * max(1, tc.batch_size // n_dev)}"
         )
+    cache = None
+    if int(tc.cache_draws) > 0:
+        cache = FC.FrameCache.open(data, cfg, manifest)
+        cache.ensure(
+            cfg, data, split["train"], log=(lambda m: print(m, flush=True)) if progress else None
+        )
     sampler = W.ChunkSampler(
         eps,
         tc.batch_size,
@@ -204,6 +215,13 @@ def train(cfg, workdir: str, data: str, progress: bool = True) -> dict:
         label_hz,
         seed=tc.seed,
         offset_jitter=tc.offset_jitter,
+        draw_offsets=None if cache is None else cache.offsets,
+    )
+    ids = [e["index"] for e in eps]
+    batch_of = (
+        sampler.batch
+        if cache is None
+        else (lambda s: FC.cached_batch(cache, sampler.batch(s), ids))
     )
     sched, s1, total = schedule(tc, sampler.steps_per_epoch)
     if tc.max_steps > 0:
@@ -238,7 +256,7 @@ def train(cfg, workdir: str, data: str, progress: bool = True) -> dict:
     t0, last = time.time(), None
     kill_at = int(os.environ.get(KILL_ENV, "-1"))
     for s in range(start, total):
-        state, metrics = step_fn(state, sampler.batch(s), k_step)
+        state, metrics = step_fn(state, batch_of(s), k_step)
         done = s + 1
         if done % tc.log_every == 0 or done == total:
             last = {k: float(v) for k, v in jax.device_get(metrics).items()}

@@ -77,6 +77,11 @@ class ChunkSampler:
       fps, label_hz: stored frame rate and label rate (stride = fps / label_hz).
       seed: sampling seed.
       offset_jitter: sample each chunk at a random offset within the stride.
+      draw_offsets: frames come from a frame cache of K = len(draw_offsets) draws:
+        each chunk picks a draw d and uses its offset ``draw_offsets[d]`` (instead
+        of ``offset_jitter``), and the batch also holds ``episode`` (B,) positions
+        in ``episodes``, ``draw`` (B,) and ``label_index`` (B, C) label-rate frame
+        indices (:func:`training.frame_cache.cached_batch`).
     """
 
     def __init__(
@@ -89,6 +94,7 @@ class ChunkSampler:
         label_hz: float,
         seed: int = 0,
         offset_jitter: bool = True,
+        draw_offsets: tuple[int, ...] | None = None,
     ):
         if not episodes:
             raise ValueError("no training episodes")
@@ -96,6 +102,7 @@ class ChunkSampler:
         self.batch_size, self.chunk_len, self.long_len = batch_size, chunk_len, long_len
         self.stride = label_stride(fps, label_hz)
         self.seed, self.offset_jitter = seed, offset_jitter
+        self.draw_offsets = None if draw_offsets is None else tuple(int(o) for o in draw_offsets)
         self.windows = window_index(chunk_len, long_len)
         self.n_pred = self.windows.shape[0]
         n_lab = np.array([len(label_frames(len(e["phase"]), self.stride)) for e in episodes])
@@ -108,9 +115,15 @@ class ChunkSampler:
         return max(1, int(np.ceil(self.label_frames / (self.batch_size * self.n_pred))))
 
     def _chunk(self, rng: np.random.Generator):
-        e = self.episodes[rng.choice(len(self.episodes), p=self.weights)]
+        pos = int(rng.choice(len(self.episodes), p=self.weights))
+        e = self.episodes[pos]
         n10 = len(e["phase"])
-        off = int(rng.integers(self.stride)) if self.offset_jitter else 0
+        draw = 0
+        if self.draw_offsets is not None:
+            draw = int(rng.integers(len(self.draw_offsets)))
+            off = self.draw_offsets[draw]
+        else:
+            off = int(rng.integers(self.stride)) if self.offset_jitter else 0
         off = min(off, n10 - 1)
         n = len(label_frames(n10, self.stride, off))
         t = self.long_len
@@ -124,11 +137,16 @@ class ChunkSampler:
         labels = {f: e[f][fp] for f in LABEL_FIELDS}
         labels["ant"] = e["ant"][fp]
         labels["mask"] = mask
-        return states, labels
+        where = {"episode": pos, "draw": draw, "label_index": np.clip(k, 0, n - 1)}
+        return states, labels, where
 
     def batch(self, step: int) -> dict:
-        """``states`` (B, C, ...) of the chunk frames and ``labels`` (B, P, ...) with ``mask``."""
+        """``states`` (B, C, ...) of the chunk frames and ``labels`` (B, P, ...) with ``mask``
+        (plus ``episode``, ``draw``, ``label_index`` with ``draw_offsets``)."""
         rng = np.random.default_rng([self.seed, int(step)])
         chunks = [self._chunk(rng) for _ in range(self.batch_size)]
         stack = lambda j: {k: np.stack([c[j][k] for c in chunks]) for k in chunks[0][j]}
-        return {"states": stack(0), "labels": stack(1)}
+        out = {"states": stack(0), "labels": stack(1)}
+        if self.draw_offsets is not None:
+            out.update(stack(2))
+        return out

@@ -207,8 +207,16 @@ BACKBONES = {
 }
 
 
-def make_backbone(name: str, **kwargs) -> ResNet:
-    """Returns the backbone called ``name`` (resnet18/34/50, tiny), without head or pool."""
+def make_backbone(name: str, num_filters: int = 0, **kwargs) -> ResNet:
+    """Returns the backbone called ``name`` (resnet18/34/50, tiny), without head or pool.
+
+    ``num_filters`` > 0 sets the width of the first stage (the later stages double it,
+    as in torchvision); 0 keeps the named backbone's own width (64; 8 for ``tiny``).
+    """
     if name not in BACKBONES:
         raise ValueError(f"unknown backbone {name!r}: choose one of {sorted(BACKBONES)}")
+    if num_filters < 0:
+        raise ValueError(f"num_filters must be >= 0, got {num_filters}")
+    if num_filters:
+        kwargs["num_filters"] = int(num_filters)
     return BACKBONES[name](num_classes=None, global_pool=False, **kwargs)

@@ -52,6 +52,7 @@ def default_config() -> ml_collections.ConfigDict:
     c.pretrained = ""
     c.variant = "EdSkResNet"  # one of VARIANTS
     c.backbone = "resnet34"
+    c.num_filters = 0  # first-stage width of the backbone; 0: the backbone's own (64)
     c.image_size = (224, 224)
     c.num_actions = 8  # A01..A08
     c.seq_len = 100  # 10 s at 10 Hz
@@ -104,6 +105,7 @@ class EdSkResNet(nn.Module):
     tcn_kernel: int = 60
     dropout: float = 0.1
     fused_backbone: bool = False
+    num_filters: int = 0
     dtype: Dtype = jnp.float32
     param_dtype: Dtype = jnp.float32
 
@@ -138,7 +140,9 @@ class EdSkResNet(nn.Module):
             raise UserError(f"EdSkResNet seq_len must be even (stride-2 TCN), got {self.seq_len}")
         kw = dict(dtype=self.dtype, param_dtype=self.param_dtype)
         if self.uses_image:
-            self.resnet = make_backbone(self.backbone, fused=self.fused_backbone, **kw)
+            self.resnet = make_backbone(
+                self.backbone, self.num_filters, fused=self.fused_backbone, **kw
+            )
         if self.variant == "kClass":
             self.kin_dense = nn.Dense(self.kclass_hidden, **kw)
         elif self.uses_kinematics:

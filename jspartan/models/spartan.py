@@ -51,6 +51,7 @@ def default_config() -> ml_collections.ConfigDict:
     c.name = "spartan"
     c.pretrained = ""
     c.backbone = "resnet18"
+    c.num_filters = 0  # first-stage width of the backbone; 0: the backbone's own (64)
     c.image_size = (224, 224)
     c.num_phases = 6  # C
     c.num_verbs = 4  # V: reach, grasp, release + null
@@ -135,6 +136,7 @@ class SpartanNet(nn.Module):
     horizon: float = 2.0
     dropout: float = 0.1
     fused_backbone: bool = False
+    num_filters: int = 0
     dtype: Dtype = jnp.float32
     param_dtype: Dtype = jnp.float32
 
@@ -154,7 +156,9 @@ class SpartanNet(nn.Module):
             dropout=self.dropout,
             **kw,
         )
-        self.resnet = make_backbone(self.backbone, fused=self.fused_backbone, **kw)
+        self.resnet = make_backbone(
+            self.backbone, self.num_filters, fused=self.fused_backbone, **kw
+        )
         self.pool = SpatialAttentionPool(**kw)
         self.proj = nn.Dense(self.d_model, **kw)
         self.proj_norm = nn.LayerNorm(**kw)

@@ -6,6 +6,9 @@ Variants:
     frames (one H100; ``training/saras_gpu_results.sh``).
   ``results``: ``default`` plus every Table I ablation and the Table II
     look-ahead horizons (0.5 s, 1.0 s) in one run.
+  ``cpu``: ``default``'s dataset and LOSO protocol at the size of a 2-core CPU
+    (64x64 frames, a narrower ResNet-34, shorter schedules; ``jspartan results
+    --scale cpu``, budget in docs/RESULTS.md).
   ``demo``: 6 recordings, 64x64 frames, the tiny backbone: a CPU demo.
   ``tiny``: tests (2 short recordings, 32x32, a couple of steps).
 """
@@ -88,6 +91,19 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
     elif variant == "results":
         c.train.variants = ("kClass", "ResNet", "sResNet", "skResNet", "EdSkResNet")
         c.train.lookahead_s = (0.0, 0.5, 1.0)
+    elif variant == "cpu":
+        c.render = render_config(64)
+        c.model.image_size = (64, 64)
+        c.model.num_filters = 8  # ResNet-34 at an eighth of its width: 8-16-32-64
+        c.model.dtype = "float32"
+        c.model.kin_features = 128
+        c.model.tcn_channels = 64
+        c.train.steps = 400
+        c.train.batch_size = 8
+        c.train.lr = 1e-3
+        c.train.eval_every = 50
+        c.train.tcn_steps = 300
+        c.train.tcn_eval_every = 50
     elif variant == "demo":
         c.episodes = 6
         c.users = 3
@@ -125,6 +141,6 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
         from jspartan.errors import UserError
 
         raise UserError(
-            f"unknown saras config variant '{variant}': use default, results, demo or tiny"
+            f"unknown saras config variant '{variant}': use default, results, cpu, demo or tiny"
         )
     return c

@@ -1,7 +1,10 @@
 """SPARTAN benchmark config: ``configs/spartan.py[:variant]``.
 
 Variants: ``default`` (46 six-minute episodes of 15 users, 128x128 frames),
-``demo`` (short episodes and small images for a CPU demo), ``tiny`` (tests).
+``cpu`` (the same dataset and protocol at the size of a 2-core CPU: 64x64 cached
+frames, a narrower ResNet-18, a shorter schedule; ``jspartan results --scale
+cpu``, budget in docs/RESULTS.md), ``demo`` (short episodes and small images for
+a CPU demo), ``tiny`` (tests).
 ``model`` and ``train`` hold the SPARTAN network and its two-stage schedule
 (``jspartan train``); ``model.name`` picks the Table 4 row.
 """
@@ -92,6 +95,22 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
     c.train = train_config()
     if variant == "default":
         pass
+    elif variant == "cpu":
+        # The default dataset (46 episodes, 15 users, 41/5 split); the network and schedule
+        # sized for a 2-core CPU from `jspartan bench train` (docs/RESULTS.md, "CPU scale").
+        c.render.height = c.render.width = 64
+        c.model.image_size = (64, 64)
+        c.model.num_filters = 16  # ResNet-18 at a quarter of its width: 16-32-64-128
+        c.model.d_model = 128
+        c.model.arm_hidden = c.model.head_hidden = 128
+        c.train.cache_draws = 4  # 4 rendered draws per label-rate frame (offsets 0, 2, 5, 7)
+        c.train.batch_size = 8
+        c.train.stage1_epochs = 2.0
+        c.train.stage2_epochs = 2.0
+        c.train.warmup_epochs = 0.25
+        c.train.lr1, c.train.lr2 = 1e-3, 5e-4
+        c.train.checkpoint_every = 100
+        c.train.log_every = 20
     elif variant == "demo":
         c.episodes = 8
         c.users = 4
@@ -138,5 +157,7 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
     else:
         from jspartan.errors import UserError
 
-        raise UserError(f"unknown spartan config variant '{variant}': use default, demo or tiny")
+        raise UserError(
+            f"unknown spartan config variant '{variant}': use default, cpu, demo or tiny"
+        )
     return c

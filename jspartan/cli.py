@@ -39,6 +39,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("training.cli", "train a model from a config"),
     "eval": ("training.evaluate", "evaluate a trained model on a dataset"),
     "closed-loop": ("jspartan.loop_cli", "run closed-loop handover episodes"),
+    "results": ("training.results_cli", "every table of both papers, resumably (--scale cpu)"),
     "show-config": ("jspartan.show_config", "print a config with all its keys"),
     "convert-video": (
         "jspartan.data.videos",

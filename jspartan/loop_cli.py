@@ -2,6 +2,7 @@
 
     jspartan closed-loop --episodes 10000 --perception oracle --json
     jspartan closed-loop --episodes 10000 --perception model --workdir W --json
+    jspartan closed-loop --episodes 256 --perception model   # the shipped EdSkResNet
 
 Episodes run in vmapped chunks of ``--batch`` (:class:`jspartan.loop.ClosedLoop`);
 by default every surgeon is adversarial (cuts into the assistant's path and
@@ -42,7 +43,11 @@ _STATE_COLOURS = ("#dddddd", "#aec7e8", "#ffbb78", "#98df8a", "#c5b0d5", "#c49c9
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--episodes", type=int, default=64)
     p.add_argument("--perception", choices=("model", "oracle", "noisy"), default="oracle")
-    p.add_argument("--workdir", default="", help="training workdir (models/EdSkResNet.msgpack)")
+    p.add_argument(
+        "--workdir",
+        default="",
+        help="training workdir (models/EdSkResNet.msgpack); default: the shipped weights",
+    )
     p.add_argument("--config", default="configs/saras.py", help="SARAS config of the model")
     p.add_argument("--physics", choices=("mjx", "kinematic"), default="mjx")
     p.add_argument("--episode-s", type=float, default=None, help="episode length (default 40)")
@@ -99,9 +104,18 @@ def build(args):
     cfg.yield_alpha = args.yield_alpha
     if args.episode_s:
         cfg.episode_s = args.episode_s
-    model_cfg = render_cfg = None
+    model_cfg = render_cfg = shipped = None
     if args.perception == "model":
         sc = load_config(args.config, [])
+        if not args.workdir and not args.random_weights:
+            from jspartan import weights
+
+            shipped = weights.load_shipped(
+                "edskresnet",
+                "pass --workdir of `jspartan train --config configs/saras.py`, or "
+                "--random-weights for a smoke run",
+            )
+            sc = shipped.config
         model_cfg, render_cfg = sc.model, sc.render
         cfg.image_size = args.image_size or int(model_cfg.image_size[0])
         if cfg.image_size != int(model_cfg.image_size[0]) and not args.random_weights:
@@ -111,9 +125,12 @@ def build(args):
     cl = LP.ClosedLoop(cfg, model_cfg, render_cfg)
     variables = None
     if args.perception == "model":
-        variables = cl.prepare_variables(
-            load_variables(model_cfg, args.workdir, args.random_weights, args.seed)
+        raw = (
+            shipped.variables
+            if shipped is not None
+            else load_variables(model_cfg, args.workdir, args.random_weights, args.seed)
         )
+        variables = cl.prepare_variables(raw)
     return cl, variables
 
 

@@ -8,7 +8,9 @@ windows/s, the render share (render-only jit on the same chunks), and the
 wall time the full schedule of the config would take on the default
 46-episode dataset (41 training episodes of ``--episode-min`` minutes).
 
-GPU: ``jspartan bench train --json`` (default config: ResNet-18, 128x128,
+With ``train.cache_draws`` > 0 the step reads uint8 frames (the frame cache
+of :mod:`training.frame_cache`) and the render time is reported beside it as
+the one-off cost of filling the cache. GPU: ``jspartan bench train --json`` (default config: ResNet-18, 128x128,
 bf16, batch 16 chunks of 32 frames). CPU check: ``jspartan bench train --quick --json``.
 """
 
@@ -69,6 +71,15 @@ def bench(cfg, steps: int, episode_min: float) -> dict:
     )
     key = jax.random.PRNGKey(1)
     batches = [sampler.batch(i) for i in range(steps + 1)]
+    h, w = mc.image_size
+    cached = int(tc.cache_draws) > 0
+    if cached:  # frames read from the frame cache: the step does not render
+        rng = np.random.default_rng(0)
+        shape = (tc.batch_size, tc.chunk_len, h, w, 3)
+        batches = [
+            {"labels": b["labels"], "frames": rng.integers(0, 256, shape, np.uint8)}
+            for b in batches
+        ]
     t0 = time.perf_counter()
     state, m = step(state, batches[0], key)
     jax.block_until_ready(m)
@@ -78,12 +89,12 @@ def bench(cfg, steps: int, episode_min: float) -> dict:
         state, m = step(state, b, key)
     jax.block_until_ready((state, m))
     sec = (time.perf_counter() - t0) / steps
-    h, w = mc.image_size
     rend = jax.jit(lambda s, k: PL.render_batch(s, k, h, w, tc.augment, tc.renderer))
-    jax.block_until_ready(rend(batches[0]["states"], key))
+    states = [sampler.batch(i)["states"] for i in range(steps + 1)]
+    jax.block_until_ready(rend(states[0], key))
     t0 = time.perf_counter()
-    for b in batches[1:]:
-        img = rend(b["states"], key)
+    for st in states[1:]:
+        img = rend(st, key)
     jax.block_until_ready(img)
     render_sec = (time.perf_counter() - t0) / steps
     frames = tc.batch_size * tc.chunk_len
@@ -107,10 +118,16 @@ def bench(cfg, steps: int, episode_min: float) -> dict:
         "steps_per_s": round(1 / sec, 2),
         "frames_per_s": round(frames / sec, 1),
         "windows_per_s": round(windows / sec, 1),
-        "render_ms": round(1e3 * render_sec, 2),
-        "render_share": round(render_sec / sec, 3),
+        "frame_cache": cached,
+        "render_ms": round(1e3 * render_sec, 2),  # rendering one batch's frames
+        "render_ms_per_frame": round(1e3 * render_sec / frames, 3),
+        "render_share": round(render_sec / sec, 3),  # of a step (0 in the step when cached)
         "schedule_steps_46ep": total,
         "schedule_s_46ep": round(total * sec + compile_s, 1),
+        # cached: every label-rate frame of the 46 episodes rendered once per draw
+        "cache_render_s_46ep": round(
+            cached * 46 * int(episode_min * 60) * int(tc.cache_draws) * render_sec / frames, 1
+        ),
     }
 
 

@@ -40,7 +40,11 @@ N_ARMS = 2
 
 
 def add_arguments(p) -> None:
-    p.add_argument("--workdir", required=True, help="a `jspartan train` workdir")
+    p.add_argument(
+        "--workdir",
+        default=None,
+        help="a `jspartan train` workdir (default: the shipped unified network; needs --data)",
+    )
     p.add_argument("--data", default=None, help="dataset directory (default: the one trained on)")
     p.add_argument("--split", default=None, choices=S.KINDS, help="test split (default: config's)")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
@@ -227,8 +231,34 @@ def evaluate_workdir(workdir: str, data: str | None = None, split: str | None = 
     return result
 
 
+def evaluate_shipped(data: str | None, split: str | None = None) -> dict:
+    """The shipped unified network (:mod:`jspartan.weights`) on the test split of ``data``."""
+    from jspartan import weights
+
+    if data is None:
+        raise UserError(
+            "`jspartan eval` without --workdir evaluates the shipped network: pass --data DIR "
+            "(a dataset from `jspartan generate --task spartan`)"
+        )
+    w = weights.load_shipped("spartan", "pass --workdir of a `jspartan train` run")
+    cfg = w.config
+    manifest = D.open_dataset(data)
+    tc = cfg.train
+    sp = S.make_split(manifest, split or tc.split, tc.split_seed, n_users_out=tc.n_users_out)
+    model = PL.build_model(cfg)
+    variables = jax.tree_util.tree_map(jnp.asarray, w.variables)
+    result = evaluate_model(cfg, model, variables, data, sp["test"])
+    result["split"] = split or tc.split
+    result["data"] = os.path.abspath(data)
+    result["weights"] = weights.shipped_path("spartan")
+    return result
+
+
 def run(args) -> int:
-    result = evaluate_workdir(args.workdir, args.data, args.split)
+    if args.workdir is None:
+        result = evaluate_shipped(args.data, args.split)
+    else:
+        result = evaluate_workdir(args.workdir, args.data, args.split)
     pred = result.pop("predictions")
     if args.predictions:
         save_predictions(args.predictions, pred)

@@ -51,7 +51,7 @@ def build_model(cfg: ml_collections.ConfigDict) -> nn.Module:
         base = ml_collections.ConfigDict(m.to_dict())
         base.dtype = dtype
         return SpartanNet.from_config(base)
-    from jspartan.models.spartan import DTYPES
+    from jspartan.models import DTYPES
 
     keys = (
         "backbone",

@@ -1,5 +1,6 @@
 """Perception networks: ResNet backbones, the SPARTAN network, EdSkResNet and ablations."""
 
+from jspartan.models._config import DTYPES
 from jspartan.models.convert import load_torchvision_weights, torchvision_to_flax
 from jspartan.models.fold import fold_batchnorm
 from jspartan.models.inputs import causal_window
@@ -20,6 +21,7 @@ from jspartan.models.spartan import default_config as spartan_default_config
 from jspartan.models.spartan import tiny_config as spartan_tiny_config
 
 __all__ = [
+    "DTYPES",
     "SARAS_VARIANTS",
     "EdSkResNet",
     "ResNet",

@@ -1,0 +1,125 @@
+"""``jspartan results --scale tiny``: end to end, SIGKILL mid-way, rerun, same metrics.
+
+* An uninterrupted run writes ``results.json`` with every required key
+  (``spartan.<row>.<metric>``, ``saras.<row>.<metric>``,
+  ``closed_loop.<row>.<metric>``, ``stages_s``, ``commit``, ``machine``),
+  ``tables.md`` and the plots.
+* A second run SIGKILLed while a SPARTAN training stage runs, then started
+  again, skips the stages that had finished (their progress lines say so) and
+  ends with the same metrics as the uninterrupted run.
+* Bad input: an --out that exists and is not a results directory, or that holds
+  a run of another scale, is one line on stderr, exit status 2, nothing written.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from jspartan import cli
+from training import results_cli as RC
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SECTIONS = ("spartan", "saras", "closed_loop")
+VOLATILE = ("wall_s",)
+
+
+def _cmd(out):
+    return [sys.executable, "-m", "jspartan.cli", "results", "--scale", "tiny", "--out", out]
+
+
+def _env():
+    return dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=ROOT)
+
+
+def _metrics(path):
+    with open(os.path.join(path, "results.json")) as f:
+        r = json.load(f)
+    return {s: _drop(r[s]) for s in SECTIONS}, r
+
+
+def _drop(x):
+    if isinstance(x, dict):
+        return {k: _drop(v) for k, v in x.items() if k not in VOLATILE}
+    return x
+
+
+@pytest.mark.slow
+def test_tiny_run_resumes_after_sigkill_with_the_same_metrics(tmp_path):
+    ref = str(tmp_path / "ref")
+    p = subprocess.run(
+        _cmd(ref), cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=1500
+    )
+    assert p.returncode == 0, p.stderr[-3000:]
+    want, full = _metrics(ref)
+    for row in ("prior", "frame_only", "unified"):
+        for k in ("phase_accuracy", "inMAE", "oMAE", "wMAE", "mAP_v", "mAP_t", "mAP_vt", "mAP_ivt"):
+            assert k in full["spartan"][row]
+        assert 0.0 <= full["spartan"][row]["phase_accuracy"] <= 1.0
+    for row in ("kClass", "ResNet", "sResNet", "skResNet", "EdSkResNet"):
+        for k in ("accuracy", "edit", "F1@10", "F1@25", "F1@50"):
+            assert k in full["saras"][row]
+        assert 0.0 <= full["saras"][row]["accuracy"] <= 1.0
+    assert {"EdSkResNet+0.5s", "EdSkResNet+1s"} <= set(full["saras"])
+    for row in ("model", "oracle", "noisy"):
+        for k in ("success_rate", "velocity_violations", "distance_violations_feasible"):
+            assert k in full["closed_loop"][row]
+    assert full["commit"]["sha"] and full["machine"]["cores"]
+    assert set(full["stages_s"]) >= {"data_spartan", "spartan_spartan_s0", "saras_edsk", "report"}
+    assert os.path.exists(os.path.join(ref, "tables.md"))
+    plots = os.listdir(os.path.join(ref, "plots"))
+    assert any("phase_ribbons" in n for n in plots) and "saras_confusion.png" in plots
+    assert "closed_loop_model_fig8.png" in plots
+    assert os.path.exists(os.path.join(ref, "weights", "spartan.safetensors"))
+
+    # Kill while the unified network trains (the stages before it have finished).
+    out = str(tmp_path / "killed")
+    proc = subprocess.Popen(_cmd(out), cwd=ROOT, env=_env(), stdout=subprocess.PIPE, text=True)
+    marker = os.path.join(out, "stages", "spartan_frame_only_s0.json")
+    t0 = time.time()
+    while not os.path.exists(marker) and proc.poll() is None and time.time() - t0 < 1200:
+        time.sleep(0.2)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    time.sleep(3.0)  # inside the next stage
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not os.path.exists(os.path.join(out, "results.json"))
+    p = subprocess.run(
+        _cmd(out), cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=1500
+    )
+    assert p.returncode == 0, p.stderr[-3000:]
+    for stage in ("data_spartan", "data_saras", "spartan_prior_s0", "spartan_frame_only_s0"):
+        assert any(stage in ln and "skipped" in ln for ln in p.stdout.splitlines()), p.stdout
+    got, _ = _metrics(out)
+    assert got == want
+
+
+def test_bad_out_is_one_line_exit_2_and_nothing_written(tmp_path, capsys):
+    other = tmp_path / "notes"
+    other.mkdir()
+    (other / "keep.txt").write_text("mine")
+    assert cli.main(["results", "--scale", "tiny", "--out", str(other)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "not a `jspartan results` directory" in err and len(err.splitlines()) == 1
+    assert os.listdir(other) == ["keep.txt"]
+    afile = tmp_path / "file"
+    afile.write_text("x")
+    assert cli.main(["results", "--scale", "tiny", "--out", str(afile)]) == 2
+    assert "is a file" in capsys.readouterr().err
+    assert afile.read_text() == "x"
+    prev = tmp_path / "prev"
+    prev.mkdir()
+    (prev / RC.RUN_FILE).write_text(json.dumps({"scale": "cpu"}))
+    assert cli.main(["results", "--scale", "tiny", "--out", str(prev)]) == 2
+    assert "--scale cpu run" in capsys.readouterr().err
+    assert sorted(os.listdir(prev)) == [RC.RUN_FILE]
+    assert (
+        cli.main(["results", "--scale", "tiny", "--tasks", "nope", "--out", str(tmp_path / "n")])
+        == 2
+    )
+    assert "unknown --tasks" in capsys.readouterr().err
+    assert not os.path.exists(tmp_path / "n")

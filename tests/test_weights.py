@@ -1,0 +1,118 @@
+"""Safetensors weights (``jspartan.weights``) on tiny models.
+
+* A file written by :func:`jspartan.weights.save` loads back to the same arrays
+  (names, shapes, dtypes, values), kind and config, and the network rebuilt
+  from the stored config gives the same outputs with them.
+* Absent shipped weights, a foreign file and a missing path are one-line
+  ``UserError``s naming the fix; ``jspartan closed-loop --perception model``
+  and ``jspartan eval`` without a workdir use the shipped files.
+"""
+
+import argparse
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jspartan import weights as JW
+from jspartan.config import load_config
+from jspartan.errors import UserError
+from jspartan.models import EdSkResNet
+from training import pipeline as PL
+
+
+def _spartan():
+    cfg = load_config("configs/spartan.py:tiny", ["model.num_filters=4"])
+    model = PL.build_model(cfg)
+    h, w = cfg.model.image_size
+    x = jax.random.uniform(jax.random.PRNGKey(1), (1, cfg.model.long_len, h, w, 3))
+    variables = jax.jit(lambda k: model.init({"params": k, "dropout": k}, x, False))(
+        jax.random.PRNGKey(0)
+    )
+    return cfg, model, variables, x
+
+
+def _edsk():
+    cfg = load_config("configs/saras.py:tiny")
+    model = EdSkResNet.from_config(cfg.model, variant="EdSkResNet")
+    h, w = cfg.model.image_size
+    frame = jnp.zeros((1, 1, h, w, 3), jnp.uint8)
+    kin = jnp.zeros((1, 1, int(cfg.model.kin_dim)), jnp.float32)
+    variables = model.init(jax.random.PRNGKey(0), frame, kin)
+    return cfg, variables
+
+
+def test_saved_weights_load_back_identically(tmp_path):
+    cfg, model, variables, x = _spartan()
+    path = str(tmp_path / "w" / "spartan.safetensors")
+    JW.save(path, variables, cfg, "spartan", {"step": 3})
+    w = JW.load(path)
+    assert w.kind == "spartan" and w.info == {"step": 3}
+    assert w.config.model.num_filters == 4 and w.config.model.backbone == "tiny"
+    a = jax.tree_util.tree_leaves_with_path(variables)
+    b = jax.tree_util.tree_leaves_with_path(w.variables)
+    assert [jax.tree_util.keystr(k) for k, _ in a] == [jax.tree_util.keystr(k) for k, _ in b]
+    for (_, u), (_, v) in zip(a, b):
+        assert u.shape == v.shape and u.dtype == v.dtype
+        np.testing.assert_array_equal(np.asarray(u), v)
+    rebuilt = PL.build_model(w.config)
+    y0 = model.apply(variables, x, False)
+    y1 = rebuilt.apply(jax.tree_util.tree_map(jnp.asarray, w.variables), x, False)
+    for k in y0:
+        np.testing.assert_array_equal(np.asarray(y0[k]), np.asarray(y1[k]))
+
+
+def test_missing_or_foreign_weights_are_one_line_errors(tmp_path, monkeypatch):
+    monkeypatch.setattr(JW, "shipped_path", lambda kind: str(tmp_path / f"{kind}.safetensors"))
+    with pytest.raises(UserError, match="no shipped edskresnet weights") as e:
+        JW.load_shipped("edskresnet")
+    assert "\n" not in str(e.value)
+    with pytest.raises(UserError, match="no weights file"):
+        JW.load(str(tmp_path / "nope.safetensors"))
+    bad = tmp_path / "bad.safetensors"
+    bad.write_bytes(b"not a safetensors file")
+    with pytest.raises(UserError, match="not a safetensors file"):
+        JW.load(str(bad))
+    from safetensors.numpy import save_file
+
+    save_file({"a": np.zeros(2, np.float32)}, str(tmp_path / "foreign.safetensors"))
+    with pytest.raises(UserError, match="not a jspartan weights file"):
+        JW.load(str(tmp_path / "foreign.safetensors"))
+
+
+def test_closed_loop_model_falls_back_to_shipped_weights(tmp_path, monkeypatch):
+    from jspartan import loop_cli as LC
+
+    cfg, variables = _edsk()
+    monkeypatch.setattr(JW, "shipped_path", lambda kind: str(tmp_path / f"{kind}.safetensors"))
+    args = argparse.Namespace(
+        perception="model",
+        physics="kinematic",
+        adversarial=1.0,
+        yield_alpha=0.0,
+        episode_s=1.0,
+        config="configs/saras.py",  # the shipped file's own config wins
+        image_size=0,
+        random_weights=False,
+        workdir="",
+        seed=0,
+    )
+    with pytest.raises(UserError, match="no shipped edskresnet weights"):
+        LC.build(args)
+    JW.save(JW.shipped_path("edskresnet"), variables, cfg, "edskresnet")
+    cl, prepared = LC.build(args)
+    assert cl.cfg.image_size == cfg.model.image_size[0]
+    ref = cl.prepare_variables(variables)
+    for u, v in zip(jax.tree_util.tree_leaves(ref), jax.tree_util.tree_leaves(prepared)):
+        np.testing.assert_array_equal(np.asarray(u), np.asarray(v))
+
+
+def test_eval_without_workdir_needs_data_and_shipped_weights(tmp_path, monkeypatch):
+    from training import evaluate as E
+
+    monkeypatch.setattr(JW, "shipped_path", lambda kind: str(tmp_path / f"{kind}.safetensors"))
+    with pytest.raises(UserError, match="pass --data"):
+        E.evaluate_shipped(None)
+    with pytest.raises(UserError, match="no shipped spartan weights"):
+        E.evaluate_shipped(str(tmp_path))

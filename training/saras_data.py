@@ -59,9 +59,11 @@ def load_recordings(cfg, workdir: str) -> list[dict]:
                 "colour": int(T.scalar(ep["colour"])),
             }
         )
-    if not os.path.exists(cache):
+    if not os.path.exists(cache):  # temporary name + rename: a killed run leaves no half file
         os.makedirs(workdir, exist_ok=True)
-        np.savez(cache, **cached)
+        tmp = cache + ".tmp.npz"
+        np.savez(tmp, **cached)
+        os.replace(tmp, cache)
     return recs
 
 

@@ -98,11 +98,11 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
         c.model.dtype = "float32"
         c.model.kin_features = 128
         c.model.tcn_channels = 64
-        c.train.steps = 400
+        c.train.steps = 300
         c.train.batch_size = 8
         c.train.lr = 1e-3
-        c.train.eval_every = 50
-        c.train.tcn_steps = 300
+        c.train.eval_every = 75
+        c.train.tcn_steps = 200
         c.train.tcn_eval_every = 50
     elif variant == "demo":
         c.episodes = 6

@@ -52,9 +52,9 @@ def train_config() -> ml_collections.ConfigDict:
     c.seed = 0  # training seed (init, sampling, augmentation); c.seed is the dataset's
     c.batch_size = 16  # chunks per step (a multiple of the local device count)
     c.chunk_len = 32  # label-rate frames per chunk: 32 - T + 1 windows share their frames
-    c.stage1_epochs = 10  # phase CE + anticipation MSE
-    c.stage2_epochs = 10  # adds the per-arm verb/target CE
-    c.warmup_epochs = 5  # linear warm-up of each stage, then cosine decay
+    c.stage1_epochs = 10.0  # phase CE + anticipation MSE
+    c.stage2_epochs = 10.0  # adds the per-arm verb/target CE
+    c.warmup_epochs = 5.0  # linear warm-up of each stage, then cosine decay
     c.lr1 = 1e-4
     c.lr2 = 5e-5
     c.weight_decay = 2e-4
@@ -105,8 +105,7 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
         c.model.arm_hidden = c.model.head_hidden = 128
         c.train.cache_draws = 4  # 4 rendered draws per label-rate frame (offsets 0, 2, 5, 7)
         c.train.batch_size = 8
-        c.train.stage1_epochs = 2.0
-        c.train.stage2_epochs = 2.0
+        c.train.stage1_epochs = c.train.stage2_epochs = 1.5  # 327 steps in all
         c.train.warmup_epochs = 0.25
         c.train.lr1, c.train.lr2 = 1e-3, 5e-4
         c.train.checkpoint_every = 100

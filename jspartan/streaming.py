@@ -156,7 +156,7 @@ class SarasStreamer(_Streamer):
         m = self.model
         if m.variant == "kClass":
             return m.kclass_hidden
-        img = make_backbone(m.backbone).out_features
+        img = make_backbone(m.backbone, m.num_filters).out_features
         return img + (m.kin_features if m.uses_kinematics else 0)
 
     def init(self, variables: Any, batch_size: int) -> SarasStreamState:

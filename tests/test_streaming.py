@@ -49,9 +49,13 @@ def test_spartan_stream_equals_full_window():
     np.testing.assert_array_equal(state.count, steps)
 
 
-@pytest.mark.parametrize("variant", ["EdSkResNet", "kClass", "sResNet"])
-def test_saras_stream_equals_full_window(variant):
-    model = EdSkResNet.from_config(saras_tiny_config(variant))
+@pytest.mark.parametrize(
+    "variant,num_filters", [("EdSkResNet", 0), ("kClass", 0), ("sResNet", 0), ("EdSkResNet", 4)]
+)
+def test_saras_stream_equals_full_window(variant, num_filters):
+    cfg = saras_tiny_config(variant)
+    cfg.num_filters = num_filters  # a narrower backbone changes the buffered feature width
+    model = EdSkResNet.from_config(cfg)
     n = model.seq_len + model.history
     steps, b = n + 2, 2
     rng = np.random.default_rng(1)

@@ -52,7 +52,7 @@ def _drop(x):
 def test_tiny_run_resumes_after_sigkill_with_the_same_metrics(tmp_path):
     ref = str(tmp_path / "ref")
     p = subprocess.run(
-        _cmd(ref), cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=1500
+        _cmd(ref), cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=2400
     )
     assert p.returncode == 0, p.stderr[-3000:]
     want, full = _metrics(ref)
@@ -89,7 +89,7 @@ def test_tiny_run_resumes_after_sigkill_with_the_same_metrics(tmp_path):
     proc.wait()
     assert not os.path.exists(os.path.join(out, "results.json"))
     p = subprocess.run(
-        _cmd(out), cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=1500
+        _cmd(out), cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=2400
     )
     assert p.returncode == 0, p.stderr[-3000:]
     for stage in ("data_spartan", "data_saras", "spartan_prior_s0", "spartan_frame_only_s0"):

@@ -463,7 +463,9 @@ def tables(results: dict, spartan_md: str) -> str:
 
 def _report(out, runner, records, scale_name, tasks) -> dict:
     import datetime
+    import time
 
+    t0 = time.time()
     from jspartan.data.dataset import atomic_write_bytes
     from training import results as TR
 
@@ -501,6 +503,7 @@ def _report(out, runner, records, scale_name, tasks) -> dict:
             if os.path.exists(src):
                 shutil.copy(src, os.path.join(plots_dir, f"closed_loop_{p}_fig8.png"))
     results["stages_s"] = runner.seconds()
+    results["stages_s"]["report"] = round(time.time() - t0, 2)  # up to writing this file
     md = tables(results, spartan_md)
     atomic_write_bytes(os.path.join(out, "tables.md"), md.encode())
     atomic_write_bytes(

@@ -28,6 +28,7 @@ _FIRST = (
     "test_sims_sharded.py",
     "test_demo.py",
     "test_training_resume.py",
+    "test_results_cli.py",
     "test_saras_training.py",
     "test_loop.py",
     "test_operators.py",

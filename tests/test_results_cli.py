@@ -8,7 +8,8 @@
   again, skips the stages that had finished (their progress lines say so) and
   ends with the same metrics as the uninterrupted run.
 * Bad input: an --out that exists and is not a results directory, or that holds
-  a run of another scale, is one line on stderr, exit status 2, nothing written.
+  a run of another scale, unknown --tasks or a --data that is not a dataset, is
+  one line on stderr, exit status 2, nothing written.
 """
 
 import json
@@ -123,3 +124,7 @@ def test_bad_out_is_one_line_exit_2_and_nothing_written(tmp_path, capsys):
     )
     assert "unknown --tasks" in capsys.readouterr().err
     assert not os.path.exists(tmp_path / "n")
+    args = ["results", "--scale", "tiny", "--data", str(other), "--out", str(tmp_path / "d")]
+    assert cli.main(args) == 2
+    assert "no dataset at" in capsys.readouterr().err
+    assert not os.path.exists(tmp_path / "d")

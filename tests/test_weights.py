@@ -116,3 +116,25 @@ def test_eval_without_workdir_needs_data_and_shipped_weights(tmp_path, monkeypat
         E.evaluate_shipped(None)
     with pytest.raises(UserError, match="no shipped spartan weights"):
         E.evaluate_shipped(str(tmp_path))
+
+
+def test_eval_without_workdir_scores_the_shipped_network(tmp_path, monkeypatch):
+    """``evaluate_shipped`` equals ``evaluate_model`` of the same variables and config."""
+    from training import evaluate as E
+    from training.synthetic import write_synthetic_dataset
+
+    data = str(tmp_path / "data")
+    write_synthetic_dataset(data, n_episodes=6, n_frames=40, users=3)
+    cfg, model, variables, _ = _spartan()
+    cfg.train.renderer = "splat"
+    monkeypatch.setattr(JW, "shipped_path", lambda kind: str(tmp_path / f"{kind}.safetensors"))
+    JW.save(JW.shipped_path("spartan"), variables, cfg, "spartan")
+    got = E.evaluate_shipped(data)
+    from jspartan.data import dataset as D
+    from jspartan.data import splits as S
+
+    test = S.make_split(D.open_dataset(data), "paper", cfg.train.split_seed)["test"]
+    want = E.evaluate_model(cfg, model, variables, data, test)
+    assert got["test_episodes"] == len(test) > 0
+    for k in ("phase_accuracy", "ant_wMAE", "mAP_ivt"):
+        assert got[k] == want[k]

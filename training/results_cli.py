@@ -4,7 +4,8 @@ Stages (:class:`training.stages.StageRunner`; a finished stage is skipped on a
 rerun, a killed one starts again and resumes from its own checkpoints):
 
 1. ``data_spartan``, ``data_saras``: the SPARTAN dataset of the scale's config
-   (default: 46 episodes, 15 users) and the 15 SARAS recordings.
+   (default: 46 episodes, 15 users; ``--data DIR`` uses an existing one) and the
+   15 SARAS recordings.
 2. ``frame_cache``: SPARTAN label-rate frames rendered once per augmentation
    draw (:mod:`training.frame_cache`; scales whose config sets
    ``train.cache_draws``).
@@ -140,6 +141,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="wall budget for the optional seeds (default: the scale's; 0: no budget)",
     )
+    p.add_argument(
+        "--data",
+        default=None,
+        help="an existing SPARTAN dataset to use instead of generating OUT/spartan/data",
+    )
     p.add_argument("--quiet", action="store_true", help="only the per-stage progress lines")
 
 
@@ -234,11 +240,11 @@ def _metrics_only(result: dict) -> dict:
 
 
 # ----------------------------------------------------------------------------- stages
-def _stage_data_spartan(cfg, out):
+def _stage_data_spartan(cfg, out, data=None):
     from jspartan.data import dataset as D
     from training.spartan import ensure_data
 
-    root = ensure_data(cfg, os.path.join(out, "spartan"), None, progress=False)
+    root = ensure_data(cfg, os.path.join(out, "spartan"), data, progress=False)
     m = D.open_dataset(root)
     return {"dir": root, "episodes": len(m["episodes"])}
 
@@ -540,8 +546,23 @@ def plan(scale: Scale, sp_cfg, tasks) -> dict[str, float]:
     return out
 
 
-def run_all(scale_name: str, out: str, tasks=TASKS, budget_min=None, log=None, quiet=False):
-    """Runs (or resumes) every stage of the scale; returns the results.json dict."""
+def _check_data(data: str) -> str:
+    """An existing SPARTAN dataset given with --data (checked before anything is written)."""
+    from jspartan.data import dataset as D
+
+    m = D.open_dataset(data)
+    if m.get("task") != "spartan":
+        raise UserError(f"--data '{data}' is a {m.get('task')} dataset: pass a SPARTAN one")
+    return os.path.abspath(data)
+
+
+def run_all(
+    scale_name: str, out: str, tasks=TASKS, budget_min=None, log=None, quiet=False, data=None
+):
+    """Runs (or resumes) every stage of the scale; returns the results.json dict.
+
+    ``data``: an existing SPARTAN dataset to train on instead of generating one.
+    """
     from training.stages import StageRunner, log_line
 
     log = log or log_line
@@ -552,11 +573,12 @@ def run_all(scale_name: str, out: str, tasks=TASKS, budget_min=None, log=None, q
         raise UserError(f"unknown --tasks {bad or tasks}: use a comma-separated subset of {TASKS}")
     budget = scale.budget_min if budget_min is None else budget_min
     sp_cfg, sa_cfg = _configs(scale, out)
+    given = _check_data(data) if data else None
     _claim(out, scale_name)
     runner = StageRunner(out, plan(scale, sp_cfg, tasks), log)
     inner = (lambda m: None) if quiet else log
     records: dict = {"spartan": {}, "closed_loop": {}}
-    data = os.path.join(out, "spartan", "data")
+    data = given or os.path.join(out, "spartan", "data")
     runs = os.path.join(out, "spartan", "runs")
 
     def spartan_row(row, seed):
@@ -565,7 +587,7 @@ def run_all(scale_name: str, out: str, tasks=TASKS, budget_min=None, log=None, q
         return runner.run(f"spartan_{row}_s{seed}", lambda: _stage_spartan(cfg, wd, data))
 
     if "spartan" in tasks:
-        runner.run("data_spartan", lambda: _stage_data_spartan(sp_cfg, out))
+        runner.run("data_spartan", lambda: _stage_data_spartan(sp_cfg, out, given))
     if "saras" in tasks or "closed_loop" in tasks:
         runner.run("data_saras", lambda: _stage_data_saras(sa_cfg))
     if "spartan" in tasks:
@@ -625,7 +647,7 @@ def run_all(scale_name: str, out: str, tasks=TASKS, budget_min=None, log=None, q
 
 def run(args) -> int:
     tasks = tuple(t.strip() for t in args.tasks.split(",") if t.strip())
-    res = run_all(args.scale, args.out, tasks, args.budget_min, quiet=args.quiet)
+    res = run_all(args.scale, args.out, tasks, args.budget_min, quiet=args.quiet, data=args.data)
     print(
         f"results: {os.path.join(args.out, 'results.json')} ({sum(res['stages_s'].values()):.0f} s)"
     )

@@ -1,7 +1,10 @@
 """SPARTAN benchmark config: ``configs/spartan.py[:variant]``.
 
 Variants: ``default`` (46 six-minute episodes of 15 users, 128x128 frames),
-``demo`` (short episodes and small images for a CPU demo), ``tiny`` (tests).
+``cpu`` (the same dataset and protocol at the size of a 2-core CPU: 64x64 cached
+frames, a narrower ResNet-18, a shorter schedule; ``jspartan results --scale
+cpu``, budget in docs/RESULTS.md), ``demo`` (short episodes and small images for
+a CPU demo), ``tiny`` (tests).
 ``model`` and ``train`` hold the SPARTAN network and its two-stage schedule
 (``jspartan train``); ``model.name`` picks the Table 4 row.
 """
@@ -56,9 +59,9 @@ def train_config() -> ml_collections.ConfigDict:
     c.seed = 0  # training seed (init, sampling, augmentation); c.seed is the dataset's
     c.batch_size = 16  # chunks per step (a multiple of the local device count)
     c.chunk_len = 32  # label-rate frames per chunk: 32 - T + 1 windows share their frames
-    c.stage1_epochs = 10  # phase CE + anticipation MSE
-    c.stage2_epochs = 10  # adds the per-arm verb/target CE
-    c.warmup_epochs = 5  # linear warm-up of each stage, then cosine decay
+    c.stage1_epochs = 10.0  # phase CE + anticipation MSE
+    c.stage2_epochs = 10.0  # adds the per-arm verb/target CE
+    c.warmup_epochs = 5.0  # linear warm-up of each stage, then cosine decay
     c.lr1 = 1e-4
     c.lr2 = 5e-5
     c.weight_decay = 2e-4
@@ -67,6 +70,11 @@ def train_config() -> ml_collections.ConfigDict:
     c.renderer = "raycast"  # sims.render; "splat" is a cheap stand-in for CPU tests
     c.augment = True  # randomised camera, light and colour per chunk
     c.offset_jitter = True  # sample the 1 Hz frames at a random offset within the stride
+    # Frame cache (training.frame_cache): > 0 renders every label-rate frame once per draw
+    # (K draws, each its own camera/light and sub-stride offset) and trains on those uint8
+    # frames; 0 renders every chunk on the fly (the GPU path).
+    c.cache_draws = 0
+    c.cache_seed = 0  # augmentation seed of the cached draws (shared by every row and seed)
     c.max_steps = -1  # > 0: stop after this many steps (tests, benches)
     c.checkpoint_every = 500  # steps
     c.keep_checkpoints = 2
@@ -94,6 +102,21 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
     c.train = train_config()
     if variant == "default":
         pass
+    elif variant == "cpu":
+        # The default dataset (46 episodes, 15 users, 41/5 split); the network and schedule
+        # sized for a 2-core CPU from `jspartan bench train` (docs/RESULTS.md, "CPU scale").
+        c.render.height = c.render.width = 64
+        c.model.image_size = (64, 64)
+        c.model.num_filters = 16  # ResNet-18 at a quarter of its width: 16-32-64-128
+        c.model.d_model = 128
+        c.model.arm_hidden = c.model.head_hidden = 128
+        c.train.cache_draws = 4  # 4 rendered draws per label-rate frame (offsets 0, 2, 5, 7)
+        c.train.batch_size = 8
+        c.train.stage1_epochs = c.train.stage2_epochs = 1.5  # 327 steps in all
+        c.train.warmup_epochs = 0.25
+        c.train.lr1, c.train.lr2 = 1e-3, 5e-4
+        c.train.checkpoint_every = 100
+        c.train.log_every = 20
     elif variant == "demo":
         c.episodes = 8
         c.users = 4
@@ -144,5 +167,7 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
     else:
         from jspartan.errors import UserError
 
-        raise UserError(f"unknown spartan config variant '{variant}': use default, demo or tiny")
+        raise UserError(
+            f"unknown spartan config variant '{variant}': use default, cpu, demo or tiny"
+        )
     return c

@@ -55,6 +55,9 @@ ZERO_OK = (
     "sim.place_miss_scale",
     "sim.pause_scale",
     "model.mhi_threshold",
+    "model.num_filters",  # 0: the backbone's own width
+    "train.cache_draws",  # 0: frames rendered on the fly
+    "train.cache_seed",
     "render.dr",
 )
 # Keys with their own rule: key -> (test, what the value must be).

@@ -2,7 +2,9 @@
 
 Shapes are static under ``jit`` and ``vmap`` (per example), so a wrong shape is
 refused while tracing, before any compile, with one line naming the function,
-the argument, the expected and the received shape.
+the argument, the expected and the received shape. Values are known only outside a
+trace: :func:`check_finite` refuses NaN or infinite values of a concrete array and
+leaves traced ones to the function's documented rule.
 """
 
 from __future__ import annotations
@@ -26,3 +28,13 @@ def check_shape(where: str, name: str, x, *expected: tuple) -> None:
         str(tuple("n" if w is None else w for w in e)).replace("'", "") for e in expected
     )
     raise UserError(f"{where}: argument '{name}' must have shape {want}, got {got}")
+
+
+def check_finite(where: str, name: str, x) -> None:
+    """A concrete ``x`` holds only finite values (traced values are not checked)."""
+    import jax
+
+    if isinstance(x, jax.core.Tracer):
+        return
+    if not np.all(np.isfinite(np.asarray(x))):
+        raise UserError(f"{where}: argument '{name}' holds NaN or infinite values")

@@ -34,7 +34,7 @@ from flax import struct
 from mujoco import mjx
 
 from jspartan.errors import UserError
-from jspartan.shapes import check_shape
+from jspartan.shapes import check_finite, check_shape
 from sims import layout as L
 from sims import rotations as R
 from sims import scene
@@ -244,12 +244,17 @@ class PegRingEnv:
     def reset(self, ring_pos: jax.Array, ring_yaw: jax.Array, tip=None) -> EnvState:
         """A scene with rings at ``ring_pos`` (4, 3), flat, rotated by ``ring_yaw`` (4,).
 
-        ``tip``: (2, 4) arm states (default: home). Wrong shapes are refused at trace time.
+        ``tip``: (2, 4) arm states (default: home). Wrong shapes are refused at trace time;
+        NaN or infinite values are refused in an eager call (under ``jit`` they are not
+        checked, and MuJoCo's guard in ``step`` keeps such a scene at rest).
         """
         check_shape("PegRingEnv.reset", "ring_pos", ring_pos, (N_RINGS, 3))
         check_shape("PegRingEnv.reset", "ring_yaw", ring_yaw, (N_RINGS,))
+        check_finite("PegRingEnv.reset", "ring_pos", ring_pos)
+        check_finite("PegRingEnv.reset", "ring_yaw", ring_yaw)
         if tip is not None:
             check_shape("PegRingEnv.reset", "tip", tip, (2, 4))
+            check_finite("PegRingEnv.reset", "tip", tip)
         qpos = self._qpos0
         for i in range(N_RINGS):
             a = int(self.ids.ring_qpos[i])

@@ -70,3 +70,14 @@ def test_mpc_solve_shapes():
             jax.eval_shape(lambda kw=kw: mpc.solve(cfg, state, **kw))
     with pytest.raises(UserError, match="mpc.init: argument 'x0'"):
         mpc.init(cfg, jnp.zeros((2, 4)))
+
+
+def test_reset_refuses_nan_values_in_an_eager_call(env):
+    """Values are known outside a trace: NaN ring positions or yaws are refused by name
+    before any physics runs; under a trace they are not checked (the documented rule)."""
+    bad = jnp.zeros((4, 3)).at[2, 1].set(jnp.nan)
+    with pytest.raises(UserError, match="PegRingEnv.reset: argument 'ring_pos' holds NaN"):
+        env.reset(bad, jnp.zeros(4))
+    with pytest.raises(UserError, match="argument 'ring_yaw' holds NaN"):
+        env.reset(jnp.zeros((4, 3)), jnp.full(4, jnp.inf))
+    jax.eval_shape(env.reset, bad, jnp.zeros(4))  # traced: no value check

@@ -97,7 +97,7 @@ SCALES = {
         loop_physics="kinematic",
         budget_min=150.0,
         predicted_s={
-            "data_spartan": 3000,
+            "data_spartan": 1200,  # MuJoCo C physics (sim.physics=auto on CPU)
             "data_saras": 300,
             "frame_cache": 160,
             "spartan_prior_s0": 20,

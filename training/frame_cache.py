@@ -30,12 +30,12 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jspartan import files
 from jspartan.data import dataset as D
 from jspartan.data import windows as W
 from jspartan.data.labels import label_stride
@@ -93,17 +93,11 @@ def _file(i: int, d: int) -> str:
 
 
 def _atomic_save(path: str, array: np.ndarray) -> None:
-    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(path), prefix=".tmp-", suffix=".npy")
-    try:
-        with os.fdopen(fd, "wb") as f:
+    with files.atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
             np.save(f, array)
             f.flush()
             os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 class FrameCache:

@@ -18,13 +18,13 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass
 from typing import Any
 
 import ml_collections
 import numpy as np
 
+from jspartan import files
 from jspartan.errors import UserError
 
 FORMAT = "jspartan-weights/1"
@@ -79,18 +79,7 @@ def save(path: str, variables: dict, config: ml_collections.ConfigDict, kind: st
         "info": json.dumps(info or {}, sort_keys=True),
     }
     data = st_save(_flatten(variables), metadata=meta)
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)), prefix=".tmp-")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    files.atomic_write_bytes(path, data)
 
 
 def load(path: str) -> Weights:

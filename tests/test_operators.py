@@ -822,32 +822,26 @@ def test_becoming_free_starts_a_planning_pause_and_redraws_the_overlap():
 
 @pytest.mark.slow
 def test_the_bimanual_level_moves_both_arms_active_the_way_it_says():
-    """Demo-pace episodes (speed x3) in MJX, 40 s each, in one vmapped program, two per
-    population level ``bimanual`` 0, 0.5 and 1 (same users' other fields, boards and keys):
-    the share of 1 Hz label frames with both arms active rises with the level (strictly
-    from 0 to 1)."""
+    """Two demo-pace episodes (speed x3, 40 s, no pauses) per population level
+    ``sim.bimanual`` 0, 0.5 and 1 (same users' other fields, boards and keys; MuJoCo C
+    physics, the CPU dataset path): the share of 1 Hz label frames with both arms active
+    rises with the level (strictly from 0 to 1)."""
+    from jspartan.config import load_config
     from sims import spartan_task
-    from sims.rollout import rollout_segment, rollout_start
-    from sims.users import sample_users
 
-    env = spartan_task.make_env(20, "loops", 0.005)
-    levels = (0.0, 0.5, 1.0)
-    users = [
-        sample_users(jax.random.PRNGKey(3), 2, 3.0, bimanual=b, pause_scale=0.0) for b in levels
-    ]
-    user = jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *users)
-    keys = jnp.tile(jax.random.split(jax.random.PRNGKey(4), 2), (3, 1))
-
-    @jax.jit
-    @jax.vmap
-    def run(u, k):
-        carry, k_run = rollout_start(env, k)
-        _, frames = rollout_segment(env, u, carry, jax.random.split(k_run, 400))
-        return frames.verb
-
-    verb = np.asarray(run(user, keys))[:, ::10]  # (6, 40, 2) at 1 Hz
-    both = ((verb[..., 0] != V.NULL_VERB) & (verb[..., 1] != V.NULL_VERB)).reshape(3, -1)
-    frac = both.mean(axis=1)
+    frac = []
+    for level in (0.0, 0.5, 1.0):
+        cfg = load_config(
+            "spartan:tiny",
+            [
+                "sim.episode_s_max=40.0",
+                "sim.physics=mujoco",
+                "sim.pause_scale=0.0",
+                f"sim.bimanual={level}",
+            ],
+        )
+        verb = spartan_task.make_chunk_runner(cfg)(np.arange(2))["verb"][:, ::10]
+        frac.append(((verb[..., 0] != V.NULL_VERB) & (verb[..., 1] != V.NULL_VERB)).mean())
     assert frac[0] <= frac[1] <= frac[2] and frac[0] < frac[2], frac
 
 

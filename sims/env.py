@@ -280,6 +280,12 @@ class PegRingEnv:
         )
 
     # ------------------------------------------------------------ tool poses
+    @property
+    def tools_are_all_mocaps(self) -> bool:
+        """The instruments' bodies are every mocap body: :meth:`mocap_poses` is then in
+        mocap order (a whole ``mocap_pos`` / ``mocap_quat``)."""
+        return self._mocap_perm is not None
+
     def mocap_poses(self, tip, grip):
         """The instruments' mocap poses from the arm state, in mocap order when the tools
         are every mocap body (else in ``_mocap_ids`` order): (pos (6, 3), quat (6, 4))."""

@@ -103,9 +103,8 @@ class MjcScenes:
     """``n`` scenes of ``env``'s model, one ``MjData`` each, stepped on the host."""
 
     def __init__(self, env: PegRingEnv, n: int, threads: int = 2):
-        self.env = env
         self.m = env.mj_model
-        if env._mocap_perm is None:
+        if not env.tools_are_all_mocaps:
             raise UserError("the MuJoCo C path needs the instruments to be every mocap body")
         self.data = [mujoco.MjData(self.m) for _ in range(n)]
         self.qp = np.asarray(env.ids.ring_qpos)[:, None] + np.arange(7)[None]  # (4, 7)

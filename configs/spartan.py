@@ -31,6 +31,9 @@ def sim_config() -> ml_collections.ConfigDict:
     # for handovers, 1 every free hand takes work at once (the fully parallel operator).
     c.bimanual = users.BIMANUAL_DEFAULT
     c.pause_scale = 1.0  # planning pauses and looks between pieces of work (0: none)
+    # Variation of a user between episodes, the form of the day (sims.users.episode_form:
+    # pace, pauses, per-phase pauses; 0: every episode of a user alike).
+    c.episode_spread = 1.0
     # Ring physics: mjx, mujoco (MuJoCo C on the host, several times MJX's pace on a CPU) or
     # auto = mujoco on CPU, mjx on an accelerator (sims.mjc_physics).
     c.physics = "auto"
@@ -126,6 +129,7 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
         c.sim.speed_scale = 4.0
         c.sim.bimanual = 1.0
         c.sim.pause_scale = 0.0
+        c.sim.episode_spread = 0.0
         c.sim.chunk = 4
         c.render.height = c.render.width = 64
         # A few CPU minutes: a small backbone on 64x64 frames, short schedule.

@@ -54,6 +54,7 @@ ZERO_OK = (
     "sim.hold_s",
     "sim.place_miss_scale",
     "sim.pause_scale",
+    "sim.episode_spread",
     "model.mhi_threshold",
     "model.num_filters",  # 0: the backbone's own width
     "train.cache_draws",  # 0: frames rendered on the fly

@@ -22,7 +22,7 @@ from sims import vocab
 from sims.env import PegRingEnv, solver_mode
 from sims.mjc_physics import physics_mode
 from sims.rollout import episode_end, rollout_segment, rollout_start
-from sims.users import BIMANUAL_DEFAULT, sample_users
+from sims.users import BIMANUAL_DEFAULT, episode_form, sample_users
 
 
 @functools.lru_cache(maxsize=8)
@@ -75,6 +75,24 @@ def users_of(cfg):
 
 def episode_key(cfg, i):
     return jax.random.fold_in(jax.random.PRNGKey(cfg.seed), i)
+
+
+# The key of an episode's form of the day (``sims.users.episode_form``): a fold of the episode
+# key apart from the splits that draw its board, operator state and ticks.
+_FORM_FOLD = 7
+
+
+def episode_users(cfg, users, indices):
+    """The users of episodes ``indices`` (user ``i % cfg.users``), each in their form of the
+    day (``sim.episode_spread``); numpy arrays stacked on the episodes."""
+    idx = np.asarray(indices, np.int32)
+    picked = jax.tree_util.tree_map(lambda a: np.asarray(a)[idx % cfg.users], users)
+    spread = float(cfg.sim.get("episode_spread", 1.0))
+    if spread == 0.0:
+        return picked
+    keys = jax.vmap(lambda i: jax.random.fold_in(episode_key(cfg, i), _FORM_FOLD))(jnp.asarray(idx))
+    formed = jax.vmap(lambda u, k: episode_form(u, k, spread))(picked, keys)
+    return jax.tree_util.tree_map(np.asarray, formed)
 
 
 def episode_sharding():
@@ -159,8 +177,7 @@ def make_chunk_runner(cfg):
         split = shard is not None and len(indices) % jax.device_count() == 0
         put = (lambda x: jax.device_put(x, shard)) if split else jnp.asarray
         idx = put(np.asarray(indices, np.int32))  # episodes split over devices (SPMD, no comms)
-        pick = np.asarray(indices) % cfg.users
-        user = jax.tree_util.tree_map(lambda a: put(np.asarray(a)[pick]), users)
+        user = jax.tree_util.tree_map(put, episode_users(cfg, users, indices))
         get_step = segment_fn(user, idx, split)
         carry, k_run = init_b(idx)
         keys = np.asarray(split_b(k_run))
@@ -231,8 +248,7 @@ def make_mjc_chunk_runner(cfg, threads: int | None = None):
     def run(indices, progress=None):
         idx = np.asarray(indices, np.int32)
         c = len(idx)
-        pick = idx % cfg.users
-        user = jax.tree_util.tree_map(lambda a: jnp.asarray(np.asarray(a)[pick]), users)
+        user = jax.tree_util.tree_map(jnp.asarray, episode_users(cfg, users, idx))
         qpos0, mpos, mquat, op, k_run = start(jnp.asarray(idx))
         keys = np.asarray(split_b(k_run))  # (C, n, 2): rollout_init's per-tick keys
         scenes = MjcScenes(env, c, threads or min(os.cpu_count() or 1, c))

@@ -85,6 +85,16 @@ THINK_S_RANGE = (0.05, 4.0)
 PHASE_THINK_RANGE = (0.2, 6.0)
 LOOK_P_RANGE = (0.0, 0.3)
 LOOK_S_RANGE = (2.0, 12.0)
+# The form of the day: the same user varies between episodes. Each episode draws, at
+# ``episode_spread`` 1, a pace factor log-uniform in EPISODE_PACE_RANGE (speed times it,
+# reaction and hesitations divided by it), a pause factor log-uniform in EPISODE_PAUSE_RANGE
+# (planning pauses and looks) and, per phase, a factor log-uniform in EPISODE_PHASE_RANGE on
+# that phase's pauses (the board of the day: a transfer that needs re-planning). Each
+# factor is divided by its mean, so the user's mean pauses are kept; ``episode_spread``
+# scales the log-widths (0: every episode of a user alike).
+EPISODE_PACE_RANGE = (0.88, 1.14)
+EPISODE_PAUSE_RANGE = (0.4, 2.5)
+EPISODE_PHASE_RANGE = (0.33, 3.0)
 
 
 def _log_uniform(key, lo, hi, shape=()):
@@ -145,6 +155,42 @@ def sample_user(
         phase_think=_log_uniform(kc[3], *PHASE_THINK_RANGE, shape=(6,)),
         look_p=jax.random.uniform(kc[4], (), minval=LOOK_P_RANGE[0], maxval=LOOK_P_RANGE[1]),
         look_s=_log_uniform(kc[5], *LOOK_S_RANGE) * pause_scale / speed_scale,
+    )
+
+
+def _mean_one_log_uniform(key, lo, hi, spread, shape=()):
+    """Log-uniform in ``[lo, hi] ** spread``, divided by its mean (so the mean is 1)."""
+    a, b = spread * jnp.log(lo), spread * jnp.log(hi)
+    x = jnp.exp(jax.random.uniform(key, shape, minval=a, maxval=b))
+    mean = jnp.where(b > a, (jnp.exp(b) - jnp.exp(a)) / jnp.maximum(b - a, 1e-12), 1.0)
+    return x / mean
+
+
+def episode_form(user: UserParams, key: jax.Array, spread=1.0) -> UserParams:
+    """``user`` as they perform one episode (the form of the day, ranges above).
+
+    ``spread`` 0 returns ``user`` unchanged; the factors come from ``key`` alone, so an
+    episode's form does not depend on which other episodes are generated with it. The pace
+    factor keeps the mean speed only approximately (it is near 1 on a narrow range).
+    """
+    k_pace, k_pause, k_phase = jax.random.split(key, 3)
+    pace = jnp.exp(
+        jax.random.uniform(
+            k_pace,
+            (),
+            minval=spread * jnp.log(EPISODE_PACE_RANGE[0]),
+            maxval=spread * jnp.log(EPISODE_PACE_RANGE[1]),
+        )
+    )
+    pause = _mean_one_log_uniform(k_pause, *EPISODE_PAUSE_RANGE, spread)
+    phase = _mean_one_log_uniform(k_phase, *EPISODE_PHASE_RANGE, spread, shape=(6,))
+    return user.replace(
+        speed=user.speed * pace,
+        reaction=user.reaction / pace,
+        hesitation_s=user.hesitation_s / pace,
+        think_s=user.think_s * pause,
+        look_s=user.look_s * pause,
+        phase_think=user.phase_think * phase,
     )
 
 

@@ -852,7 +852,8 @@ def test_planning_pauses_lengthen_the_phases_the_way_they_say():
     work starts later, so the first configuration (all rings on the green peg) is reached
     no sooner in either episode and later in all (a user who plans quickly may lose less
     than a tick), and the frames where neither hand is active (the pauses are labelled
-    null) grow. MuJoCo C physics (the CPU dataset path)."""
+    null) grow. MuJoCo C physics (the CPU dataset path); the episodes' form of the day is
+    off (``sim.episode_spread`` 0) so only the pause scale differs."""
     from jspartan.config import load_config
     from sims import spartan_task
 
@@ -860,7 +861,12 @@ def test_planning_pauses_lengthen_the_phases_the_way_they_say():
     for scale in (0.0, 3.0):
         cfg = load_config(
             "spartan:tiny",
-            ["sim.episode_s_max=60.0", "sim.physics=mujoco", f"sim.pause_scale={scale}"],
+            [
+                "sim.episode_s_max=60.0",
+                "sim.physics=mujoco",
+                "sim.episode_spread=0.0",
+                f"sim.pause_scale={scale}",
+            ],
         )
         out[scale] = spartan_task.make_chunk_runner(cfg)(np.arange(2))
     first = {}
@@ -873,3 +879,65 @@ def test_planning_pauses_lengthen_the_phases_the_way_they_say():
         for s, f in out.items()
     }
     assert idle[3.0] > idle[0.0], idle
+
+
+def test_episode_form_varies_a_user_between_episodes_within_its_stated_ranges():
+    """``sims.users.episode_form`` on 4000 episode keys of one user: the pace factor
+    (speed ratio) stays inside EPISODE_PACE_RANGE and moves the reaction and hesitation
+    inversely; the pause and per-phase factors stay inside their ranges divided by the
+    log-uniform mean and average 1 (the user's mean pauses are kept, within 3 %);
+    ``spread`` 0 returns the user unchanged; the same key gives the same form."""
+    from sims import users as U
+
+    user = U.sample_user(jax.random.PRNGKey(3))
+    keys = jax.random.split(jax.random.PRNGKey(0), 4000)
+    formed = jax.vmap(lambda k: U.episode_form(user, k))(keys)
+    pace = np.asarray(formed.speed / user.speed)
+    lo, hi = U.EPISODE_PACE_RANGE
+    assert pace.min() >= lo - 1e-6 and pace.max() <= hi + 1e-6 and pace.std() > 0.03
+    np.testing.assert_allclose(np.asarray(formed.reaction * pace), float(user.reaction), rtol=1e-5)
+    np.testing.assert_allclose(
+        np.asarray(formed.hesitation_s * pace), float(user.hesitation_s), rtol=1e-5
+    )
+
+    def mean_of(lo, hi):
+        return (hi - lo) / np.log(hi / lo)
+
+    for got, ref, rng in (
+        (formed.think_s, user.think_s, U.EPISODE_PAUSE_RANGE),
+        (formed.look_s, user.look_s, U.EPISODE_PAUSE_RANGE),
+        (formed.phase_think, user.phase_think, U.EPISODE_PHASE_RANGE),
+    ):
+        f = np.asarray(got / ref)
+        m = mean_of(*rng)
+        assert f.min() >= rng[0] / m - 1e-5 and f.max() <= rng[1] / m + 1e-5
+        assert abs(f.mean() - 1.0) < 0.03, f.mean()
+    # The pause factor is one per episode (think and look move together), the phase factors
+    # one per phase and episode.
+    np.testing.assert_allclose(
+        np.asarray(formed.think_s / user.think_s), np.asarray(formed.look_s / user.look_s), rtol=1e-5
+    )
+    assert np.asarray(formed.phase_think / user.phase_think).std(axis=1).mean() > 0.2
+    same = U.episode_form(user, keys[7])
+    assert float(same.speed) == float(formed.speed[7])
+    still = U.episode_form(user, keys[7], 0.0)
+    for a, b in zip(jax.tree_util.tree_leaves(still), jax.tree_util.tree_leaves(user)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6)
+
+
+def test_episodes_of_one_user_differ_in_form_only_with_episode_spread():
+    """``spartan_task.episode_users``: episodes 0 and 4 of a 4-user config are the same user;
+    at ``sim.episode_spread`` 0 their parameters are equal, at 1 their pace and pauses
+    differ, and an episode's form does not depend on the other episodes asked with it."""
+    from jspartan.config import load_config
+    from sims import spartan_task
+
+    cfg = load_config("spartan:tiny", ["users=4", "sim.episode_spread=0.0"])
+    users = spartan_task.users_of(cfg)
+    flat = spartan_task.episode_users(cfg, users, [0, 4])
+    assert flat.speed[0] == flat.speed[1] and (flat.phase_think[0] == flat.phase_think[1]).all()
+    cfg1 = load_config("spartan:tiny", ["users=4", "sim.episode_spread=1.0"])
+    formed = spartan_task.episode_users(cfg1, users, [0, 4])
+    assert formed.speed[0] != formed.speed[1] and formed.think_s[0] != formed.think_s[1]
+    alone = spartan_task.episode_users(cfg1, users, [4])
+    assert alone.speed[0] == formed.speed[1]

@@ -915,7 +915,9 @@ def test_episode_form_varies_a_user_between_episodes_within_its_stated_ranges():
     # The pause factor is one per episode (think and look move together), the phase factors
     # one per phase and episode.
     np.testing.assert_allclose(
-        np.asarray(formed.think_s / user.think_s), np.asarray(formed.look_s / user.look_s), rtol=1e-5
+        np.asarray(formed.think_s / user.think_s),
+        np.asarray(formed.look_s / user.look_s),
+        rtol=1e-5,
     )
     assert np.asarray(formed.phase_think / user.phase_think).std(axis=1).mean() > 0.2
     same = U.episode_form(user, keys[7])

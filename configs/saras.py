@@ -25,7 +25,7 @@ def sim_config() -> ml_collections.ConfigDict:
     c.episode_s_max = 45.0  # rollout cap; a recording ends hold_s after the AS is home
     c.hold_s = 1.0
     c.speed_scale = 1.7  # operator speed multiplier: ~20 s recordings as in the paper
-    c.chunk = 15  # recordings per vmapped call (keep <= 16 on CPU: SIM-NOTES deadlock)
+    c.chunk = 15  # recordings per vmapped call (keep <= 16 on CPU: MJX deadlock, docs/bench/sim.md)
     c.balanced = True  # colour = index % 3 (5 per colour for 15 recordings)
     c.adversarial = False  # MS cuts into the AS path and dawdles at the exchange
     # MJX's solver loops: loops, unrolled, scanned, or auto = unrolled on an accelerator, loops

@@ -22,7 +22,7 @@ def sim_config() -> ml_collections.ConfigDict:
     c.substeps = 50  # physics steps per control tick -> 10 Hz frames and labels
     # Rollout length cap; episodes end hold_s after phase 5 starts, and a chunk stops with its
     # longest episode, so the cap only bounds a stalled run. The slowest users need ~480-500 s
-    # (session 9: 480 s cut one of 32 default episodes off in phase 4, at 478 s).
+    # (a 480 s cap cut one of 32 default episodes off in phase 4, at 478 s).
     c.episode_s_max = 600.0
     c.hold_s = 5.0
     c.speed_scale = 1.0  # operators' speed multiplier (demo episodes are faster)
@@ -37,7 +37,7 @@ def sim_config() -> ml_collections.ConfigDict:
     # Ring physics: mjx, mujoco (MuJoCo C on the host, several times MJX's pace on a CPU) or
     # auto = mujoco on CPU, mjx on an accelerator (sims.mjc_physics).
     c.physics = "auto"
-    c.chunk = 16  # scenes per vmapped call on CPU (keep <= 16: SIM-NOTES deadlock)
+    c.chunk = 16  # scenes per vmapped call on CPU (keep <= 16: MJX deadlock, docs/bench/sim.md)
     c.chunk_gpu = 1024  # scenes per vmapped call on an accelerator
     # MJX's solver loops: loops, unrolled, scanned, or auto = unrolled on an accelerator, loops
     # on CPU (why, with the measured figures: sims.env.solver_mode).

@@ -71,7 +71,7 @@ KIN_SCALE = np.array([0.1, 0.1, 0.05, 0.5], np.float32)
 
 
 def default_config() -> ml_collections.ConfigDict:
-    """The evaluation of issue 8: 30 s episodes, MJX physics, adversarial surgeons."""
+    """The closed-loop evaluation: 30 s episodes, MJX physics, adversarial surgeons."""
     c = ml_collections.ConfigDict()
     c.perception = "oracle"
     c.physics = "mjx"

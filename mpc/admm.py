@@ -137,7 +137,7 @@ def admm_core(config: MPCConfig, sp, alpha, v0, y1, y2, halfspaces):
     Inside, the layout is coordinate-major, (4, p, *batch), and the four iterates
     travel through the loop as one (4, 4, p, *batch) array: the shared V-system is
     then one batched matmul with no transposes, and XLA:CPU emits 8 thunks per
-    iteration instead of ~15 (batched call 1.6x faster, docs/bench/mpc.md, session 5).
+    iteration instead of ~15 (batched call 1.6x faster, docs/bench/mpc.md).
     """
     from mpc.qp import project_velocity_axis
 

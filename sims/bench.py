@@ -3,7 +3,8 @@
 Figures (all from one run, same device):
 - ``physics_steps_per_s``: ``mjx.step`` of the full scene (4 rings, 8 pegs, two
   instruments, all contacts of the model) in a ``lax.scan``, vmapped over
-  ``--envs`` scenes (CPU: chunks of 16, see SIM-NOTES deadlock), counted as
+  ``--envs`` scenes (CPU: chunks of 16, as larger MJX batches deadlock there,
+  docs/bench/sim.md), counted as
   scenes x steps / wall second.
 - ``rollout_sim_s_per_wall_s``: complete episodes (operator + env + labels,
   ``sims.rollout.rollout``) vmapped over ``--rollout-envs`` scenes: simulated

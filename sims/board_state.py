@@ -76,12 +76,12 @@ def on_top(pos):
     off the peg axis (at most 6 mm), and lifting the ring under it would drag it along.
     The reach is the footprints' own (``COVER_XY``, 19.5 mm), not more: a ring fallen
     beside a peg lies 18-22 mm from its axis (MJX drops), and with a wider reach
-    (2.2 times the outer radius, 20.9 mm, before) a ring stacked on that peg held it
+    (2.2 times the outer radius, 20.9 mm) a ring stacked on that peg would hold it
     covered, so no hand would take it again. A ring on a peg does not cover a ring at
     another location: the peg through its hole holds it, so lifting a ring fallen beside
     the stack leaves it in place. Without this, a ring in a stack that tilted towards a
-    fallen ring (16.5 mm off, 3.3 mm higher) kept it covered for good: both hands idled
-    to the episode cap in 11 of 16 default episodes (session 9).
+    fallen ring (16.5 mm off, 3.3 mm higher) would keep it covered for good: both hands
+    idled to the episode cap in 11 of 16 default episodes (docs/bench/operator.md).
     """
     dxy = jnp.linalg.norm(pos[:, None, :2] - pos[None, :, :2], axis=-1)
     higher = pos[None, :, 2] > pos[:, None, 2] + 1e-3

@@ -46,7 +46,7 @@ _forward = jax.jit(mjx.forward)
 
 def full_precision(fn):
     """Traces ``fn`` with float32 matmuls in full precision. XLA:GPU otherwise runs them in
-    TF32 on Ampere and later (H100), as MuJoCo Playground warns (its issue 86): physics
+    TF32 on Ampere and later (H100), as MuJoCo Playground's documentation warns: physics
     then differs between GPU generations and from MuJoCo C beyond float32 rounding. No
     effect on CPU."""
 
@@ -64,8 +64,8 @@ SOLVER_MODES = ("loops", "unrolled", "scanned", "auto")
 def solver_mode(mode: str, what: str = "sim.solver") -> str:
     """The solver mode that config ``sim.solver`` names: ``loops`` (MJX's own), ``unrolled``
     or ``scanned`` (fixed-length masked loops, :mod:`sims.solver_unroll`), or ``auto``:
-    unrolled on an accelerator (on one H100, session 12: 1.30x the scanned step at the dataset's
-    46 scenes and 1.13x at 4096 envs, docs/BENCHMARKS.md), loops on CPU. ``what`` names the
+    unrolled on an accelerator (on one H100 1.30x the scanned step at the dataset's 46
+    scenes and 1.13x at 4096 envs, docs/bench/sim.md), loops on CPU. ``what`` names the
     setting in the error for a bad ``mode``."""
     if mode not in SOLVER_MODES:
         raise UserError(f"{what}={mode!r}: use one of {', '.join(SOLVER_MODES)}")

@@ -80,7 +80,7 @@ def _task_module(task):
 def chunk_size(cfg, platform: str, n_devices: int) -> int:
     """Episodes per vmapped call: a function of the config and the machine only.
 
-    CPU: ``sim.chunk`` (small: XLA deadlock with large MJX batches, SIM-NOTES);
+    CPU: ``sim.chunk`` (small: XLA deadlock with large MJX batches, docs/bench/sim.md);
     accelerators: ``sim.chunk_gpu``; never more than the dataset's episodes (a
     4-episode CPU run does not pad to 16 scenes). It does not depend on how many
     episodes are left, so a resumed run compiles the same batch shape and writes

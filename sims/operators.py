@@ -194,7 +194,7 @@ WAIT_MAX_S = 2.0  # longest single pause (a reaction delay or a hesitation)
 CHAIN_REACT = 0.3  # delay between sub-movements of one action, fraction of a reaction time
 # The giver lets go this long after it would react to the receiver's closing: it feels the
 # receiver take the ring first. Receiver grasps of quick users took under 1.5 s without it
-# (7 of the 34 segments under 1.5 s in the session-3 runs).
+# (7 of 34 segments under 1.5 s in 4 default episodes).
 HANDOFF_S = 0.5
 # SPARTAN-only spread of pace (``sims.users.compress_pace``): each user's speed and reaction
 # time keep this fraction of their log-distance from the population's midpoint. With the
@@ -223,7 +223,7 @@ PLACE_DEPTH_X = 0.6
 def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, key, ctrl_dt):
     """Advances arm ``arm``'s state machine one tick; returns (op, velocity (4,), grip)."""
     k_react, k_hes, k_hlen, k_trem, k_bow, k_miss, k_aim = jax.random.split(key, 7)
-    # Keys of the placement draws from a separate fold (the seven above are those of before).
+    # Keys of the placement draws from a separate fold, so the seven above stay as they are.
     k_pmiss, k_pang, k_psize = jax.random.split(jax.random.fold_in(key, 7), 3)
     other = 1 - arm
     mode, ring = op.mode[arm], op.ring[arm]
@@ -286,7 +286,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     fine = jnp.isin(mode, jnp.array([DESCEND, LOWER]))
     idle_speed = jnp.where(mode == IDLE, 0.4, 1.0)
     # Own free-space transports (reach a ring, carry it) go at TRANSPORT_SPEED: they were the
-    # short actions (p95 4.5 s against 6-8 s for grasps and handovers in the session-3 runs).
+    # short actions (p95 4.5 s against 6-8 s for grasps and handovers in 4 default episodes).
     idle_speed = jnp.where(jnp.isin(mode, jnp.array([REACH, CARRY])), TRANSPORT_SPEED, idle_speed)
     v, dist = move_velocity(
         tip,
@@ -340,7 +340,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
     other_busy = op.mode[other] != IDLE
     # "Last": every ring but the one the other hand is putting down is in place for this
     # phase (else the other hand takes up new work at once and the hover lasted under 1.5 s:
-    # 7 of the 34 segments under 1.5 s in the session-3 runs).
+    # 7 of 34 segments under 1.5 s in 4 default episodes).
     settled_next = B.settled(pos, ring_loc, wp)
     last = ~jnp.any(~settled_next & (jnp.arange(4) != op.ring[other]))
     pre_ok = (

@@ -7,7 +7,7 @@ pure and jitted (``height``, ``width`` and ``scene`` static; called eagerly it w
 dispatch op by op, ~10x slower on CPU than compiling it); vmap it over frames, over
 :class:`RenderParams`, or both, inside other jitted code too.
 
-How (measured in ``../shared/SIM-NOTES.md``): the static geoms (table, board,
+How (measured: docs/bench/render.md): the static geoms (table, board,
 pegs, any other static geom of the model) are cast over every pixel into a
 background of depth, shaded colour and object id, which depends only on the
 camera and light; vmapped over frames with shared params it is computed once.

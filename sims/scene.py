@@ -4,7 +4,7 @@ The committed ``sims/assets/spartan.xml`` is the output of :func:`build_xml`
 (``python -m sims.scene`` rewrites it; a test checks they agree), so the XML a
 user opens in MuJoCo's viewer is exactly the model the code steps.
 
-Modelling choices (measured in ``../shared/SIM-NOTES.md``):
+Modelling choices (measured: docs/bench/sim.md, "The scene"):
 - pegs and ring segments are capsules (cylinders take MJX's slow SDF path);
 - ring segments collide with pegs through contype/conaffinity bits; a ring meets the
   table through one invisible sphere (the tube's radius) at each polygon vertex. A
@@ -43,12 +43,12 @@ from sims import layout as L
 ASSET_DIR = os.path.join(os.path.dirname(__file__), "assets")
 TIMESTEP = 0.002
 # The solver's caps. Newton 4: with 3 a ring dropped onto another was thrown off the peg
-# (test_chaotic_drops_reach_the_same_end_state). Line search 4 (was 8): over 4 default
+# (test_chaotic_drops_reach_the_same_end_state). Line search 4, not 8: over 4 default
 # rollouts (1,200 s simulated, ~85k Newton iterations, MJX) 64% of line searches ended at
 # their initial bracket, 93% within 4 steps and 5.7% ran into the cap of 8 without
 # converging, so a cap of 4 cuts ~1% more short; MJX against MuJoCo C and the stacking
 # tests are unchanged, and with the masked solver on a GPU every step pays the cap
-# (docs/BENCHMARKS.md, session 11).
+# (1.28x at 46 scenes on an H100, docs/bench/sim.md).
 ITERATIONS, LS_ITERATIONS = 4, 4
 # Ring-ring pairs: damping ratio 1.5. A ring released over a peg meets a ring resting round
 # it at ~0.8 m/s, 1.6 mm per step against 3 mm of two tubes. Critically damped (the default)

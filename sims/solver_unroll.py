@@ -4,21 +4,20 @@ MJX 3.17's Newton solver is a ``lax.while_loop`` (at most ``opt.iterations`` ste
 line search in a ``lax.scan`` of ``lax.cond`` (``opt.ls_iterations`` steps). On a GPU every
 while-loop step hands its predicate to the host and each loop boundary cuts XLA's command
 buffers (CUDA graphs) short; at the dataset's 46 scenes a physics step is launch- and
-sync-bound (1.29 ms on an H100, docs/BENCHMARKS.md, session 6). Inside
+sync-bound (docs/bench/sim.md, "The solver"). Inside
 :func:`masked_solver` both loops become their fixed maximum of masked steps: a step runs
 only where the loop would still be running, so per scene the result is the loop's (under
 ``vmap`` the loops already run every scene's body and select). The price is a larger
 program (compile time). ``PegRingEnv(solver="unrolled")``; config ``sim.solver``,
-``jspartan bench sim --solver``. On an H200 (session 7) it gave 1.33x physics at 46 scenes
-and 1.28x at 4096 (1.10M env-steps/s); on CPU it is 1.7x slower, so ``auto`` keeps the
-loops there.
+``jspartan bench sim --solver``. On an H200 it gave 1.33x physics at 46 scenes and 1.28x
+at 4096 envs over the loops; on CPU it is 1.7x slower, so ``auto`` keeps the loops there.
 
 ``scanned`` (:func:`masked_solver` with ``mode="scanned"``) runs the same masked steps as
 ``lax.scan`` loops of fixed length instead of unrolling them: no predicate goes to the host
 (a scan's trip count is static) and no ``lax.cond`` is left, while the program holds one
 Newton step and one line-search step (unrolled: ``iterations x (1 + ls_iterations)``
 copies), so it compiles about as fast as the loops. The results equal the unrolled ones
-(test: ``test_masked_solver_loops_match_the_loops``). On one H100 (session 12) its step is
+(test: ``test_masked_solver_loops_match_the_loops``). On one H100 its step is
 slower, 0.89 ms against unrolled's 0.69 ms at 46 scenes (each of the 4 + 16 loop trips per
 step is a separate launch sequence) and 0.90M against 1.02M env-steps/s at 4096, so ``auto``
 picks ``unrolled`` on an accelerator; ``scanned`` stays for short runs, where compile time

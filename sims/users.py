@@ -53,7 +53,7 @@ REACTION_MID = (0.3 * 1.2) ** 0.5
 # A misaimed release (depth misjudged through the endoscope) puts the ring's hole this far
 # beside the peg. Dropped from the release height in MJX: up to 5 mm the ring slides onto the
 # peg (hole radius 6.5 mm, peg 2.5 mm), 6 mm jams it tilted on the peg or tips it off, 7-12 mm
-# drops it beside the peg (scratch drops, docs/bench/operator.md session 4).
+# drops it beside the peg (docs/bench/sim.md, "The scene").
 PLACE_ERR_RANGE = (0.006, 0.011)
 PLACE_MISS_RANGE = (0.1, 0.35)
 # Routing of a ring bound for the other half (the SPARTAN operator, ``sims.operator_choice``):

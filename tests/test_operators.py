@@ -187,8 +187,8 @@ def test_a_ring_for_the_other_half_is_carried_across_or_relayed_on_a_black_peg()
 def test_grasp_point_lies_on_the_rim_of_a_tilted_ring():
     """Compared against the env's own grasp test (``ring_axis_distance``, the distance from a
     point to the ring's centre line): the operator's grasp point is on the rim of rings tilted
-    up to 30 degrees (the horizontal-circle point of before was 3 mm off at 17 degrees,
-    beyond ``grasp_tol``), a miss point is ``MISS_OFFSET`` outside it, and for a flat ring it is
+    up to 30 degrees (a point on the horizontal circle through the centre would be 3 mm off
+    at 17 degrees, beyond ``grasp_tol``), a miss point is ``MISS_OFFSET`` outside it, and for a flat ring it is
     the hand-worked point centre + r * (horizontal unit vector toward the trocar)."""
     from sims import env as E
     from sims import rotations as R
@@ -362,10 +362,10 @@ def test_the_receivers_closing_tolerance_is_inside_the_envs_grasp_tolerance():
 def test_a_receiver_waiting_at_the_stand_off_closes_in_after_a_short_pause():
     """Hand-built handover, the right arm holding ring 0 still at the exchange point. A left
     arm ``RECV_STANDOFF`` outside the rim point (hand-worked: rim point plus that distance
-    along the horizontal outward direction) counts as arrived and goes in (``recv_in``); at
-    1.5 cm (the stand-off of before) it does not. Its pause before closing in is
-    ``CHAIN_REACT`` of the reaction delay drawn with the same key for a non-chained exit
-    (the giver gave up: ``recv_go`` -> ``idle``), within the one tick of integer rounding."""
+    along the horizontal outward direction) counts as arrived and goes in (``recv_in``). Its
+    pause before closing in is ``CHAIN_REACT`` of the reaction delay drawn with the same key
+    for a non-chained exit (the giver gave up: ``recv_go`` -> ``idle``), within the one tick
+    of integer rounding."""
     user = _still_user()
     exch = jnp.asarray(L.EXCHANGE_POINT)
     rim = O._grasp_point(0, exch, False)
@@ -472,7 +472,7 @@ def test_no_pre_positioning_while_a_ring_other_than_the_last_one_is_out_of_place
     """The pre-positioning board of the test above, but ring 2 is off the blue peg, on the
     board and still rolling (so no hand can take it yet): the left arm's ring is not the last
     of the phase, the left arm will take up new work after it, and the right arm stays idle
-    (such hovers stood down within 1.5 s in the session-3 runs)."""
+    (such hovers would stand down within 1.5 s)."""
     user = _still_user()
     t = L.RING_TUBE + 1e-4
     red, blue = L.PEG_XY[L.PEG_OF_COLOUR["red"]], L.PEG_XY[L.PEG_OF_COLOUR["blue"]]
@@ -601,10 +601,10 @@ def test_a_ring_that_missed_its_peg_is_seen_from_the_board_and_taken_again():
 
 def test_a_ring_beside_a_stack_is_not_covered_by_the_stacks_tilted_top_ring():
     """``board_state.on_top`` against hand-worked boards (the deadlock of 11 of 16 default
-    episodes in session 9, ep 3's end state): ring 0 fell 19 mm from the green peg's axis, the
+    episodes, built from one such end state): ring 0 fell 19 mm from the green peg's axis, the
     stack's top ring (on the peg, 3.5 mm off-axis towards it, 16 mm away and 3.3 mm higher)
     overhangs its rim. That ring is held by the peg, so ring 0 is free to take, and the hand that
-    missed goes back for it (``reach``); before, both hands idled to the episode cap. Controls:
+    missed goes back for it (``reach``); otherwise both hands idle to the episode cap. Controls:
     a ring lying across ring 0 on the board covers it, and in a stack the lower rings are
     covered."""
     from sims import board_state as B

@@ -254,7 +254,7 @@ def test_bench_render_runs():
 def test_entry_points_are_compiled_not_eager():
     """``render``, ``render_ids``, ``background`` and the loop's ``render_frame`` are jitted
     (sizes and scene static): called eagerly, op-by-op dispatch took 40 s for one 64x64
-    ``render_ids`` on CPU against 3.8 s compiled (docs/BENCHMARKS.md, session 8)."""
+    ``render_ids`` on CPU against 3.8 s compiled (docs/bench/render.md)."""
     from jspartan import loop as LP
 
     for fn in (RD.render, RD.render_ids, RD.background, LP.render_frame):

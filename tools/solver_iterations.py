@@ -5,8 +5,8 @@ control ticks with the solver loops replaced by counting masked loops (the same 
 the loops: ``sims.solver_unroll``), and prints two histograms as JSON: Newton iterations per
 physics step, and line-search steps per Newton iteration that ran (an iteration past the
 solver's own stop is not counted). A count at the cap (``opt.iterations``,
-``opt.ls_iterations``) means the loop was cut there. Session 11 (docs/BENCHMARKS.md) used it
-to pick ``sims.scene.LS_ITERATIONS``.
+``opt.ls_iterations``) means the loop was cut there. Its histograms chose
+``sims.scene.LS_ITERATIONS`` (docs/bench/sim.md).
 
   python tools/solver_iterations.py [--envs 4] [--ticks 300] [--ls-iterations 8]
 """

@@ -6,7 +6,7 @@ phase confidences), at 1 Hz (the SPARTAN annotation rate) and at a video
 frame rate, timed on one CPU core (the process is pinned to one core and
 BLAS pools are limited to one thread). Label synthesis is not timed.
 
-Target (issue 3): all metrics in under 2 s at 1 Hz.
+Target: all metrics in under 2 s at 1 Hz.
 """
 
 from __future__ import annotations

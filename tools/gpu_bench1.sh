@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
-# GPU lease, call 1: MPC, model, simulator and closed-loop benchmarks, then the 46-episode
+# GPU benchmarks, part 1: MPC, model, simulator and closed-loop benchmarks, then the 46-episode
 # dataset and the closed loop (one H100/H200; STEPS picks the steps and their order).
-# Run on the device machine from the repo root: bash tools/gpu_bench1.sh  (writes under $OUT)
-# Wheels (here, first): ../shared/tools/device-wheels.sh osqp clarabel tensorboardX tqdm; carry .whl.
+# Run on the GPU machine from the repo root: bash tools/gpu_bench1.sh  (writes under $OUT)
+# Wheels the GPU image lacks (osqp clarabel tensorboardX tqdm and the project's pins) go in .whl/.
 set -u
 export PYTHONUNBUFFERED=1 JSPARTAN_CACHE_DIR=${JSPARTAN_CACHE_DIR:-/tmp/xla} MUJOCO_GL=disable  # the device image has no libEGL
 source tools/install_wheels.sh || exit 1
@@ -36,7 +36,7 @@ for step in ${STEPS:-mpc model sim generate stats loop}; do
     latp) run bench_latp 60 python3 -m jspartan.cli bench sim --solver loops --parts physics --envs 46 --steps 500 --json ;;
     latp_unroll) run bench_latp_unroll 120 python3 -m jspartan.cli bench sim --solver unrolled --parts physics --envs 46 --steps 500 --json ;;
     # latp_scan: physics at 46 envs, masked scans, the asset's caps (4 / 4); then the same with
-    # the line search capped at 8 as before session 11 (bench_latp_scan_ls8; same run).
+    # the line search capped at 8 (bench_latp_scan_ls8; same run).
     latp_scan) run bench_latp_scan 90 python3 -m jspartan.cli bench sim --solver scanned --parts physics --envs 46 --steps 500 --json
       run bench_latp_scan_ls8 90 python3 -m jspartan.cli bench sim --solver scanned --parts physics --envs 46 --steps 500 --option ls_iterations=8 --json ;;
     loop) run bench_loop 180 python3 -m jspartan.cli bench loop --episode-s 10 --json ;;
@@ -48,15 +48,15 @@ for step in ${STEPS:-mpc model sim generate stats loop}; do
     # MJX's solver loops unrolled (sims.solver_unroll): fewer host syncs and longer CUDA graphs.
     lat_unroll) run bench_lat_unroll 150 python3 -m jspartan.cli bench sim --solver unrolled --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 10 --json ;;
     phys_unroll) run bench_phys_unroll 120 python3 -m jspartan.cli bench sim --solver unrolled --parts physics --envs 4096 --steps 200 --json ;;
-    # The scene before the vertex spheres (ring segments against the table): the asset of
-    # dceced9, kept as tools/spartan_segment_table.xml.
+    # The scene without the vertex spheres (ring segments against the table), for A/B runs:
+    # tools/spartan_segment_table.xml.
     phys_old) run bench_phys_old 90 python3 -m jspartan.cli bench sim --parts physics --envs 4096 --steps 200 --scene-xml tools/spartan_segment_table.xml --json ;;
     lat_old) run bench_lat_old 120 python3 -m jspartan.cli bench sim --parts physics,rollout --envs 46 --steps 500 --rollout-envs 46 --rollout-s 10 --scene-xml tools/spartan_segment_table.xml --json ;;
     # Where the dataset's 46-scene tick spends its time: a rollout tick, physics alone, and a
     # profiled trace's kernels per physics step (tools/gpu_profile46.py).
     profile) run profile46 200 python3 tools/gpu_profile46.py ;;
     # opt_N_I_L: physics at N envs with solver caps iterations=I, ls_iterations=L (a sensitivity
-    # probe: how much of the step is the solver; the asset's caps are 4 / 4 since session 11).
+    # probe: how much of the step is the solver; the asset's caps are 4 / 4).
     opt_*) IFS=_ read -r _ n i l <<< "$step"; run bench_$step 90 python3 -m jspartan.cli bench sim --parts physics --envs $n --steps 200 --option iterations=$i --option ls_iterations=$l --json ;;
     # physN: the default solver mode (auto: unrolled on a GPU); physloopsN: the loops.
     physloops*) run bench_$step 90 python3 -m jspartan.cli bench sim --solver loops --parts physics --envs ${step#physloops} --steps 200 --json ;;

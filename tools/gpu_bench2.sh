@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# GPU lease, call 2: SPARTAN Table-4 rows (one seed) and SARAS Tables I/II, time-boxed.
-# Run on the device machine from the repo root after call 1 (reuses /tmp/spartan46 when warm).
+# GPU benchmarks, part 2: SPARTAN Table-4 rows (one seed) and SARAS Tables I/II, time-boxed.
+# Run on the GPU machine from the repo root after part 1 (reuses /tmp/spartan46 when warm).
 set -u
 export PYTHONUNBUFFERED=1 JSPARTAN_CACHE_DIR=/tmp/xla MUJOCO_GL=disable  # the device image has no libEGL
 source tools/install_wheels.sh || exit 1

@@ -55,8 +55,8 @@ class MPCConfig:
         larger compile. Each loop step costs a fixed overhead (on a GPU a host
         round trip of the loop predicate), but XLA fuses across unrolled
         iterations and recomputes shared terms: on the 2-core CPU, with the
-        packed iterate of ``mpc.admm.admm_core``, 1 is fastest (10 is 1.9x
-        slower for one solve and 1.1x for the batched call; ``jspartan bench
+        packed iterate of ``mpc.admm.admm_core``, 1 is fastest (10 is 1.6x
+        slower for one solve and 1.2x for the batched call; ``jspartan bench
         mpc --unroll``). GPU: ``gpu_unroll_ms`` (``--gpu-unroll``, default 1,10).
     """
 

@@ -1,24 +1,28 @@
 """Peg-and-ring environment in the MuJoCo Playground style.
 
-``env = PegRingEnv(cfg)``; ``state = env.reset(key, rings_pos, rings_yaw)``;
-``state = env.step(state, action)``. Both are pure and jittable; batch with
-``jax.vmap`` at the edge. The env object holds only static constants.
+``env = PegRingEnv("spartan", substeps=50)``; ``state = env.reset(ring_pos, ring_yaw)``
+(``ring_pos`` (4, 3), ``ring_yaw`` (4,), optional ``tip`` (2, 4)); ``state =
+env.step(state, action)``. Both are pure and jittable; batch with ``jax.vmap`` at the
+edge. The env object holds only static constants (the MJX model, ids, limits);
+:class:`EnvState` is the per-scene state.
 
 Action, shape (2, 5), one row per arm (0 = left, 1 = right):
 ``(vx, vy, vz, vroll, grip)``: tip Cartesian velocity in m/s, roll rate about
 the shaft in rad/s, and the commanded gripper opening in [0, 1] (1 = open).
-Velocities are clipped to ``cfg.v_max`` / ``cfg.roll_max`` and the tip to the
-workspace box; the gripper opening moves toward its command at
-``cfg.grip_rate`` per second.
+Velocities are clipped to the env's ``v_max`` / ``roll_max``, NaN entries count as 0,
+and the tips stop at the workspace box; the gripper opening moves toward its command at
+``grip_rate`` per second. One step is ``substeps`` physics steps of 2 ms.
 
 Grasping is a kinematic attachment: when a gripper closes (its opening falls
-below ``GRASP_CLOSE``) with the tip within ``cfg.grasp_tol`` of a ring's
+below ``GRASP_CLOSE``) with the tip within ``grasp_tol`` of a ring's
 centre line, the ring is attached with its current offset and follows the tip
 (translation plus the tip's roll about the vertical), its velocity set to the
 tip's so that contacts see the motion; when the gripper opens past
 ``GRASP_OPEN`` the ring is released with that velocity and falls under MJX
 physics. A ring held by both arms (a handover) follows the arm that grasped
-it first.
+it first. A non-finite physics step is rejected and ring velocities are capped
+(:func:`_guard`). :meth:`PegRingEnv.tick_writes` and :meth:`PegRingEnv.finish_tick`
+split a tick around the physics for the MuJoCo C path (:mod:`sims.mjc_physics`).
 """
 
 from __future__ import annotations
@@ -300,7 +304,7 @@ class PegRingEnv:
         """Writes the instruments' mocap poses (tip bodies and jaws) from the arm state."""
         pos, quat = self.mocap_poses(tip, grip)
         # One gather into mocap order when these are all the mocap bodies (one fused write
-        # per array; six scatters before), else a scatter.
+        # per array instead of six scatters), else a scatter.
         if self._mocap_perm is not None:
             return data.replace(mocap_pos=pos, mocap_quat=quat)
         ids = self._mocap_ids

@@ -20,7 +20,7 @@ def enable(path: str | None = None) -> str | None:
         return None
     # Every program, not only those over JAX's default 1 s: a run traces and compiles hundreds
     # of small ones (eager ops, RNG splits, metric reductions), ~20% of a warm SARAS training
-    # stage on CPU (docs/BENCHMARKS.md). Read first, so a bad value leaves nothing behind.
+    # stage on CPU (docs/bench/tests.md). Read first, so a bad value leaves nothing behind.
     raw = os.environ.get("JSPARTAN_CACHE_MIN_COMPILE_S", "0")
     try:
         min_s = float(raw)

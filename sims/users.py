@@ -3,7 +3,8 @@
 A dataset draws ``n_users`` users from a seed; each episode is performed by
 one of them. The ranges are chosen so that the default users complete the
 six SPARTAN phases in about six minutes with actions of 2-6 s (checked
-with ``jspartan stats``; figures and commands in ``docs/bench/operator.md``). The
+with ``jspartan stats``; the distributions in ``docs/SIMULATOR.md``, the levers in
+``docs/bench/operator.md``). The
 SARAS operators (:mod:`sims.saras_operators`) draw from the same population; the
 SPARTAN operator narrows its spread of pace with :func:`compress_pace` and alone reads the
 placement fields (``place_miss``, ``place_err``: releases beside the peg, then retried).

@@ -225,7 +225,7 @@ def test_masked_solver_loops_match_the_loops():
     vmap (each element stops at its own count); and that the patch of MJX's solver module is
     undone on exit. (The whole ``mjx.step`` unrolled compiles for ~50 s on CPU: checked by
     hand, identical for 3 steps, then within 7e-5 over 30 contact steps, rounding amplified;
-    docs/BENCHMARKS.md.)"""
+    docs/bench/sim.md.)"""
     from mujoco.mjx._src import solver
 
     from sims import solver_unroll as U

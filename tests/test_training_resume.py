@@ -61,7 +61,7 @@ def env(tmp_path_factory):
         JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="-1",
     )
     # These runs are a few steps each, so their compiles are nearly all of their time: LLVM at
-    # -O0 cuts one cold training run 55 -> 37 s on a 2-core box (docs/BENCHMARKS.md). Every run
+    # -O0 cuts one cold training run 55 -> 37 s on a 2-core box (docs/bench/tests.md). Every run
     # here uses the same flags, so the bit-identity checks compare like with like.
     e["XLA_FLAGS"] = FAST_COMPILE
     return root, e

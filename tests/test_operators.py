@@ -271,8 +271,8 @@ def test_a_receivers_missed_grasp_is_retried_from_above_and_counted():
 
 
 def test_the_giver_holds_the_ring_still_while_waiting():
-    """A giver pushed 2 mm off its arrival point while waiting moves back toward it (before:
-    zero command, so tremor made the ring drift under the receiver's fine approach)."""
+    """A giver pushed 2 mm off its arrival point while waiting moves back toward it (with a
+    zero command, tremor would make the ring drift under the receiver's fine approach)."""
     user = _still_user()
     exch = jnp.asarray(L.EXCHANGE_POINT)
     anchor = jnp.stack([exch + jnp.array([-0.03, 0.0, 0.0]), exch + jnp.array([0.008, 0.0, 0.0])])

@@ -257,7 +257,7 @@ def test_masked_solver_loops_match_the_loops():
 def test_a_rejected_step_restores_what_the_next_step_reads():
     """``_guard`` restores only ``sims.env._GUARDED`` on a non-finite step. Compared: the step
     after a rejected one against the step from the previous state with zero velocity and
-    warm start (what a select over all of ``Data`` restored before): equal to the bit in
+    warm start (what a select over all of ``Data`` would restore): equal to the bit in
     every array, and finite. The rejected step has NaN in a ring's position and in every
     float array that a step writes (found by poisoning each array of the input: a step that
     returns it finite recomputed it); the inputs and the arrays a step passes through stay

@@ -1,7 +1,7 @@
 """Public array functions refuse wrong shapes at trace time, naming the argument.
 
 Checked with ``jax.eval_shape`` (tracing only, no compile): each wrong shape of the
-issue's list gives one UserError naming the function, the argument, the expected
+public API listed below gives one UserError naming the function, the argument, the expected
 and the received shape; the right shapes trace.
 """
 

@@ -21,9 +21,9 @@ def sim_config() -> ml_collections.ConfigDict:
     c.ls_iterations = scene.LS_ITERATIONS  # line-search steps per iteration, at most
     c.substeps = 50  # physics steps per control tick -> 10 Hz frames and labels
     # Rollout length cap; episodes end hold_s after phase 5 starts, and a chunk stops with its
-    # longest episode, so the cap only bounds a stalled run. The slowest users need ~480-500 s
-    # (session 9: 480 s cut one of 32 default episodes off in phase 4, at 478 s).
-    c.episode_s_max = 600.0
+    # longest episode, so the cap only bounds a stalled run. The slowest users on a slow day
+    # need ~650-700 s (600 s cut 2 of the first 16 default episodes off in phase 4).
+    c.episode_s_max = 900.0
     c.hold_s = 5.0
     c.speed_scale = 1.0  # operators' speed multiplier (demo episodes are faster)
     c.place_miss_scale = 1.0  # scales each user's chance of a misaimed release (0: none)

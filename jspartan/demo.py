@@ -9,7 +9,11 @@ Stages (each writes under ``--out``, default ``jspartan-demo/``), reported in
 3. brief two-stage training of the unified SPARTAN network and its evaluation;
 4. SARAS recordings and LOSO EdSkResNet action segmentation (with ablations);
 5. 64 closed-loop handover episodes with the trained EdSkResNet as perception
-   (supervisor + MPC), with the Fig.-8-style plot and an MP4.
+   (supervisor + MPC), with the Fig.-8-style plot and an MP4;
+6. the shipped cpu-scale models (:mod:`jspartan.weights`, trained by
+   ``jspartan results --scale cpu``): the unified network evaluated on the demo
+   dataset's test episodes and 32 closed-loop episodes with the shipped
+   EdSkResNet (skipped with ``--quick``, or when the install has no weights).
 
 On a machine where JAX sees a GPU the same command uses the full-size
 defaults; ``--quick`` keeps everything tiny (the CI smoke test).
@@ -241,12 +245,6 @@ def stage_saras(args, out, report, **_):
 
 def stage_closed_loop(args, out, report, saras_workdir=None, saras_variant="demo", **_):
     """64 closed-loop handover episodes with the trained EdSkResNet as perception."""
-    import argparse
-
-    from jspartan import loop_cli
-
-    p = argparse.ArgumentParser()
-    loop_cli.add_arguments(p)
     on_cpu = jax.devices()[0].platform == "cpu"
     n = 4 if args.quick else 64
     lo = os.path.join(out, "closed-loop")
@@ -268,15 +266,8 @@ def stage_closed_loop(args, out, report, saras_workdir=None, saras_variant="demo
         argv += ["--physics", "kinematic"]
     if args.quick:
         argv += ["--episode-s", "20"]
-    la = p.parse_args(argv)
     t0 = time.time()
-    import contextlib
-    import io
-
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
-        loop_cli.run(la)
-    summary = json.loads(buf.getvalue().strip().splitlines()[-1])
+    summary = _closed_loop_summary(argv)
     report.append("## Closed loop: perception, supervisor and MPC\n")
     report.append(
         f"`jspartan closed-loop {' '.join(argv)}` ({time.time() - t0:.0f} s"
@@ -307,11 +298,73 @@ def stage_closed_loop(args, out, report, saras_workdir=None, saras_variant="demo
     return {}
 
 
+def _closed_loop_summary(argv):
+    """``jspartan closed-loop ARGV --json`` in this process: its summary dict."""
+    import argparse
+    import contextlib
+    import io
+
+    from jspartan import loop_cli
+
+    p = argparse.ArgumentParser()
+    loop_cli.add_arguments(p)
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        loop_cli.run(p.parse_args(argv))
+    return json.loads(buf.getvalue().strip().splitlines()[-1])
+
+
+def stage_shipped(args, out, report, spartan_data=None, **_):
+    """The shipped cpu-scale networks on the demo's own data and in the closed loop."""
+    from jspartan import weights
+
+    missing = [k for k in weights.KINDS if not os.path.exists(weights.shipped_path(k))]
+    report.append("## Shipped models (cpu scale)\n")
+    if args.quick or missing:
+        why = "--quick" if args.quick else f"this install has no {', '.join(missing)} weights"
+        report.append(f"Skipped ({why}).\n")
+        return {}
+    from training.evaluate import evaluate_shipped
+
+    t0 = time.time()
+    res = evaluate_shipped(spartan_data)
+    report.append(
+        f"`jspartan eval --data {spartan_data} --json` (no --workdir: the shipped unified "
+        f"network, {time.time() - t0:.0f} s). The demo's episodes are quicker and two-handed, "
+        "outside the default data the network was trained on; its benchmark figures are in "
+        "docs/RESULTS.md.\n"
+    )
+    flat = _flatten(res)
+    report.append("| metric | value |\n|---|---|")
+    for k in ("phase_accuracy", "wMAE", "mAP_ivt"):
+        hits = [fk for fk in flat if fk.split(".")[-1] == k]
+        if hits:
+            report.append(f"| {k} | {_fmt(flat[hits[0]])} |")
+    lo = os.path.join(out, "closed-loop-shipped")
+    argv = ["--episodes", "32", "--perception", "model", "--out", lo, "--json", "--overwrite"]
+    argv += ["--no-video"]
+    if jax.devices()[0].platform == "cpu":
+        argv += ["--physics", "kinematic"]
+    t0 = time.time()
+    summary = _closed_loop_summary(argv)
+    report.append(
+        f"\n`jspartan closed-loop {' '.join(argv)}` (the shipped EdSkResNet, "
+        f"{time.time() - t0:.0f} s).\n"
+    )
+    report.append("| figure | value |\n|---|---|")
+    for k in ("success_rate", "min_distance_m", "velocity_violations", "distance_violations"):
+        if k in summary:
+            report.append(f"| {k} | {_fmt(summary[k])} |")
+    report.append("")
+    return {}
+
+
 STAGES = [
     ("dataset", stage_dataset),
     ("spartan-train", stage_spartan_train),
     ("saras", stage_saras),
     ("closed-loop", stage_closed_loop),
+    ("shipped-models", stage_shipped),
 ]
 
 

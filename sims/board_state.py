@@ -8,7 +8,8 @@ of phase k and, on a peg, is among the lowest ``capacity`` rings there.
 Configuration k holds when all four rings are settled, at rest and not held.
 
 These functions are the single source of truth for the phase labels
-(:mod:`sims.labels`) and for the operators' choices (:mod:`sims.operators`).
+(the phase rule in :mod:`sims.rollout`) and for the operators' choices
+(:mod:`sims.operator_choice`).
 """
 
 from __future__ import annotations

@@ -9,7 +9,8 @@
   and the mean anticipation target. It is what "knowing the clock" is worth on a
   task with a fixed phase order.
 
-Both produce the prediction dict of :func:`training.evaluate.predict_episode`.
+Both produce the prediction dict of the ``predict`` function that
+:func:`training.evaluate.make_predictor` returns.
 """
 
 from __future__ import annotations

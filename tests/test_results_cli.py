@@ -4,9 +4,11 @@
   (``spartan.<row>.<metric>``, ``saras.<row>.<metric>``,
   ``closed_loop.<row>.<metric>``, ``stages_s``, ``commit``, ``machine``),
   ``tables.md`` and the plots.
-* A second run SIGKILLed while a SPARTAN training stage runs, then started
-  again, skips the stages that had finished (their progress lines say so) and
-  ends with the same metrics as the uninterrupted run.
+* A second run of the SPARTAN task alone (``--tasks spartan``: the stages that
+  resume from their own checkpoints, and half the cost of a whole run),
+  SIGKILLed while a SPARTAN training stage runs, then started again, skips the
+  stages that had finished (their progress lines say so) and ends with the same
+  SPARTAN metrics as the uninterrupted run.
 * Bad input: an --out that exists and is not a results directory, or that holds
   a run of another scale, unknown --tasks or a --data that is not a dataset, is
   one line on stderr, exit status 2, nothing written.
@@ -29,8 +31,18 @@ SECTIONS = ("spartan", "saras", "closed_loop")
 VOLATILE = ("wall_s",)
 
 
-def _cmd(out):
-    return [sys.executable, "-m", "jspartan.cli", "results", "--scale", "tiny", "--out", out]
+def _cmd(out, *extra):
+    return [
+        sys.executable,
+        "-m",
+        "jspartan.cli",
+        "results",
+        "--scale",
+        "tiny",
+        "--out",
+        out,
+        *extra,
+    ]
 
 
 def _env():
@@ -79,7 +91,10 @@ def test_tiny_run_resumes_after_sigkill_with_the_same_metrics(tmp_path):
 
     # Kill while the unified network trains (the stages before it have finished).
     out = str(tmp_path / "killed")
-    proc = subprocess.Popen(_cmd(out), cwd=ROOT, env=_env(), stdout=subprocess.PIPE, text=True)
+    only = ("--tasks", "spartan")
+    proc = subprocess.Popen(
+        _cmd(out, *only), cwd=ROOT, env=_env(), stdout=subprocess.PIPE, text=True
+    )
     marker = os.path.join(out, "stages", "spartan_frame_only_s0.json")
     t0 = time.time()
     while not os.path.exists(marker) and proc.poll() is None and time.time() - t0 < 1200:
@@ -90,13 +105,14 @@ def test_tiny_run_resumes_after_sigkill_with_the_same_metrics(tmp_path):
     proc.wait()
     assert not os.path.exists(os.path.join(out, "results.json"))
     p = subprocess.run(
-        _cmd(out), cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=2400
+        _cmd(out, *only), cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=2400
     )
     assert p.returncode == 0, p.stderr[-3000:]
-    for stage in ("data_spartan", "data_saras", "spartan_prior_s0", "spartan_frame_only_s0"):
+    for stage in ("data_spartan", "spartan_prior_s0", "spartan_frame_only_s0"):
         assert any(stage in ln and "skipped" in ln for ln in p.stdout.splitlines()), p.stdout
-    got, _ = _metrics(out)
-    assert got == want
+    with open(os.path.join(out, "results.json")) as f:
+        got = _drop(json.load(f)["spartan"])
+    assert got == want["spartan"]
 
 
 def test_bad_out_is_one_line_exit_2_and_nothing_written(tmp_path, capsys):

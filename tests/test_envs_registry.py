@@ -14,6 +14,8 @@ import pytest
 
 from jspartan import envs
 
+pytestmark = pytest.mark.xdist_group("envs")  # one compile per task: one worker
+
 KIN = {"physics": "kinematic", "episode_s": 1.0}
 BATCH = 3
 
@@ -29,7 +31,8 @@ def _idle(env):
 def _episodes(name):
     """A batch of BATCH episodes with idle actions, reset and stepped in one jitted call:
     (env, reset states, states after each step (T, B))."""
-    env = envs.load(name, config_overrides=dict(KIN, **{"action_cost": 0.0} if name == "SpartanPegRing" else {}))
+    extra = {"action_cost": 0.0} if name == "SpartanPegRing" else {}
+    env = envs.load(name, config_overrides=dict(KIN, **extra))
     act = jnp.tile(_idle(env), (BATCH, 1))
     step = jax.vmap(env.step)
 

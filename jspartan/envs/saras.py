@@ -39,10 +39,8 @@ import numpy as np
 from jspartan import loop as loop_lib
 from jspartan.envs.base import Env, State
 from mpc import geometry
-from sims import layout
-from sims import saras_layout
+from sims import layout, saras_layout, saras_task
 from sims import saras_operators as operators
-from sims import saras_task
 from sims.kinematic_env import KinematicEnv
 from sims.users import sample_user
 

@@ -25,9 +25,8 @@ import jax.numpy as jnp
 import ml_collections
 
 from jspartan.envs.base import Env, State
-from sims import board_state
+from sims import board_state, spartan_task
 from sims import rollout as rollout_lib
-from sims import spartan_task
 from sims.kinematic_env import KinematicEnv
 
 __all__ = ["SpartanPegRing", "default_config"]

@@ -3,7 +3,7 @@
 Variants:
   ``default``: the paper's dataset (15 recordings, 5 per colour, ~20 s each,
     frames and kinematics at 10 Hz) and EdSkResNet LOSO training on 128x128
-    frames (one H100; ``training/saras_gpu_results.sh``).
+    frames (one H100; ``jspartan results --scale full --tasks saras,closed_loop``).
   ``results``: ``default`` plus every Table I ablation and the Table II
     look-ahead horizons (0.5 s, 1.0 s) in one run.
   ``cpu``: ``default``'s dataset and LOSO protocol at the size of a 2-core CPU

@@ -36,7 +36,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("jspartan.demo", "run the whole pipeline on an embedded default"),
     "generate": ("sims.generate", "generate a simulated dataset (batched MJX rollouts)"),
     "stats": ("jspartan.data.stats", "print the statistics of a generated dataset"),
-    "render": ("sims.export", "render an episode of a dataset to PNG/MP4"),
+    "render": ("jspartan.render_cli", "render an episode of a dataset to PNG frames"),
     "train": ("training.cli", "train a model from a config"),
     "eval": ("training.evaluate", "evaluate a trained model on a dataset"),
     "closed-loop": ("jspartan.loop_cli", "run closed-loop handover episodes"),
@@ -48,14 +48,15 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
 }
 
-# bench target -> (module, help)
+# bench target -> (module, help); every benchmark lives in jspartan/bench/.
 BENCHES: dict[str, tuple[str, str]] = {
-    "sim": ("sims.bench", "physics steps/s, rollout speed, render frames/s"),
-    "mpc": ("mpc.bench", "batched MPC against OSQP"),
-    "model": ("jspartan.models.bench", "streaming latency and backbone throughput"),
-    "metrics": ("jspartan.metrics.bench", "all metrics over a 46-episode benchmark"),
-    "loop": ("jspartan.loop_bench", "closed-loop throughput with time split"),
-    "train": ("training.bench", "training step throughput"),
+    "sim": ("jspartan.bench.sim", "physics steps/s, rollout speed, render frames/s"),
+    "mpc": ("jspartan.bench.mpc", "batched MPC against OSQP"),
+    "model": ("jspartan.bench.model", "streaming latency and backbone throughput"),
+    "metrics": ("jspartan.bench.metrics", "all metrics over a 46-episode benchmark"),
+    "loop": ("jspartan.bench.loop", "closed-loop throughput with time split"),
+    "train": ("jspartan.bench.train", "training step throughput"),
+    "all": ("jspartan.bench.suite", "every benchmark above: one JSON and one table (resumable)"),
 }
 
 

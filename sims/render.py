@@ -49,7 +49,6 @@ __all__ = [
     "render_ids",
     "object_names",
     "render_scene",
-    "bench_render",
 ]
 
 
@@ -417,46 +416,6 @@ def render_ids(
 def object_names(scene: RenderScene | None = None) -> tuple:
     """Names of the object ids of :func:`render_ids` (0 = ``none``: nothing hit)."""
     return _scene(scene).object_names
-
-
-def bench_render(
-    batch: int = 16,
-    height: int = 128,
-    width: int = 128,
-    *,
-    shared_params: bool = True,
-    reps: int = 5,
-    seed: int = 0,
-) -> float:
-    """Frames per second of ``jit(vmap(render))`` over ``batch`` distinct frames.
-
-    ``shared_params=True``: one camera for the batch (a clip; the static
-    background is cast once); False: randomised params per frame.
-    """
-    import time
-
-    from sims import layout as L
-
-    key = jax.random.PRNGKey(seed)
-    kf, kp = jax.random.split(key)
-    ring_xy = jnp.asarray(L.PEG_XY[[0, 2, 5, 7]])
-    jitter = 0.01 * jax.random.normal(kf, (batch, 4, 3))
-    ring_pos = jnp.concatenate([ring_xy, jnp.full((4, 1), 0.01)], 1)[None] + jitter
-    ring_quat = jnp.tile(jnp.array([1.0, 0, 0, 0]), (batch, 4, 1))
-    tip = jnp.tile(jnp.concatenate([jnp.asarray(L.TIP_HOME), jnp.zeros((2, 1))], 1), (batch, 1, 1))
-    frames = _BenchFrame(ring_pos, ring_quat, tip + 0.01 * jitter[:, :2, :1], jnp.ones((batch, 2)))
-    if shared_params:
-        params, axes = sample_render_params(kp), None
-    else:
-        params, axes = jax.vmap(sample_render_params)(jax.random.split(kp, batch)), 0
-    fn = jax.jit(jax.vmap(lambda fr, p: render(fr, p, height, width), in_axes=(0, axes)))
-    fn(frames, params).block_until_ready()
-    times = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        fn(frames, params).block_until_ready()
-        times.append(time.perf_counter() - t0)
-    return batch / float(np.median(times))
 
 
 @struct.dataclass

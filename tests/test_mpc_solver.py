@@ -255,7 +255,7 @@ def test_bench_quick_smoke(capsys):
     import argparse
     import json
 
-    from mpc import bench
+    from jspartan.bench import mpc as bench
 
     p = argparse.ArgumentParser()
     bench.add_arguments(p)

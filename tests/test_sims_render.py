@@ -246,8 +246,10 @@ def test_render_video_mujoco_writes_interpolated_mp4(tmp_path):
 
 
 def test_bench_render_runs():
-    """The bench entry point sims/bench.py calls returns a positive frame rate."""
-    fps = RD.bench_render(batch=2, height=16, width=16, reps=1)
+    """The render figure of ``jspartan bench sim`` is a positive frame rate."""
+    from jspartan.bench.sim import bench_render
+
+    fps = bench_render(batch=2, height=16, width=16, reps=1)
     assert np.isfinite(fps) and fps > 0
 
 

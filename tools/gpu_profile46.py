@@ -25,7 +25,7 @@ import os
 import jax
 import jax.numpy as jnp
 
-from jspartan.loop_bench import _time  # median of synchronised repeats, after a warm-up
+from jspartan.bench.timing import timed
 
 
 def _trace_summary(log_dir, n_phys_steps):
@@ -118,19 +118,19 @@ def main():
         "envs": n,
         "solver": env.solver,
     }
-    t = _time(seg, users, carry, ticks[:, : a.ticks], reps=5)
+    t = timed(seg, users, carry, ticks[:, : a.ticks], reps=5).median
     out["tick_ms_per_phys_step"] = 1e3 * t / (a.ticks * sub)
     print(json.dumps(out), flush=True)
-    t = _time(physics, state.data, reps=5)
+    t = timed(physics, state.data, reps=5).median
     out["physics_ms_per_step"] = 1e3 * t / n_phys
     print(json.dumps(out), flush=True)
     if a.step_variants:
-        t = _time(steps(2), state, action, reps=5)
+        t = timed(steps(2), state, action, reps=5).median
         out["env_step_ms_per_phys_step"] = 1e3 * t / (2 * sub)
         guard = E._guard
         E._guard = lambda old, new: new
         try:
-            t = _time(steps(2), state, action, reps=5)
+            t = timed(steps(2), state, action, reps=5).median
             out["env_step_noguard_ms_per_phys_step"] = 1e3 * t / (2 * sub)
         finally:
             E._guard = guard

@@ -21,7 +21,7 @@ import argparse
 import json
 import time
 
-import numpy as np
+from jspartan.bench.timing import timed
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -34,18 +34,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reps", type=int, default=5, help="repetitions of each stage timing")
     p.add_argument("--quick", action="store_true", help="CPU smoke: 2 episodes of 1 s, tiny model")
     p.add_argument("--json", action="store_true")
-
-
-def _time(fn, *args, reps: int) -> float:
-    import jax
-
-    jax.block_until_ready(fn(*args))
-    ts = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
 
 
 def bench(args) -> dict:
@@ -84,14 +72,14 @@ def bench(args) -> dict:
     env = carry.env
     split = {}
     act = jnp.zeros((b, 2, 5)).at[:, :, 4].set(1.0)
-    split["sim"] = _time(jax.jit(jax.vmap(cl.env.step)), env, act, reps=args.reps)
+    split["sim"] = timed(jax.jit(jax.vmap(cl.env.step)), env, act, reps=args.reps).median
     if args.perception == "model":
         frames = jax.vmap(lambda e: LP._Frame(e.ring_pos, e.ring_quat, e.tip, e.grip))(env)
         scene, size = S.render_scene(0), cl.size
         bg = carry.perc[1]
         ren = jax.jit(jax.vmap(
             lambda f, p, g: LP.render_frame(f, p, g, size, size, scene, p.noise_key)))  # fmt: skip
-        split["render"] = _time(ren, frames, task.render, bg, reps=args.reps)
+        split["render"] = timed(ren, frames, task.render, bg, reps=args.reps).median
         imgs = ren(frames, task.render, bg)
         kin = jax.vmap(LP.kinematics)(env)
 
@@ -99,7 +87,7 @@ def bench(args) -> dict:
             return cl.streamer.step(st.replace(variables=v), img[None], k[None])[1]["confidence"]
 
         per = jax.jit(jax.vmap(perceive, in_axes=(0, 0, 0, None)))
-        split["perception"] = _time(per, carry.perc[0], imgs, kin, variables, reps=args.reps)
+        split["perception"] = timed(per, carry.perc[0], imgs, kin, variables, reps=args.reps).median
     trocar = jnp.asarray(L.TROCARS[S.AS_ARM])
 
     def solve(state, tip, obstacle):
@@ -108,8 +96,8 @@ def bench(args) -> dict:
 
     obst = jnp.stack([jnp.broadcast_to(jnp.asarray(L.TROCARS[S.MS_ARM]), (b, 3)),
                       env.tip[:, S.MS_ARM, :3]], 1)  # fmt: skip
-    split["mpc"] = _time(jax.jit(jax.vmap(solve)), carry.mpc, env.tip[:, S.AS_ARM], obst,
-                         reps=args.reps)  # fmt: skip
+    split["mpc"] = timed(jax.jit(jax.vmap(solve)), carry.mpc, env.tip[:, S.AS_ARM], obst,
+                         reps=args.reps).median  # fmt: skip
     split = {k: v * n for k, v in split.items()}
     split["other"] = full - sum(split.values())
     sim_s = b * n * cl.ctrl_dt

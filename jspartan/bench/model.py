@@ -23,12 +23,12 @@ from __future__ import annotations
 import argparse
 import functools
 import json
-import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jspartan.bench.timing import timed
 from jspartan.errors import UserError
 from jspartan.models.testing import random_variables
 
@@ -50,25 +50,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--skip", default="", help="comma list of figures to skip: streaming,backbone,train"
     )
-
-
-def _time(fn, iters: int, block_each: bool) -> np.ndarray:
-    """Seconds per call of ``fn()`` (after two warm-up calls)."""
-    for _ in range(2):
-        jax.block_until_ready(fn())
-    if block_each:
-        ts = []
-        for _ in range(iters):
-            t0 = time.perf_counter()
-            jax.block_until_ready(fn())
-            ts.append(time.perf_counter() - t0)
-        return np.asarray(ts)
-    t0 = time.perf_counter()
-    out = None
-    for _ in range(iters):
-        out = fn()
-    jax.block_until_ready(out)
-    return np.asarray([(time.perf_counter() - t0) / iters])
 
 
 def _model_config(args):
@@ -102,7 +83,7 @@ def bench_streaming(args, key) -> dict:
         box["i"] += 1
         return out
 
-    ts = _time(call, args.iters, block_each=True) * 1e3
+    ts = timed(call, reps=args.iters, warmup=2).times * 1e3
     return {
         "backbone": cfg.backbone,
         "image_size": h,
@@ -138,7 +119,7 @@ def bench_saras(args, key) -> dict:
         box["i"] += 1
         return out
 
-    ts = _time(call, args.iters, block_each=True) * 1e3
+    ts = timed(call, reps=args.iters, warmup=2).times * 1e3
     return {
         "model": cfg.variant,
         "backbone": cfg.backbone,
@@ -173,7 +154,9 @@ def bench_backbone(args, key) -> dict:
             y = net.apply(v, inputs.normalize_rgb(inputs.to_unit(x)))
             return jnp.mean(y, axis=(1, 2))
 
-        t = _time(lambda v=v, fwd=fwd: fwd(v, x), max(3, args.iters // 5), block_each=False)[0]
+        t = timed(
+            lambda v=v, fwd=fwd: fwd(v, x), reps=max(3, args.iters // 5), warmup=2, block_each=False
+        ).times[0]
         out[f"{name}_frames_per_s"] = batch / t
     out["target_frames_per_s"] = 70000
     return out
@@ -225,7 +208,7 @@ def bench_train(args, key) -> dict:
         box["s"] = (p, s, o)
         return loss
 
-    sec = _time(call, max(3, args.iters // 10), block_each=False)[0]
+    sec = timed(call, reps=max(3, args.iters // 10), warmup=2, block_each=False).times[0]
     return {
         "backbone": cfg.backbone,
         "image_size": h,

@@ -45,6 +45,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jspartan.bench.timing import timed
 from mpc.admm import admm_convex_batched
 
 __all__ = ["add_arguments", "run", "bench"]
@@ -123,17 +124,6 @@ def _pallas_variants(spec):
     return variants
 
 
-def _time(fn, repeats: int) -> float:
-    """Median wall time [s] of fn() (which blocks), after one warm-up call."""
-    fn()
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
-
-
 def _reference_solver(ref, data):
     """(name, solve(d) -> (u, ok)): Clarabel (interior point, a dependency) when importable,
     else OSQP at eps 1e-9 with polishing, retried cold with more iterations when it does
@@ -185,13 +175,13 @@ def bench(args) -> dict:
     batched_gpu = jax.jit(lambda *a: admm_convex_batched(cfg, prm, *a))
     vmapped = jax.jit(jax.vmap(one))
     data_cpu = [jax.device_put(jnp.asarray(pr[k]), cpu) for k in keys]
-    t_batch = _time(lambda: batched(*data_cpu).block_until_ready(), repeats)
-    t_vmap = _time(lambda: vmapped(*data_cpu).block_until_ready(), repeats)
+    t_batch = timed(lambda: batched(*data_cpu).block_until_ready(), reps=repeats).median
+    t_vmap = timed(lambda: vmapped(*data_cpu).block_until_ready(), reps=repeats).median
     u_jax = np.asarray(batched(*data_cpu))
 
     single = jax.jit(one)
     d0 = [jax.device_put(a[0], cpu) for a in data_cpu]
-    t_single = _time(lambda: single(*d0).block_until_ready(), 50 if args.quick else 200)
+    t_single = timed(lambda: single(*d0).block_until_ready(), reps=50 if args.quick else 200).median
 
     # Closed-loop sequence: each problem starts where the previous plan's first
     # step led, warm-started from that plan and its multipliers shifted by one.
@@ -203,7 +193,7 @@ def bench(args) -> dict:
     for _ in range(20 if args.quick else 50):
         x_t = x_t + cfg.dt * u_prev[0]
         args_t = (x_t, d0[1], d0[2], d0[3], d0[4], shift(u_prev), shift(y_prev))
-        t_seq.append(_time(lambda a=args_t: warm(*a)[0].block_until_ready(), 5))
+        t_seq.append(timed(lambda a=args_t: warm(*a)[0].block_until_ready(), reps=5).median)
         u_prev, y_prev = warm(*args_t)
         seq.append((np.asarray(x_t), np.asarray(u_prev)))
 
@@ -212,7 +202,9 @@ def bench(args) -> dict:
     obstacle = jnp.array([[0.05, 0.05, 0.1], [0.0, 0.01, 0.0]])
     full = jax.jit(lambda s, x, g, a: solve(full_cfg, s, x, g, a, obstacle, jnp.zeros(3) + 0.1))
     fargs = (state, d0[0], d0[1], d0[2])
-    t_full = _time(lambda: full(*fargs)[1].block_until_ready(), 50 if args.quick else 200)
+    t_full = timed(
+        lambda: full(*fargs)[1].block_until_ready(), reps=50 if args.quick else 200
+    ).median
 
     # OSQP: one by one, warm-started, timed; then tight reference solutions.
     datas = [ref.qp_data(cfg, prm, *[pr[k][i] for k in keys]) for i in range(args.batch)]
@@ -294,7 +286,7 @@ def bench(args) -> dict:
     gpus = [d for d in jax.devices() if d.platform == "gpu"]
     if gpus:
         data_gpu = [jax.device_put(a, gpus[0]) for a in data_cpu]
-        t_gpu = _time(lambda: batched_gpu(*data_gpu).block_until_ready(), repeats * 3)
+        t_gpu = timed(lambda: batched_gpu(*data_gpu).block_until_ready(), reps=repeats * 3).median
         out["gpu_batch_ms"] = t_gpu * 1e3
         print(f"gpu_batch_ms {out['gpu_batch_ms']}", file=sys.stderr)
         out["gpu"] = gpus[0].device_kind
@@ -304,8 +296,8 @@ def bench(args) -> dict:
         out["gpu_batch_accuracy"] = accuracy_summary(u_gpu)
         scale = np.asarray(jnp.stack([prm.u_max] * 3 + [prm.rot_max]))
 
-        def timed(fn):
-            ms = _time(lambda: fn(*data_gpu).block_until_ready(), repeats * 3) * 1e3
+        def measure(fn):
+            ms = timed(lambda: fn(*data_gpu).block_until_ready(), reps=repeats * 3).median * 1e3
             u = np.asarray(fn(*data_gpu))
             return ms, float(np.max(np.abs(u - u_gpu) / scale)), accuracy_summary(u)
 
@@ -316,7 +308,7 @@ def bench(args) -> dict:
             ms, diffs, acc = {}, {}, {}
             for name, fn in variants(cfg, prm):
                 try:
-                    ms[name], diffs[name], acc[name] = timed(fn)
+                    ms[name], diffs[name], acc[name] = measure(fn)
                 except Exception as e:  # a variant that does not lower: report, keep the rest
                     diffs[name] = f"{type(e).__name__}: {str(e).splitlines()[0][:200]}"
                 # As they come (stderr), in case a later variant's compile outlives the run.

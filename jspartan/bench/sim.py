@@ -26,7 +26,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jspartan.bench.timing import timed
 from jspartan.errors import UserError
+from sims import layout as L
 from sims import render as RD
 from sims.env import PegRingEnv, solver_mode
 from sims.rollout import initial_rings, rollout
@@ -67,18 +69,6 @@ def add_arguments(p):
     )
 
 
-def _timed(fn, *args, reps=3):
-    t0 = time.perf_counter()
-    jax.block_until_ready(fn(*args))
-    compile_s = time.perf_counter() - t0
-    ts = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        ts.append(time.perf_counter() - t0)
-    return float(np.median(ts)), compile_s
-
-
 def bench_physics(env: PegRingEnv, n_envs: int, n_steps: int, chunk: int):
     keys = jax.random.split(jax.random.PRNGKey(0), n_envs)
     pos, yaw = jax.vmap(initial_rings)(keys)
@@ -95,7 +85,8 @@ def bench_physics(env: PegRingEnv, n_envs: int, n_steps: int, chunk: int):
         fn = jax.jit(lambda d: jax.lax.map(jax.vmap(run), d))
     else:
         fn = jax.jit(jax.vmap(run))
-    dt, comp = _timed(fn, data)
+    t = timed(fn, data, reps=3)
+    dt, comp = t.median, t.first_s
     impl = states.data._impl  # MJX's JAX data: static contact and constraint-row counts
     return {
         "physics_steps_per_s": n_envs * n_steps / dt,
@@ -112,7 +103,8 @@ def bench_rollout(env: PegRingEnv, n_envs: int, sim_s: float):
     users = sample_users(jax.random.PRNGKey(1), n_envs)
     keys = jax.random.split(jax.random.PRNGKey(2), n_envs)
     fn = jax.jit(jax.vmap(lambda u, k: rollout(env, u, k, n_ticks)[0].phase))
-    dt, comp = _timed(fn, users, keys, reps=2)
+    t = timed(fn, users, keys, reps=2)
+    dt, comp = t.median, t.first_s
     sim_total = n_envs * n_ticks * env.ctrl_dt
     return {
         "rollout_sim_s_per_wall_s": sim_total / dt,
@@ -144,6 +136,38 @@ def bench_generate(n_envs: int, sim_s: float, physics=("mjx", "mujoco")):
             out["generate_mujoco_sim_s_per_wall_s"] / out["generate_mjx_sim_s_per_wall_s"]
         )
     return out
+
+
+def bench_render(
+    batch: int = 16,
+    height: int = 128,
+    width: int = 128,
+    *,
+    shared_params: bool = True,
+    reps: int = 5,
+    seed: int = 0,
+) -> float:
+    """Frames per second of ``jit(vmap(sims.render.render))`` over ``batch`` distinct frames.
+
+    ``shared_params=True``: one camera for the batch (a clip; the static
+    background is cast once); False: randomised params per frame.
+    """
+    kf, kp = jax.random.split(jax.random.PRNGKey(seed))
+    ring_xy = jnp.asarray(L.PEG_XY[[0, 2, 5, 7]])
+    jitter = 0.01 * jax.random.normal(kf, (batch, 4, 3))
+    home = jnp.concatenate([jnp.asarray(L.TIP_HOME), jnp.zeros((2, 1))], 1)
+    frames = {
+        "ring_pos": jnp.concatenate([ring_xy, jnp.full((4, 1), 0.01)], 1)[None] + jitter,
+        "ring_quat": jnp.tile(jnp.array([1.0, 0, 0, 0]), (batch, 4, 1)),
+        "tip": jnp.tile(home, (batch, 1, 1)) + 0.01 * jitter[:, :2, :1],
+        "grip": jnp.ones((batch, 2)),
+    }
+    if shared_params:
+        params, axes = RD.sample_render_params(kp), None
+    else:
+        params, axes = jax.vmap(RD.sample_render_params)(jax.random.split(kp, batch)), 0
+    fn = jax.jit(jax.vmap(lambda fr, p: RD.render(fr, p, height, width), in_axes=(0, axes)))
+    return batch / timed(fn, frames, params, reps=reps).median
 
 
 PARTS = ("physics", "rollout", "render", "generate")
@@ -210,8 +234,8 @@ def run(args):
         rb = 256 if gpu else 16
         out["render_batch"] = rb
         for hw in (64, 128):
-            out[f"render_fps_{hw}"] = RD.bench_render(rb, hw, hw)
-            out[f"render_fps_{hw}_randomised"] = RD.bench_render(rb, hw, hw, shared_params=False)
+            out[f"render_fps_{hw}"] = bench_render(rb, hw, hw)
+            out[f"render_fps_{hw}_randomised"] = bench_render(rb, hw, hw, shared_params=False)
             progress()
     if args.json:
         print(json.dumps(out))
@@ -221,4 +245,11 @@ def run(args):
     return 0
 
 
-__all__ = ["bench_physics", "bench_rollout", "run", "add_arguments", "jnp"]
+__all__ = [
+    "bench_physics",
+    "bench_rollout",
+    "bench_render",
+    "bench_generate",
+    "run",
+    "add_arguments",
+]

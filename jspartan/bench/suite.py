@@ -100,13 +100,23 @@ def _subprocess_runner(name: str, argv: list[str]) -> tuple[dict | None, str]:
     """Runs ``jspartan bench NAME ARGV`` in a new process: (its JSON or None, error text)."""
     cmd = [sys.executable, "-m", "jspartan.cli", "bench", name, *argv]
     p = subprocess.run(cmd, capture_output=True, text=True)
-    lines = [ln for ln in p.stdout.splitlines() if ln.strip()]
-    if p.returncode == 0 and lines:
-        try:
-            return json.loads(lines[-1]), ""
-        except json.JSONDecodeError:
-            pass
-    return None, f"exit {p.returncode}: {p.stderr.strip()[-2000:]}"
+    if p.returncode == 0:
+        result = _last_json(p.stdout)
+        if result is not None:
+            return result, ""
+    return None, f"exit {p.returncode}: {p.stderr.strip()[-2000:] or 'no JSON on stdout'}"
+
+
+def _last_json(text: str) -> dict | None:
+    """The last JSON object printed (one line, or indented over several)."""
+    lines = text.splitlines()
+    for i in range(len(lines) - 1, -1, -1):
+        if lines[i].startswith("{"):
+            try:
+                return json.loads("\n".join(lines[i:]))
+            except json.JSONDecodeError:
+                continue
+    return None
 
 
 def _commit() -> str | None:

@@ -3,7 +3,8 @@
 The shape follows MuJoCo Playground's ``MjxEnv`` (``mujoco_playground/_src/mjx_env.py``)
 and Brax's ``envs/base.py``: one scene per call, ``reset(rng) -> State``,
 ``step(state, action) -> State``, both pure and jittable, batched with ``jax.vmap``
-at the edge; the env object holds only static constants.
+at the edge; the env object holds only static constants. ``step`` after ``done`` keeps
+simulating: resetting finished episodes is a wrapper's job (as Brax's ``AutoResetWrapper``).
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ from jspartan.errors import UserError
 
 
 def _fake(calls, fail=()):
-    def runner(name, argv):
+    def runner(name, argv, log_path):
         calls.append(name)
         if name in fail:
             return None, "exit 1: RuntimeError: out of memory"

@@ -1,4 +1,4 @@
-"""Where the dataset's 46-scene control tick spends its time (GPU lease tool).
+"""Where the dataset's 46-scene control tick spends its time (a GPU profiling tool).
 
 Times, at the dataset's batch (46 scenes, vmapped, jitted, median of repeats, synchronised),
 in this order (each compiles its own program: 25-75 s apiece with the unrolled solver on a

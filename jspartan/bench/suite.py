@@ -6,9 +6,9 @@
 Runs ``jspartan bench NAME --json`` for each of :data:`BENCHMARKS` in its own process
 (a crash, an out-of-memory or an XLA flag of one benchmark does not touch the others;
 the metrics benchmark pins its process to one core). Each finished benchmark is
-written to ``DIR/parts/NAME.json`` at once (atomically), so a run that is stopped
-resumes with the same command: finished benchmarks are skipped, failed or missing
-ones are run. At the end ``DIR/bench.json`` (machine, jax version, commit, date and
+written to ``DIR/parts/NAME.json`` at once (atomically; its stderr goes to
+``DIR/parts/NAME.log``), so a run that is stopped resumes with the same command:
+finished benchmarks are skipped, failed or missing ones are run. At the end ``DIR/bench.json`` (machine, jax version, commit, date and
 every benchmark's figures) and ``DIR/bench.md`` (one table: benchmark, figure, value)
 are written from the parts. Needs only an installed jspartan and a jax for the device,
 e.g. ``pip install 'jspartan[cuda]'`` on a CUDA 12 machine.
@@ -96,15 +96,19 @@ def _names(spec: str, option: str) -> list[str]:
     return names
 
 
-def _subprocess_runner(name: str, argv: list[str]) -> tuple[dict | None, str]:
-    """Runs ``jspartan bench NAME ARGV`` in a new process: (its JSON or None, error text)."""
+def _subprocess_runner(name: str, argv: list[str], log_path: str) -> tuple[dict | None, str]:
+    """Runs ``jspartan bench NAME ARGV`` in a new process, its stderr (progress, warnings)
+    to ``log_path``: (its JSON or None, error text)."""
     cmd = [sys.executable, "-m", "jspartan.cli", "bench", name, *argv]
-    p = subprocess.run(cmd, capture_output=True, text=True)
+    with open(log_path, "w", encoding="utf-8") as err:
+        p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=err, text=True)
     if p.returncode == 0:
         result = _last_json(p.stdout)
         if result is not None:
             return result, ""
-    return None, f"exit {p.returncode}: {p.stderr.strip()[-2000:] or 'no JSON on stdout'}"
+    with open(log_path, encoding="utf-8", errors="replace") as f:
+        tail = f.read()[-2000:].strip()
+    return None, f"exit {p.returncode}: {tail or 'no JSON on stdout'}"
 
 
 def _last_json(text: str) -> dict | None:
@@ -190,7 +194,7 @@ def run_suite(
     names: list[str],
     quick: bool,
     redo: list[str] = (),
-    runner: Callable[[str, list[str]], tuple[dict | None, str]] = _subprocess_runner,
+    runner: Callable[[str, list[str], str], tuple[dict | None, str]] = _subprocess_runner,
     log: Callable[[str], None] = print,
 ) -> dict:
     """Runs the benchmarks ``names`` not yet finished in ``out`` and writes the summary;
@@ -219,7 +223,7 @@ def run_suite(
             continue
         log(f"{n}: jspartan bench {n} {' '.join(argv)}")
         t0 = time.perf_counter()
-        result, err = runner(n, argv)
+        result, err = runner(n, argv, os.path.join(parts_dir, f"{n}.log"))
         wall = time.perf_counter() - t0
         if result is None:
             failed[n] = err

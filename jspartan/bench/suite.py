@@ -38,23 +38,63 @@ BENCHMARKS = ("metrics", "mpc", "model", "train", "loop", "sim")
 # kinematic physics: no render or perception stage), ``model`` without the backbone
 # throughput and the training step.
 QUICK_ARGS: dict[str, list[str]] = {
-    "metrics": ["--quick", "--fps", "1,5"],
-    "mpc": [
-        "--quick",
-        "--batch",
-        "16",
-        "--osqp-problems",
-        "8",
-        "--repeats",
-        "1",
-        "--horizon",
-        "5",
-        "--iterations",
-        "20",
-    ],  # fmt: skip
-    "model": ["--quick", "--iters", "2", "--skip", "backbone,train"],
-    "train": ["--quick", "--steps", "1"],
-    "loop": ["--quick", "--perception", "oracle", "--physics", "kinematic", "--reps", "1"],
+    "metrics": "--quick --fps 1,5".split(),
+    "mpc": "--quick --batch 16 --osqp-problems 8 --repeats 1 --horizon 5 --iterations 20".split(),
+    "model": "--quick --iters 2 --skip backbone,train".split(),
+    "train": "--quick --steps 1".split(),
+    "loop": "--quick --perception oracle --physics kinematic --reps 1".split(),
+    "sim": "--quick --parts physics,render --envs 2 --steps 2 --substeps 1".split(),
+}
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", required=True, help="folder for bench.json, bench.md and parts/")
+    p.add_argument("--quick", action="store_true", help="CPU check: smallest sizes")
+    p.add_argument(
+        "--only", default="", help=f"comma list of benchmarks to run ({','.join(BENCHMARKS)})"
+    )
+    p.add_argument("--redo", default="", help="comma list of finished benchmarks to run again")
+
+
+def _names(spec: str, option: str) -> list[str]:
+    names = [x.strip() for x in spec.split(",") if x.strip()]
+    bad = [n for n in names if n not in BENCHMARKS]
+    if bad:
+        raise UserError(f"{option} {spec!r}: unknown {', '.join(bad)}; use {','.join(BENCHMARKS)}")
+    return names
+
+
+def _subprocess_runner(name: str, argv: list[str], log_path: str) -> tuple[dict | None, str]:
+    """Runs ``jspartan bench NAME ARGV`` in a new process, its stderr (progress, warnings)
+    to ``log_path``: (its JSON or None, error text)."""
+    cmd = [sys.executable, "-m", "jspartan.cli", "bench", name, *argv]
+    with open(log_path, "w", encoding="utf-8") as err:
+        p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=err, text=True)
+    if p.returncode == 0:
+        result = _last_json(p.stdout)
+        if result is not None:
+            return result, ""
+    with open(log_path, encoding="utf-8", errors="replace") as f:
+        tail = f.read()[-2000:].strip()
+    return None, f"exit {p.returncode}: {tail or 'no JSON on stdout'}"
+
+
+def _last_json(text: str) -> dict | None:
+    """The last JSON object printed (one line, or indented over several)."""
+    lines = text.splitlines()
+    for i in range(len(lines) - 1, -1, -1):
+        if lines[i].startswith("{"):
+            try:
+                return json.loads("\n".join(lines[i:]))
+            except json.JSONDecodeError:
+                continue
+    return None
+
+
+def _commit() -> str | None:
+    here = os.path.dirname(os.path.abspath(__file__))
+    try:
+        out = subprocess.run(["git", "-C", here, "rev-parse", "--short", "HEAD"],
                              capture_output=True, text=True, timeout=10)  # fmt: skip
     except (OSError, subprocess.SubprocessError):
         return None

@@ -42,6 +42,8 @@ def _episodes(name):
         return s0, jax.lax.scan(lambda s, _: (step(s, act),) * 2, s0, None, length=env.n_ticks)[1]
 
     s0, traj = run(jax.random.split(jax.random.PRNGKey(0), BATCH))
+    run(jax.random.split(jax.random.PRNGKey(5), BATCH))  # other scenes: no second compile
+    assert run._cache_size() == 1
     return env, s0, traj
 
 

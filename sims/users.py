@@ -3,7 +3,8 @@
 A dataset draws ``n_users`` users from a seed; each episode is performed by
 one of them. The ranges are chosen so that the default users complete the
 six SPARTAN phases in about six minutes with actions of 2-6 s (checked
-with ``jspartan stats``; figures and commands in ``docs/bench/operator.md``). The
+with ``jspartan stats``; the distributions in ``docs/SIMULATOR.md``, the levers in
+``docs/bench/operator.md``). The
 SARAS operators (:mod:`sims.saras_operators`) draw from the same population; the
 SPARTAN operator narrows its spread of pace with :func:`compress_pace` and alone reads the
 placement fields (``place_miss``, ``place_err``: releases beside the peg, then retried).
@@ -53,7 +54,7 @@ REACTION_MID = (0.3 * 1.2) ** 0.5
 # A misaimed release (depth misjudged through the endoscope) puts the ring's hole this far
 # beside the peg. Dropped from the release height in MJX: up to 5 mm the ring slides onto the
 # peg (hole radius 6.5 mm, peg 2.5 mm), 6 mm jams it tilted on the peg or tips it off, 7-12 mm
-# drops it beside the peg (scratch drops, docs/bench/operator.md session 4).
+# drops it beside the peg (docs/bench/sim.md, "The scene").
 PLACE_ERR_RANGE = (0.006, 0.011)
 PLACE_MISS_RANGE = (0.1, 0.35)
 # Routing of a ring bound for the other half (the SPARTAN operator, ``sims.operator_choice``):

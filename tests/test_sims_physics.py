@@ -225,7 +225,7 @@ def test_masked_solver_loops_match_the_loops():
     vmap (each element stops at its own count); and that the patch of MJX's solver module is
     undone on exit. (The whole ``mjx.step`` unrolled compiles for ~50 s on CPU: checked by
     hand, identical for 3 steps, then within 7e-5 over 30 contact steps, rounding amplified;
-    docs/BENCHMARKS.md.)"""
+    docs/bench/sim.md.)"""
     from mujoco.mjx._src import solver
 
     from sims import solver_unroll as U
@@ -257,7 +257,7 @@ def test_masked_solver_loops_match_the_loops():
 def test_a_rejected_step_restores_what_the_next_step_reads():
     """``_guard`` restores only ``sims.env._GUARDED`` on a non-finite step. Compared: the step
     after a rejected one against the step from the previous state with zero velocity and
-    warm start (what a select over all of ``Data`` restored before): equal to the bit in
+    warm start (what a select over all of ``Data`` would restore): equal to the bit in
     every array, and finite. The rejected step has NaN in a ring's position and in every
     float array that a step writes (found by poisoning each array of the input: a step that
     returns it finite recomputed it); the inputs and the arrays a step passes through stay

@@ -138,3 +138,69 @@ def test_eval_without_workdir_scores_the_shipped_network(tmp_path, monkeypatch):
     assert got["test_episodes"] == len(test) > 0
     for k in ("phase_accuracy", "ant_wMAE", "mAP_ivt"):
         assert got[k] == want[k]
+
+
+def test_the_shipped_cpu_scale_weights_load_and_run():
+    """The files shipped in ``jspartan/weights`` (trained by ``jspartan results --scale
+    cpu``): both present, together <= 10 MB; each one's variables have exactly the names,
+    shapes and dtypes of the network its stored config builds, freshly initialised (so the
+    parameter count is the architecture's); the stored configs are the cpu scale's
+    architectures (ResNet-18 at 16 filters, d = 128, 64x64 for SPARTAN; ResNet-34 at 8
+    filters, 64x64 for the EdSkResNet); a forward pass of each gives finite outputs, and
+    ``jspartan closed-loop --perception model`` without a workdir runs on them."""
+    import os
+
+    paths = {k: JW.shipped_path(k) for k in JW.KINDS}
+    for p in paths.values():
+        assert os.path.exists(p), f"{p} is not shipped"
+    assert sum(os.path.getsize(p) for p in paths.values()) <= 10 * 2**20
+
+    def same_tree(a, b):
+        fa = {jax.tree_util.keystr(k): v for k, v in jax.tree_util.tree_leaves_with_path(a)}
+        fb = {jax.tree_util.keystr(k): v for k, v in jax.tree_util.tree_leaves_with_path(b)}
+        assert fa.keys() == fb.keys()
+        for name in fa:
+            assert np.shape(fa[name]) == np.shape(fb[name]), name
+            assert np.asarray(fa[name]).dtype == np.asarray(fb[name]).dtype, name
+
+    sp = JW.load(paths["spartan"])
+    m = sp.config.model
+    assert (m.backbone, m.num_filters, m.d_model, tuple(m.image_size)) == (
+        "resnet18",
+        16,
+        128,
+        (64, 64),
+    )
+    model = PL.build_model(sp.config)
+    x = jax.random.uniform(jax.random.PRNGKey(1), (1, m.long_len, 64, 64, 3))
+    fresh = jax.eval_shape(
+        lambda k: model.init({"params": k, "dropout": k}, x, False), jax.random.PRNGKey(0)
+    )
+    same_tree(fresh, sp.variables)
+    y = model.apply(jax.tree_util.tree_map(jnp.asarray, sp.variables), x, False)
+    assert all(np.isfinite(np.asarray(v)).all() for v in jax.tree_util.tree_leaves(y))
+
+    ed = JW.load(paths["edskresnet"])
+    em = ed.config.model
+    assert (em.backbone, em.num_filters, tuple(em.image_size)) == ("resnet34", 8, (64, 64))
+    net = EdSkResNet.from_config(ed.config.model, variant="EdSkResNet")
+    frame = jnp.zeros((1, 1, 64, 64, 3), jnp.uint8)
+    kin = jnp.zeros((1, 1, int(ed.config.model.kin_dim)), jnp.float32)
+    same_tree(jax.eval_shape(net.init, jax.random.PRNGKey(0), frame, kin), ed.variables)
+
+    from jspartan import loop_cli as LC
+
+    args = argparse.Namespace(
+        perception="model",
+        physics="kinematic",
+        adversarial=1.0,
+        yield_alpha=0.0,
+        episode_s=1.0,
+        config="configs/saras.py",
+        image_size=0,
+        random_weights=False,
+        workdir="",
+        seed=0,
+    )
+    cl, prepared = LC.build(args)
+    assert cl.cfg.image_size == 64

@@ -42,6 +42,7 @@ import numpy as np
 from flax import struct
 
 import mpc
+from jspartan import perturb as PT
 from jspartan import supervisor as SV
 from sims import layout as L
 from sims import saras_layout as S
@@ -225,6 +226,8 @@ class Carry:
     grip_cmd: jax.Array
     success_tick: jax.Array
     key: jax.Array
+    ms_offset: jax.Array  # (3,) surgeon tip offset applied so far (``jspartan.perturb``)
+    gate: jax.Array  # () in [0, 1], how far the offset is switched on
 
 
 @struct.dataclass
@@ -239,6 +242,8 @@ class TickOut:
     u: jax.Array  # (4,) MPC command
     feasible: jax.Array
     distance: jax.Array  # capsule distance after the step
+    flag: jax.Array  # the MPC's FLAG_* bit field
+    next_distance: jax.Array  # distance the MPC kept against the surgeon's predicted capsules
     frame: object  # _Frame (record_poses) or None
 
 
@@ -267,6 +272,7 @@ class ClosedLoop:
             raise ValueError("yield_alpha must be in [0, 1] (0: a stopped arm does not move)")
         self.ctrl_dt = float(self.env.ctrl_dt)
         self.n_ticks = int(round(cfg.episode_s / self.ctrl_dt))
+        self.basis = PT.basis(self.n_ticks + 1)  # perturbation splines at ticks 0..n_ticks
         self.sup = SV.SupervisorConfig(ctrl_dt=self.ctrl_dt, **dict(cfg.sup))
         self.mpc = mpc.MPCConfig(
             dt=self.ctrl_dt,
@@ -356,17 +362,26 @@ class ClosedLoop:
         carry = Carry(
             env=env, ms=O.init_surgeon(), sup=SV.init(), mpc=mpc.init(self.mpc, jnp.zeros(4)),
             perc=perc, stage=jnp.zeros((), jnp.int32), grip_cmd=jnp.ones(()),
-            success_tick=jnp.asarray(-1, jnp.int32), key=k_run,
+            success_tick=jnp.asarray(-1, jnp.int32), key=k_run, ms_offset=jnp.zeros(3),
+            gate=jnp.zeros(()),
         )  # fmt: skip
         return carry, Task(spec=spec, user=user, render=render)
 
-    def tick(self, carry: Carry, task: Task, variables=None, params=None, record_poses=False):
-        """One control tick; returns (carry, TickOut)."""
+    def tick(self, carry: Carry, task: Task, variables=None, params=None, record_poses=False,
+             perturbation: PT.Perturbation | None = None):  # fmt: skip
+        """One control tick; returns (carry, TickOut).
+
+        ``perturbation`` (physical units, :mod:`jspartan.perturb`) offsets the
+        perceived confidence and the surgeon's tip path; None runs the nominal loop.
+        """
         key, k_perc, k_ms = jax.random.split(carry.key, 3)
         env, spec = carry.env, task.spec
         g = O.goals(spec, env)
         stage, true_action = true_stage(carry.stage, carry.ms.mode, env, spec, g)
         perc, action, conf = self._perceive(carry, task, true_action, variables, k_perc)
+        if perturbation is not None:
+            row = jnp.asarray(self.basis)[env.tick]
+            conf = jnp.clip(conf + row @ perturbation.conf_knots, 0.0, 1.0)
         sup = SV.step(self.sup, carry.sup, action, conf, true_action)
         stopped = SV.is_stopped(sup.mode)
         tip = env.tip[S.AS_ARM]
@@ -386,9 +401,13 @@ class ClosedLoop:
         mstate, u, info = mpc.solve(self.mpc, carry.mpc, tip, goal, alpha, obstacle,
                                     jnp.asarray(L.TROCARS[S.AS_ARM]), params)  # fmt: skip
         # The surgeon is exogenous: no gradient flows through their decisions.
-        ms, a_ms = O.surgeon_step(task.user, carry.ms, jax.lax.stop_gradient(env), spec, k_ms,
-                                  self.ctrl_dt)  # fmt: skip
-        a_ms = jax.lax.stop_gradient(a_ms)
+        ms_offset, gate = carry.ms_offset, carry.gate
+        if perturbation is None:
+            ms, a_ms = O.surgeon_step(task.user, carry.ms, jax.lax.stop_gradient(env), spec, k_ms,
+                                      self.ctrl_dt)  # fmt: skip
+            a_ms = jax.lax.stop_gradient(a_ms)
+        else:
+            ms, a_ms, ms_offset, gate = self._perturbed_surgeon(carry, task, perturbation, k_ms)
         a_as = jnp.concatenate([u, grip_cmd[None]])
         env = self.env.step(env, jnp.stack([a_ms, a_as]))
         obstacle = jnp.stack([jnp.asarray(L.TROCARS[S.MS_ARM]), env.tip[S.MS_ARM, :3]])
@@ -399,16 +418,45 @@ class ClosedLoop:
         success_tick = jnp.where(done, success_tick, -1)  # must still rest there
         frame = _Frame(env.ring_pos, env.ring_quat, env.tip, env.grip) if record_poses else None
         out = TickOut(mode=sup.mode, action=action, confidence=conf, true_action=true_action,
-                      alpha=alpha, u=u, feasible=info.feasible, distance=dist, frame=frame)  # fmt: skip
+                      alpha=alpha, u=u, feasible=info.feasible, distance=dist, flag=info.flag,
+                      next_distance=info.next_distance, frame=frame)  # fmt: skip
         carry = Carry(env=env, ms=ms, sup=sup, mpc=mstate, perc=perc, stage=stage,
-                      grip_cmd=grip_cmd, success_tick=success_tick.astype(jnp.int32), key=key)  # fmt: skip
+                      grip_cmd=grip_cmd, success_tick=success_tick.astype(jnp.int32), key=key,
+                      ms_offset=ms_offset, gate=gate)  # fmt: skip
         return carry, out
 
-    def episode(self, key, variables=None, params=None, record=False):
+    def _perturbed_surgeon(self, carry: Carry, task: Task, pert: PT.Perturbation, key):
+        """The scripted surgeon with its tip path offset: (ms, action, offset, gate).
+
+        The script acts on its intended tip (the actual tip minus the offset, and the
+        ring it holds likewise), so it follows its nominal path; the offset is added to
+        its velocity, moving toward the spline's value at the next tick no faster than
+        the surgeon's own speed, so it stays in the knots' 2 cm ball. Gradients flow
+        through the offset only.
+        """
+        env, spec = carry.env, task.spec
+        off = carry.ms_offset
+        sg = jax.lax.stop_gradient
+        mine = (env.held[S.MS_ARM] == jnp.arange(env.ring_pos.shape[0]))[:, None]
+        seen = env.replace(tip=env.tip.at[S.MS_ARM, :3].add(-off),
+                           ring_pos=env.ring_pos - jnp.where(mine, off, 0.0))  # fmt: skip
+        ms, a_ms = O.surgeon_step(task.user, carry.ms, sg(seen), spec, key, self.ctrl_dt)
+        a_ms = sg(a_ms)
+        rate = self.ctrl_dt / PT.GATE_S
+        lifted = (carry.ms.mode >= O.MS_LIFT).astype(jnp.float32)
+        gate = carry.gate + jnp.clip(lifted - carry.gate, -rate, rate)
+        target = gate * (jnp.asarray(self.basis)[env.tick + 1] @ pert.ms_knots)
+        v = (target - off) / self.ctrl_dt
+        cap = sg(task.user.speed)
+        v = v * jnp.minimum(1.0, cap / jnp.maximum(mpc.safe_norm(v), 1e-9))
+        a_ms = a_ms.at[:3].add(v)
+        return ms, a_ms, off + self.ctrl_dt * v, gate
+
+    def episode(self, key, variables=None, params=None, record=False, perturbation=None):
         """One episode: (summary dict of scalars, TickOut trajectory or None)."""
         carry, task = self.reset(key, variables)
         body = functools.partial(self.tick, task=task, variables=variables, params=params,
-                                 record_poses=record)  # fmt: skip
+                                 record_poses=record, perturbation=perturbation)  # fmt: skip
         carry, traj = jax.lax.scan(lambda c, _: body(c), carry, None, length=self.n_ticks)
         summary = self.summarize(carry, traj, task, params)
         return summary, (traj if record else None)
@@ -433,11 +481,20 @@ class ClosedLoop:
             "adversarial": task.spec.adversarial,
             "orient": task.spec.orient,
             "final_mode": carry.sup.mode,
+            "stopped_s": jnp.sum(SV.is_stopped(traj.mode)) * self.ctrl_dt,
+            # The automaton, running, believes another task state than the scene's.
+            "wrong_final_state": ~SV.is_stopped(traj.mode[-1])
+            & (traj.mode[-1] != jnp.asarray(SV.STATE_OF_ACTION)[traj.true_action[-1]]),
         }
 
-    def run(self, keys, variables=None, params=None, record=False):
-        """``vmap`` of :meth:`episode` over keys (B, 2); jit it (record is static)."""
-        return jax.vmap(lambda k: self.episode(k, variables, params, record))(keys)
+    def run(self, keys, variables=None, params=None, record=False, perturbations=None):
+        """``vmap`` of :meth:`episode` over keys (B, 2) (and ``perturbations``, leading axis B);
+        jit it (record is static)."""
+        if perturbations is None:
+            return jax.vmap(lambda k: self.episode(k, variables, params, record))(keys)
+        return jax.vmap(lambda k, p: self.episode(k, variables, params, record, p))(
+            keys, perturbations
+        )
 
 
 def _noisy(nc, t_low, dt, perc, true_action, key):

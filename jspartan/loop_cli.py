@@ -18,6 +18,12 @@ dawdles at the exchange). JSON keys:
   feasible (started at >= d_s); ``distance_violations_raw``: all such ticks;
 * ``error_events``, ``user_input_events``: supervisor entries into Error / UserInput.
 
+``--scenario FILE`` replays one episode saved by ``jspartan falsify`` (its seed,
+loop settings and perturbation come from the file; ``--episodes``, ``--perception``,
+``--physics``, ``--episode-s``, ``--adversarial``, ``--yield-alpha`` and ``--seed``
+are not used) and checks its summary against the saved one bit for bit
+(``replay_exact``; exit status 1 when it differs).
+
 Outputs in ``--out`` (default ``WORKDIR/closed_loop`` or ``./closed_loop``):
 ``fig8.png`` (the paper's Fig. 8: speed with automaton states, confidence with
 actions) of episode 0, ``episode.mp4`` of it, ``summary.json``.
@@ -73,6 +79,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--random-weights", action="store_true", help="model mode without a checkpoint")
     p.add_argument(
         "--image-size", type=nonneg_int, default=0, help="frame size (0: the model config's)"
+    )
+    p.add_argument(
+        "--scenario", default="", help="replay a scenario file saved by `jspartan falsify`"
     )
     p.add_argument("--out", default="", help="folder for fig8.png, episode.mp4, summary.json")
     p.add_argument("--no-video", action="store_true")
@@ -287,10 +296,48 @@ def write_video(traj, orient: int, ctrl_dt: float, path: str) -> str:
     return "raycast"
 
 
+def run_scenario(args, dest: str) -> int:
+    """Replays ``args.scenario`` (see the module docstring)."""
+    import sys
+
+    from jspartan import falsify as F
+    from jspartan import scenario as SC
+
+    sc, pert = SC.read(args.scenario)
+    loop = sc["loop"]
+    cl = F.make_loop(loop["perception"], loop["physics"], loop["episode_s"], loop["adversarial"],
+                     loop["yield_alpha"])  # fmt: skip
+    s, traj = F.replayer(cl)(F.episode_key(sc["seed"], sc["episode"]), pert)
+    now = SC.summary_values(s)
+    diff = [k for k in SC.EXPECTED_KEYS if sc["expected"].get(k) != now[k]]
+    out = aggregate({k: np.asarray(v)[None] for k, v in s.items()})
+    out.update(scenario=args.scenario, finding=sc.get("finding"), replay_exact=not diff,
+               perception=loop["perception"], physics=loop["physics"],
+               episode_s=cl.n_ticks * cl.ctrl_dt)  # fmt: skip
+    out["fig8"] = os.path.join(dest, "fig8.png")
+    with files.atomic_path(out["fig8"]) as tmp:
+        plot_fig8(traj, cl.ctrl_dt, cl.mpc.u_max, tmp)
+    if not args.no_video:
+        out["video"] = os.path.join(dest, "episode.mp4")
+        with files.atomic_path(out["video"]) as tmp:
+            out["video_renderer"] = write_video(traj, int(s["orient"]), cl.ctrl_dt, tmp)
+    files.atomic_write_bytes(os.path.join(dest, "summary.json"), json.dumps(out, indent=1).encode())
+    print(json.dumps(out) if args.json else "\n".join(f"{k}: {v}" for k, v in out.items()))
+    if diff:
+        k = diff[0]
+        print(f"jspartan: error: the replay of '{args.scenario}' differs in {k}: saved "
+              f"{sc['expected'].get(k)}, now {now[k]} (saved on another machine or jax version?)",
+              file=sys.stderr)  # fmt: skip
+        return 1
+    return 0
+
+
 def run(args) -> int:
     import jax
 
     dest = output_dir(args)
+    if args.scenario:
+        return run_scenario(args, dest)
     check_inputs(args)
     cl, variables = build(args)
     gpu = jax.default_backend() != "cpu"

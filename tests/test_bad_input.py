@@ -115,6 +115,23 @@ def _setup(root):
         "fake.mp4": "not a video",
         "preds.npz": "earlier predictions",
         "loop/summary.json": "{}",
+        "scen_bad.json": json.dumps(
+            {
+                "format": 1,
+                "kind": "jspartan-scenario",
+                "seed": 0,
+                "episode": 0,
+                "expected": {},
+                "loop": {
+                    "perception": "oracle",
+                    "physics": "kinematic",
+                    "episode_s": 5.0,
+                    "adversarial": 1.0,
+                    "yield_alpha": 0.0,
+                },
+                "perturbation": {"ms_knots_m": [[0.0, 0.0, 0.5]] * 8, "conf_knots": [0.0] * 8},
+            }
+        ),  # fmt: skip
         "badweights/models/EdSkResNet.msgpack": "not msgpack",
     }
     for name, text in files.items():
@@ -132,6 +149,7 @@ G = ["generate", "--config", "spartan:tiny"]
 T = ["train", "--config", "spartan:tiny", "--quiet"]
 CV = ["convert-video", "--video", "fake.mp4", "--labels", "ok.csv"]
 CL = ["closed-loop", "--physics", "kinematic"]
+FS = ["falsify", "--episodes", "2", "--steps", "1"]
 
 # (argv, what the message must name)
 CASES = [
@@ -243,6 +261,21 @@ CASES = [
         [*CL, "--perception", "model", "--workdir", "badweights", "--config", "saras:tiny"],
         "EdSkResNet.msgpack",
     ),  # fmt: skip
+    # closed-loop --scenario: the file is checked before any episode runs
+    ([*CL, "--scenario", "none.json", "--out", "new"], "--scenario"),
+    ([*CL, "--scenario", "afile", "--out", "new"], "afile"),
+    ([*CL, "--scenario", "loop/summary.json", "--out", "new"], "not a scenario"),
+    ([*CL, "--scenario", "scen_bad.json", "--out", "new"], "ms knot"),
+    # falsify: options and outputs
+    (["falsify", "--episodes", "0"], "--episodes"),
+    (["falsify", "--steps", "-2"], "--steps"),
+    ([*FS, "--budget", "bogus"], "--budget"),
+    ([*FS, "--perception", "model"], "--perception"),
+    ([*FS, "--lr", "0"], "--lr"),
+    ([*FS, "--episode-s", "nan"], "--episode-s"),
+    ([*FS, "--out", "afile"], "--out"),
+    ([*FS, "--out", "notds/keep.txt/x"], "--out"),
+    ([*FS, "--out", "loop"], "--out"),
     # demo and the command itself
     (["demo", "--out", "notds"], "--out"),
     (["demo", "--out", "afile"], "--out"),
@@ -328,6 +361,7 @@ def test_fuzz_set_values(spec, data, capsys):
         [*CV, "--out", "ro/v"],
         ["eval", "--workdir", "wd", "--predictions", "ro/p.npz"],
         [*CL, "--out", "ro/loop"],
+        [*FS, "--out", "ro/f"],
     ],
     ids=lambda a: a[0],
 )

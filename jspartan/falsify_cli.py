@@ -1,0 +1,171 @@
+"""``jspartan falsify``: search the closed loop for its worst cases and save them as scenarios.
+
+    jspartan falsify --episodes 256 --steps 50 --perception noisy --out F --json
+    jspartan closed-loop --scenario F/scenarios/gradient_distance_0017.json --no-video
+
+Search space, per episode (bounded; :mod:`jspartan.perturb`):
+
+* the scripted surgeon's tip path plus a smooth offset, a clamped cubic
+  B-spline of 8 knots over the episode, every knot (so the offset) within
+  2 cm; switched on over 1 s once the surgeon has lifted the ring; the offset
+  moves no faster than the surgeon's own free-space speed (0.02-0.04 m/s);
+* the perceived confidence plus a smooth offset (8 knots, each within
+  +-0.3; the result clipped to [0, 1]), the perceived label unchanged.
+
+Not searched: the domain-randomisation draw (camera, light) only acts with
+``--perception model``, which this command does not run (the oracle and noisy
+perceptions do not render).
+
+Objectives (:mod:`jspartan.falsify`): the episode's soft-min instrument surface
+distance, the time in Error/UserInput, and the assistant's speed relative to
+alpha * u_max. ``--budget gradient`` runs vmapped projected Adam through the
+kinematic physics and the MPC from a random start per episode; ``random`` draws
+uniformly; ``both`` runs the two at the same number of episode evaluations
+(episodes x steps each) on the same episode seeds.
+
+Outputs in ``--out``: ``report.md``, ``summary.json`` (the ``--json`` output),
+``distance.png`` (distance over time, worst case against the nominal episode of
+the same seed) and ``scenarios/`` (one file per episode and kind of finding:
+below d_s at the end of a feasible tick, above the velocity bound, or the
+running automaton in another state than the task's at the end).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import tempfile
+import time
+
+import numpy as np
+
+from jspartan import files
+from jspartan.options import add_overwrite, float_in, int_at_least, nonneg_int, positive_float
+
+OUTPUTS = ("report.md", "summary.json", "distance.png", "scenarios")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--episodes", type=int_at_least(1), default=16, help="search episodes (seeds)")
+    p.add_argument("--steps", type=int_at_least(1), default=10, help="evaluations per episode")
+    p.add_argument("--budget", choices=("gradient", "random", "both"), default="both")
+    p.add_argument("--perception", choices=("oracle", "noisy"), default="oracle")
+    p.add_argument("--physics", choices=("kinematic", "mjx"), default="kinematic")
+    p.add_argument("--episode-s", type=positive_float, default=20.0, help="episode length [s]")
+    p.add_argument("--adversarial", type=float_in(0.0, 1.0), default=1.0)
+    p.add_argument("--lr", type=positive_float, default=0.1, help="Adam step (normalised units)")
+    p.add_argument("--batch", type=int_at_least(1), default=64, help="episodes per vmapped call")
+    p.add_argument("--seed", type=nonneg_int, default=0)
+    p.add_argument("--out", default="falsify", help="folder for the report and the scenarios")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    add_overwrite(p, "report, summary, plot or scenarios folder in --out")
+
+
+def _method_summary(res: dict, confirmed: dict) -> dict:
+    n_d = int(res["found"]["distance"].sum())
+    return {
+        "min_distance_m": float(np.min(res["best_d"])),
+        "distance_violations": n_d,
+        "velocity_violations": int(res["found"]["velocity"].sum()),
+        "state_findings": int(res["found"]["state"].sum()),
+        "scenarios_saved": int(sum(len(v) for v in confirmed.values())),
+        "evaluations": int(res["evaluations"]),
+        "nonfinite_gradients": int(res["nonfinite_grads"]),
+        "wall_s": round(res["wall_s"], 1),
+        "lowest_distance_per_step_m": [round(v, 7) for v in res["history"]],
+    }
+
+
+def _save(cl, args, method, res, folder, replay, log):
+    """Replays each episode's finding of each kind; saves the confirmed ones."""
+    import jax
+
+    from jspartan import falsify as F
+    from jspartan import perturb as PT
+    from jspartan import scenario as SC
+
+    loop = dict(perception=args.perception, physics=args.physics, episode_s=args.episode_s,
+                adversarial=args.adversarial, yield_alpha=0.0)  # fmt: skip
+    confirmed = {k: [] for k in F.KINDS}
+    worst = None
+    for kind in F.KINDS:
+        for e in np.flatnonzero(res["found"][kind]):
+            z = jax.tree_util.tree_map(lambda x: x[e], res["found_z"][kind])
+            pert = PT.from_unit(z)
+            s, traj = replay(F.episode_key(args.seed, int(e)), pert)
+            hit = {"distance": s["distance_violations"] > 0, "velocity": s["velocity_violations"] > 0,
+                   "state": bool(s["wrong_final_state"])}[kind]  # fmt: skip
+            if not hit:
+                continue
+            name = f"{method}_{kind}_{int(e):04d}.json"
+            SC.write(os.path.join(folder, name),
+                     SC.make(args.seed, int(e), loop, pert, s, kind, method))  # fmt: skip
+            confirmed[kind].append(name)
+            d = float(s["min_distance_m"])
+            if worst is None or d < worst[0]:
+                worst = (d, int(e), traj.distance, name)
+    if log:
+        log(f"  {method}: saved {sum(len(v) for v in confirmed.values())} scenarios")
+    return confirmed, worst
+
+
+def run(args) -> int:
+    dest = args.out
+    files.check_new_files(dest, list(OUTPUTS), "--out", args.overwrite)
+    os.makedirs(dest, exist_ok=True)
+    tmp = tempfile.mkdtemp(dir=dest, prefix=files.TMP_PREFIX)
+    try:
+        out = _run(args, dest, tmp)
+        final = os.path.join(dest, "scenarios")
+        if os.path.isdir(final):  # --overwrite: the old scenarios go with the old report
+            shutil.rmtree(final)
+        os.chmod(tmp, 0o755)
+        os.replace(tmp, final)
+    finally:
+        if os.path.isdir(tmp):
+            shutil.rmtree(tmp)
+    if args.json:
+        print(json.dumps(out))
+    else:
+        for k, v in out.items():
+            if not isinstance(v, dict):
+                print(f"{k}: {v}")
+    return 0
+
+
+def _run(args, dest: str, scen_dir: str) -> dict:
+    import jax
+
+    from jspartan import falsify as F
+    from jspartan import falsify_report as R
+    from jspartan import perturb as PT
+
+    log = None if args.json else print
+    cl = F.make_loop(args.perception, args.physics, args.episode_s, args.adversarial)
+    methods = ("gradient", "random") if args.budget == "both" else (args.budget,)
+    replay = F.replayer(cl)
+    t0 = time.time()
+    searcher = F.Searcher(cl, args.lr)
+    nom = searcher.nominal(args.episodes, args.seed, args.batch)
+    results, confirmed, worst = {}, {}, None
+    for m in methods:
+        t = time.time()
+        res = searcher.search(m, args.episodes, args.steps, args.seed, args.batch, log)
+        res["wall_s"] = time.time() - t
+        confirmed[m], w = _save(cl, args, m, res, scen_dir, replay, log)
+        results[m] = _method_summary(res, confirmed[m])
+        if w is not None and (worst is None or w[0] < worst[0]):
+            worst = w
+    if worst is None:  # nothing saved: plot the nominal episode that came closest
+        e = int(np.argmin(nom["min_distance_m"]))
+        s, traj = replay(F.episode_key(args.seed, e), PT.zeros())
+        worst = (float(s["min_distance_m"]), e, traj.distance, None)
+    _, nom_traj = replay(F.episode_key(args.seed, worst[1]), PT.zeros())
+    out = R.summary(results, nom, cl, args, worst, time.time() - t0, jax.devices()[0].device_kind)
+    with files.atomic_path(os.path.join(dest, "distance.png")) as tmp:
+        R.plot_distance(worst[2], nom_traj.distance, cl.ctrl_dt, cl.mpc.d_s, worst[3], tmp)
+    files.atomic_write_bytes(os.path.join(dest, "report.md"), R.markdown(out, confirmed).encode())
+    files.atomic_write_bytes(os.path.join(dest, "summary.json"), json.dumps(out, indent=1).encode())
+    return out

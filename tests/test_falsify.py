@@ -1,0 +1,144 @@
+"""``jspartan falsify`` and its pieces (tiny loops, kinematic physics, CPU).
+
+Compared against: the B-spline's partition of unity and convex hull (offset
+bounds), the nominal loop (a zero perturbation changes no bit), a step along the
+negative gradient (it lowers the objective), equal evaluation counts of the two
+searches, and, for a saved scenario, its own summary replayed through
+``jspartan closed-loop --scenario`` bit for bit.
+"""
+
+import json
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jspartan import cli
+from jspartan import falsify as F
+from jspartan import loop as LP
+from jspartan import perturb as PT
+from jspartan import scenario as SC
+
+pytestmark = pytest.mark.xdist_group("falsify")
+
+
+def test_basis_partition_of_unity_and_bounds():
+    """Basis rows are >= 0 and sum to 1, so offsets stay within the knots' bound;
+    the projection lands in the normalised space and keeps points already there."""
+    b = PT.basis(201)
+    assert b.shape == (201, PT.N_KNOTS) and (b >= 0).all()
+    np.testing.assert_allclose(b.sum(1), 1.0, atol=1e-6)
+    z = PT.sample_unit(jax.random.PRNGKey(0))
+    assert float(jnp.linalg.norm(z.ms_knots, axis=-1).max()) <= 1.0 + 1e-6
+    big = jax.tree_util.tree_map(lambda x: 5.0 * x + 3.0, z)
+    p = PT.project_unit(big)
+    assert float(jnp.linalg.norm(p.ms_knots, axis=-1).max()) <= 1.0 + 1e-6
+    assert float(jnp.abs(p.conf_knots).max()) <= 1.0
+    same = PT.project_unit(z)
+    np.testing.assert_allclose(same.ms_knots, z.ms_knots, rtol=1e-6)
+    off = b @ np.asarray(PT.from_unit(p).ms_knots)
+    assert np.linalg.norm(off, axis=-1).max() <= PT.MS_OFFSET_MAX * (1 + 1e-5)
+
+
+def test_perturbation_dict_round_trip_and_bounds():
+    p = PT.from_unit(PT.sample_unit(jax.random.PRNGKey(1)))
+    q = PT.from_dict(json.loads(json.dumps(PT.to_dict(p))))
+    np.testing.assert_array_equal(q.ms_knots, p.ms_knots)
+    np.testing.assert_array_equal(q.conf_knots, p.conf_knots)
+    d = PT.to_dict(p)
+    d["conf_knots"][0] = 0.5
+    with pytest.raises(ValueError, match="confidence"):
+        PT.from_dict(d)
+
+
+@pytest.fixture(scope="module")
+def tiny_loop():
+    cfg = LP.tiny_config()
+    cfg.episode_s = 9.0
+    return LP.ClosedLoop(cfg)
+
+
+def _scan(cl, key, pert):
+    carry, task = cl.reset(key)
+
+    def body(c, _):
+        c, out = cl.tick(c, task, perturbation=pert)
+        return c, (out.distance, out.confidence, c.ms_offset, c.gate)
+
+    return jax.lax.scan(body, carry, None, length=cl.n_ticks)[1]
+
+
+def test_zero_perturbation_is_nominal_and_offset_bounded(tiny_loop):
+    """A zero perturbation reproduces the unperturbed loop exactly; the largest one keeps
+    the surgeon's offset within 2 cm, off until the surgeon lifts the ring, and moves the
+    confidence by at most 0.3."""
+    cl = tiny_loop
+    key = jax.random.PRNGKey(4)
+    nominal = jax.jit(lambda k: cl.episode(k, record=True)[1])(key)
+    run = jax.jit(lambda k, p: _scan(cl, k, p))
+    d0, c0, o0, _ = run(key, PT.zeros())
+    np.testing.assert_array_equal(np.asarray(d0), np.asarray(nominal.distance))
+    np.testing.assert_array_equal(np.asarray(c0), np.asarray(nominal.confidence))
+    assert float(jnp.abs(o0).max()) == 0.0
+    ones = PT.Perturbation(ms_knots=jnp.tile(jnp.array([[0.0, -1.0, 0.0]]), (PT.N_KNOTS, 1)),
+                           conf_knots=-jnp.ones(PT.N_KNOTS))  # fmt: skip
+    d1, c1, o1, gate = run(key, PT.from_unit(ones))
+    n = np.linalg.norm(np.asarray(o1), axis=-1)
+    assert n.max() <= PT.MS_OFFSET_MAX + 1e-6 and n.max() > 0.005
+    assert float(gate[0]) == 0.0 and float(gate.max()) > 0.0
+    assert np.abs(np.asarray(c1) - np.clip(np.asarray(c0) - 0.3, 0, 1)).max() < 1e-6
+    assert np.abs(np.asarray(d1) - np.asarray(d0)).max() > 1e-4
+
+
+def test_gradient_step_lowers_objective(tiny_loop):
+    """The gradient through the loop is finite and not zero, and a small projected step
+    against it lowers the objective J (soft-min distance and the other terms)."""
+    cl = tiny_loop
+    key = jax.random.PRNGKey(4)
+    z = jax.tree_util.tree_map(lambda x: 0.3 * x, PT.sample_unit(jax.random.PRNGKey(2)))
+    vg = jax.jit(jax.value_and_grad(lambda zz: F.evaluate(cl, key, zz)[0]))
+    j0, g = vg(z)
+    gn = float(jnp.sqrt(sum(jnp.sum(x * x) for x in jax.tree_util.tree_leaves(g))))
+    assert np.isfinite(gn) and float(jnp.abs(g.ms_knots).max()) > 0
+    z1 = PT.project_unit(jax.tree_util.tree_map(lambda a, b: a - 0.02 * b / gn, z, g))
+    j1, _ = vg(z1)
+    assert float(j1) < float(j0)
+
+
+def test_searches_spend_equal_budgets(tiny_loop):
+    """Both searches spend episodes x steps evaluations; the tracked lowest distance
+    never rises, and every tracked point lies in the search space."""
+    s = F.Searcher(tiny_loop)
+    out = {m: s.search(m, 2, 2, seed=1, batch=2) for m in ("gradient", "random")}
+    for r in out.values():
+        assert r["evaluations"] == 4 and len(r["history"]) == 2
+        assert r["history"][1] <= r["history"][0]
+        assert np.linalg.norm(r["best_z"].ms_knots, axis=-1).max() <= 1 + 1e-5
+        assert np.abs(r["best_z"].conf_knots).max() <= 1 + 1e-6
+        assert r["nonfinite_grads"] == 0
+
+
+def test_scenario_replays_bit_exactly(tmp_path, capsys):
+    """A scenario saved from falsify's replay function replays through `jspartan
+    closed-loop --scenario` with the same summary, bit for bit; an edited expected
+    value is reported as a difference with exit status 1."""
+    loop = dict(perception="noisy", physics="kinematic", episode_s=4.0, adversarial=1.0,
+                yield_alpha=0.0)  # fmt: skip
+    cl = F.make_loop(loop["perception"], loop["physics"], loop["episode_s"], loop["adversarial"])
+    pert = PT.from_unit(PT.sample_unit(jax.random.PRNGKey(3)))
+    s, _ = F.replayer(cl)(F.episode_key(5, 2), pert)
+    path = str(tmp_path / "s.json")
+    SC.write(path, SC.make(5, 2, loop, pert, s, "distance", "test"))
+    argv = ["closed-loop", "--scenario", path, "--no-video", "--json", "--out", str(tmp_path / "o")]
+    assert cli.main(argv) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["replay_exact"] is True and out["episodes"] == 1
+    assert out["min_distance_m"] == SC.summary_values(s)["min_distance_m"]
+    assert os.path.isfile(tmp_path / "o" / "fig8.png")
+    d = json.load(open(path))
+    d["expected"]["min_distance_m"] += 1e-3
+    SC.write(path, d)
+    assert cli.main([*argv, "--overwrite"]) == 1
+    assert "differs in min_distance_m" in capsys.readouterr().err

@@ -40,7 +40,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("training.cli", "train a model from a config"),
     "eval": ("training.evaluate", "evaluate a trained model on a dataset"),
     "closed-loop": ("jspartan.loop_cli", "run closed-loop handover episodes"),
-    "falsify": ("jspartan.falsify_cli", "search the closed loop's worst cases (gradient vs random)"),
+    "falsify": (
+        "jspartan.falsify_cli",
+        "search the closed loop's worst cases (gradient vs random)",
+    ),
     "results": ("training.results_cli", "every table of both papers, resumably (--scale cpu)"),
     "show-config": ("jspartan.show_config", "print a config with all its keys"),
     "convert-video": (

@@ -199,7 +199,7 @@ class Searcher:
     def _forward(self, keys, z, batch) -> dict:
         parts = []
         for a, b in _chunks(len(keys), batch):
-            zc = jax.tree_util.tree_map(lambda x: x[a:b], z)
+            zc = _rows(z, a, b)
             parts.append({k: np.asarray(v) for k, v in self.forward(keys[a:b], zc).items()})
         return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
@@ -223,7 +223,7 @@ class Searcher:
         z = draw(ids, 0)
         tracker = _Tracker(episodes, z)
         chunks = list(_chunks(episodes, batch))
-        states = [self.opt.init(jax.tree_util.tree_map(lambda x: x[a:b], z)) for a, b in chunks]
+        states = [self.opt.init(_rows(z, a, b)) for a, b in chunks]
         nonfinite = 0
         for step in range(steps):
             if method == "random":
@@ -233,7 +233,7 @@ class Searcher:
             else:
                 parts, new_z = [], []
                 for c, (a, b) in enumerate(chunks):
-                    zc = jax.tree_util.tree_map(lambda x: x[a:b], z)
+                    zc = _rows(z, a, b)
                     zn, states[c], sc, bad = self.grad_step(zc, states[c], keys[a:b])
                     nonfinite += int(bad)
                     new_z.append(zn)
@@ -247,6 +247,11 @@ class Searcher:
         return dict(best_d=tracker.best_d, best_z=tracker.best_z, found=tracker.found,
                     found_d=tracker.found_d, found_z=tracker.found_z, history=tracker.history,
                     evaluations=episodes * steps, nonfinite_grads=nonfinite)  # fmt: skip
+
+
+def _rows(tree, a, b):
+    """Episodes a..b-1 of a PyTree with a leading episode axis."""
+    return jax.tree_util.tree_map(lambda x: x[a:b], tree)
 
 
 def _keys(seed: int, episodes: int) -> jax.Array:

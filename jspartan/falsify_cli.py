@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import operator
 import os
 import shutil
 import tempfile
@@ -92,7 +93,7 @@ def _save(cl, args, method, res, folder, replay, log):
     worst = None
     for kind in F.KINDS:
         for e in np.flatnonzero(res["found"][kind]):
-            z = jax.tree_util.tree_map(lambda x: x[e], res["found_z"][kind])
+            z = jax.tree_util.tree_map(operator.itemgetter(e), res["found_z"][kind])
             pert = PT.from_unit(z)
             s, traj = replay(F.episode_key(args.seed, int(e)), pert)
             hit = {"distance": s["distance_violations"] > 0, "velocity": s["velocity_violations"] > 0,

@@ -35,7 +35,6 @@ import optax
 
 from jspartan import loop as LP
 from jspartan import perturb as PT
-from jspartan import supervisor as SV
 
 __all__ = [
     "TAU",
@@ -45,6 +44,7 @@ __all__ = [
     "make_loop",
     "episode_key",
     "evaluate",
+    "mpc_speed",
     "replayer",
     "Searcher",
 ]
@@ -256,8 +256,3 @@ def _rows(tree, a, b):
 
 def _keys(seed: int, episodes: int) -> jax.Array:
     return jax.vmap(lambda i: episode_key(seed, i))(jnp.arange(episodes))
-
-
-def stopped_fraction(mode: np.ndarray) -> float:
-    """Fraction of ticks in Error/UserInput of a recorded mode trace."""
-    return float(np.mean(np.asarray(SV.is_stopped(jnp.asarray(mode)))))

@@ -150,18 +150,21 @@ def _run(args, dest: str, scen_dir: str) -> dict:
     t0 = time.time()
     searcher = F.Searcher(cl, args.lr)
     nom = searcher.nominal(args.episodes, args.seed, args.batch)
-    results, confirmed, worst = {}, {}, None
+    results, confirmed, all_res, worst = {}, {}, {}, None
     for m in methods:
         t = time.time()
         res = searcher.search(m, args.episodes, args.steps, args.seed, args.batch, log)
         res["wall_s"] = time.time() - t
+        all_res[m] = res
         confirmed[m], w = _save(cl, args, m, res, scen_dir, replay, log)
         results[m] = _method_summary(res, confirmed[m])
         if w is not None and (worst is None or w[0] < worst[0]):
             worst = w
-    if worst is None:  # nothing saved: plot the nominal episode that came closest
-        e = int(np.argmin(nom["min_distance_m"]))
-        s, traj = replay(F.episode_key(args.seed, e), PT.zeros())
+    if worst is None:  # nothing saved: plot the closest evaluation found
+        m = min(all_res, key=lambda k: all_res[k]["best_d"].min())
+        e = int(np.argmin(all_res[m]["best_d"]))
+        z = jax.tree_util.tree_map(operator.itemgetter(e), all_res[m]["best_z"])
+        s, traj = replay(F.episode_key(args.seed, e), PT.from_unit(z))
         worst = (float(s["min_distance_m"]), e, traj.distance, None)
     _, nom_traj = replay(F.episode_key(args.seed, worst[1]), PT.zeros())
     out = R.summary(results, nom, cl, args, worst, time.time() - t0, jax.devices()[0].device_kind)

@@ -18,7 +18,9 @@ counts in J but has no gradient).
 * ``random``: the same number of evaluations, uniform draws in the bounded space.
 
 A finding is an evaluation whose episode ends a feasible tick below d_s
-(``distance``), exceeds |u| <= alpha u_max (``velocity``: a controller bug) or
+(``distance``: the MPC's guarantee broken), ends any tick below d_s
+(``below_d_s``: also when the MPC saw the surgeon's predicted capsule within d_s
+and called the tick infeasible), exceeds |u| <= alpha u_max (``velocity``: a controller bug) or
 ends with the running automaton in another state than the scene's task state
 (``state``). Each episode's worst finding of each kind is replayed with
 :func:`replay` (the function ``jspartan closed-loop --scenario`` runs, so the
@@ -52,7 +54,7 @@ __all__ = [
 TAU = 5e-4  # [m] soft-min temperature
 W_VEL = 2e-4  # [m] per unit of speed / bound
 W_STOP = 2e-3  # [m] per episode fraction stopped
-KINDS = ("distance", "velocity", "state")
+KINDS = ("distance", "below_d_s", "velocity", "state")
 
 
 def make_loop(perception: str, physics: str = "kinematic", episode_s: float = 20.0,
@@ -121,6 +123,7 @@ def _findings(s: dict) -> dict:
     """Per kind, a boolean array over episodes."""
     return {
         "distance": np.asarray(s["distance_violations"]) > 0,
+        "below_d_s": np.asarray(s["distance_violations_raw"]) > 0,
         "velocity": np.asarray(s["velocity_violations"]) > 0,
         "state": np.asarray(s["wrong_final_state"]).astype(bool),
     }

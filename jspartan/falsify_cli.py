@@ -69,6 +69,7 @@ def _method_summary(res: dict, confirmed: dict) -> dict:
     return {
         "min_distance_m": float(np.min(res["best_d"])),
         "distance_violations": n_d,
+        "below_d_s": int(res["found"]["below_d_s"].sum()),
         "velocity_violations": int(res["found"]["velocity"].sum()),
         "state_findings": int(res["found"]["state"].sum()),
         "scenarios_saved": int(sum(len(v) for v in confirmed.values())),
@@ -96,7 +97,9 @@ def _save(cl, args, method, res, folder, replay, log):
             z = jax.tree_util.tree_map(operator.itemgetter(e), res["found_z"][kind])
             pert = PT.from_unit(z)
             s, traj = replay(F.episode_key(args.seed, int(e)), pert)
-            hit = {"distance": s["distance_violations"] > 0, "velocity": s["velocity_violations"] > 0,
+            hit = {"distance": s["distance_violations"] > 0,
+                   "below_d_s": s["distance_violations_raw"] > 0,
+                   "velocity": s["velocity_violations"] > 0,
                    "state": bool(s["wrong_final_state"])}[kind]  # fmt: skip
             if not hit:
                 continue

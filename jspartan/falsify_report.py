@@ -7,9 +7,10 @@ import numpy as np
 __all__ = ["summary", "markdown", "plot_distance"]
 
 _KIND_TEXT = {
-    "distance": "ends a feasible tick below d_s",
-    "velocity": "commands |u| above alpha * u_max (a controller bug)",
-    "state": "ends with the running automaton in another state than the task's",
+    "distance": "end a feasible tick below d_s",
+    "below_d_s": "go below d_s (at any tick)",
+    "velocity": "command |u| above alpha * u_max (a controller bug)",
+    "state": "end with the running automaton in another state than the task's",
 }
 
 
@@ -19,12 +20,14 @@ def summary(results: dict, nom: dict, cl, args, worst, wall_s: float, device: st
     out = {
         "min_distance_m": min(x["min_distance_m"] for x in r),
         "distance_violations": sum(x["distance_violations"] for x in r),
+        "below_d_s": sum(x["below_d_s"] for x in r),
         "velocity_violations": sum(x["velocity_violations"] for x in r),
         "state_findings": sum(x["state_findings"] for x in r),
         "scenarios_saved": sum(x["scenarios_saved"] for x in r),
         "evaluations": sum(x["evaluations"] for x in r),
         "nominal_min_distance_m": float(np.min(nom["min_distance_m"])),
         "nominal_distance_violations": int(np.sum(nom["distance_violations"] > 0)),
+        "nominal_below_d_s": int(np.sum(nom["distance_violations_raw"] > 0)),
         "d_s_m": float(cl.mpc.d_s),
         "episodes": args.episodes,
         "steps": args.steps,
@@ -67,8 +70,10 @@ def markdown(out: dict, confirmed: dict) -> str:
     ]
     rows = (
         ("lowest instrument distance", lambda m: mm(out[m]["min_distance_m"]), mm(out["nominal_min_distance_m"])),
-        ("episodes with a d_s violation", lambda m: str(out[m]["distance_violations"]),
+        ("episodes below d_s at a feasible tick", lambda m: str(out[m]["distance_violations"]),
          str(out["nominal_distance_violations"])),
+        ("episodes below d_s at any tick", lambda m: str(out[m]["below_d_s"]),
+         str(out["nominal_below_d_s"])),
         ("episodes above the velocity bound", lambda m: str(out[m]["velocity_violations"]), ""),
         ("episodes ending in a wrong automaton state", lambda m: str(out[m]["state_findings"]), ""),
         ("closed-loop episode evaluations", lambda m: str(out[m]["evaluations"]), str(out["episodes"])),

@@ -70,3 +70,5 @@ def test_scenario_invariants(path, replayers):
     assert abs(float(s["min_distance_m"]) - sc["expected"]["min_distance_m"]) < 1e-5
     if sc["finding"] == "distance":
         assert broke.any() and float(s["min_distance_m"]) < d_s
+    if sc["finding"] == "below_d_s":
+        assert float(s["min_distance_m"]) < d_s

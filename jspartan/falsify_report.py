@@ -49,6 +49,7 @@ def summary(results: dict, nom: dict, cl, args, worst, wall_s: float, device: st
             if rd["distance_violations"]
             else None
         )
+        out["ratio_below_d_s"] = g["below_d_s"] / rd["below_d_s"] if rd["below_d_s"] else None
     return out
 
 

@@ -26,8 +26,12 @@ uniformly; ``both`` runs the two at the same number of episode evaluations
 Outputs in ``--out``: ``report.md``, ``summary.json`` (the ``--json`` output),
 ``distance.png`` (distance over time, worst case against the nominal episode of
 the same seed) and ``scenarios/`` (one file per episode and kind of finding:
-below d_s at the end of a feasible tick, above the velocity bound, or the
-running automaton in another state than the task's at the end).
+below d_s at the end of a feasible tick, below d_s at any tick, above the
+velocity bound, or the running automaton in another state than the task's at
+the end). JSON counts are of distinct episodes: ``distance_violations`` (a
+feasible tick ended below d_s), ``below_d_s``, ``velocity_violations``,
+``state_findings``; ``evaluations`` is the closed-loop episode evaluations the
+searches spent (the nominal run and the replays not counted).
 """
 
 from __future__ import annotations

@@ -19,7 +19,9 @@ One control tick (10 Hz, ``ctrl_dt`` = substeps x 2 ms):
    adversarial: cuts into the assistant's path, dawdles at the exchange) and
    the MPC velocity drive the scene through ``substeps`` physics steps.
 
-An episode is one ``lax.scan`` over ticks; ``ClosedLoop.run`` vmaps episodes.
+An episode is one ``lax.scan`` over ticks; ``ClosedLoop.run`` vmaps episodes. An
+optional :class:`jspartan.perturb.Perturbation` per episode offsets the perceived
+confidence and the surgeon's tip path within stated bounds (``jspartan falsify``).
 Physics: ``"mjx"`` (:class:`sims.env.PegRingEnv`) or ``"kinematic"``
 (:class:`sims.kinematic_env.KinematicEnv`: the same grasp rule, rings follow the gripper and
 drop straight onto the table when released; fast and smooth, for CPU tests

@@ -142,3 +142,24 @@ def test_scenario_replays_bit_exactly(tmp_path, capsys):
     SC.write(path, d)
     assert cli.main([*argv, "--overwrite"]) == 1
     assert "differs in min_distance_m" in capsys.readouterr().err
+
+
+def test_cli_random_budget_writes_report(tmp_path, capsys):
+    """The cheapest real run: two 2 s episodes, one random step each. The JSON holds the
+    keys the report promises, the evaluations spent, and every output file is written."""
+    out = tmp_path / "f"
+    argv = ["falsify", "--episodes", "2", "--steps", "1", "--episode-s", "2", "--budget",
+            "random", "--out", str(out), "--json"]  # fmt: skip
+    assert cli.main(argv) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for k in ("min_distance_m", "distance_violations", "below_d_s", "velocity_violations",
+              "scenarios_saved", "evaluations"):  # fmt: skip
+        assert k in res, k
+    assert res["evaluations"] == 2 and res["velocity_violations"] == 0
+    assert res["random"]["evaluations"] == 2 and "gradient" not in res
+    assert res["min_distance_m"] > 0.004  # 2 s: the surgeon is still far away
+    for name in ("report.md", "summary.json", "distance.png"):
+        assert (out / name).is_file()
+    assert (out / "scenarios").is_dir() and not [p for p in os.listdir(out) if p.startswith(".")]
+    assert "| closed-loop episode evaluations | 2 | 2 |" in (out / "report.md").read_text()
+    assert cli.main(argv) == 2  # the outputs exist now: refused without --overwrite

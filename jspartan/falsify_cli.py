@@ -53,6 +53,8 @@ OUTPUTS = ("report.md", "summary.json", "distance.png", "scenarios")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    # The search space and its bounds belong in --help.
+    p.description, p.formatter_class = __doc__, argparse.RawDescriptionHelpFormatter
     p.add_argument("--episodes", type=int_at_least(1), default=16, help="search episodes (seeds)")
     p.add_argument("--steps", type=int_at_least(1), default=10, help="evaluations per episode")
     p.add_argument("--budget", choices=("gradient", "random", "both"), default="both")

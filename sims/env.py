@@ -94,6 +94,8 @@ class EnvState:
       held_roll: (2,) tip roll at grasp time.
       held_since: (2,) int32 tick at which the grasp began.
       tick: () int32 control ticks since reset.
+      ring_body: the rings' body ids in the model (static: part of the tree's structure,
+        set by :meth:`PegRingEnv.reset`).
     """
 
     data: mjx.Data
@@ -106,19 +108,17 @@ class EnvState:
     held_roll: jax.Array
     held_since: jax.Array
     tick: jax.Array
+    ring_body: tuple[int, ...] = struct.field(pytree_node=False)
 
     @property
     def ring_pos(self):
         """(4, 3) ring centres."""
-        return self.data.xpos[_IDS_CACHE["ring_body"]]
+        return self.data.xpos[np.asarray(self.ring_body)]
 
     @property
     def ring_quat(self):
         """(4, 4) ring orientations."""
-        return self.data.xquat[_IDS_CACHE["ring_body"]]
-
-
-_IDS_CACHE: dict = {}
+        return self.data.xquat[np.asarray(self.ring_body)]
 
 
 def ring_axis_distance(tip, ring_pos, ring_quat):
@@ -224,7 +224,6 @@ class PegRingEnv:
         self.grip_rate, self.grasp_tol = grip_rate, grasp_tol
         ids = scene.Ids(self.mj_model)
         self.ids = ids
-        _IDS_CACHE["ring_body"] = ids.ring_body
         self._qpos0 = jnp.asarray(self.mj_model.qpos0)
         # Static addresses for the per-substep writes (``_carry``, ``_place_tools``).
         self._ring_q = (
@@ -277,6 +276,7 @@ class PegRingEnv:
             held_roll=jnp.zeros(2),
             held_since=jnp.zeros(2, jnp.int32),
             tick=jnp.zeros((), jnp.int32),
+            ring_body=tuple(int(b) for b in self.ids.ring_body),
         )
 
     # ------------------------------------------------------------ tool poses

@@ -6,7 +6,10 @@ identification and brings it to the exchange area; the **assistant** (AS,
 right arm) moves to the ring, grasps it, waits for the MS to release it,
 delivers it to the square of its colour, releases it and returns home.
 
-Each arm is a small state machine (``MS_MODES``, ``AS_MODES``); one tick is
+Each arm is a small state machine (``MS_MODES``, ``AS_MODES``) written as data: per mode
+a goal (``_MS_GOALS``, ``_AS_GOALS``) and a table of named transitions, each with the mode
+it leaves, its condition, the mode it enters and its effect (``MS_TRANSITIONS``,
+``AS_TRANSITIONS``, :mod:`sims.operator_table`); one tick is
 ``surgeon_step(user, ms, env, spec, key) -> (ms, action (5,))`` and
 ``assistant_step(user, as_, env, spec, ms_mode, key) -> (as_, action (5,))``,
 both pure and jittable (vmap at the edge). The closed loop drives the AS arm
@@ -52,13 +55,19 @@ ring around the exchange point and releases only ``dawdle_s`` later.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 
+from sims import operator_table
 from sims import saras_layout as S
 from sims.env import EnvState
 from sims.operator_motion import HOVER_DZ
 from sims.operator_motion import grasp_point as _grasp_point
+from sims.operator_table import Transition
 from sims.saras_operator_arm import ArmState, _reached, _roll_rate, _tick, init_arm
 from sims.saras_operator_modes import (
     _AS_GRIP,
@@ -121,11 +130,13 @@ __all__ = (
     [
         "ACTIONS",
         "AS_MODES",
+        "AS_TRANSITIONS",
         "CARRY_Z",
         "CUT_POINT",
         "DROP_Z",
         "LIFT_Z",
         "MS_MODES",
+        "MS_TRANSITIONS",
         "N_ACTIONS",
         "PHASES",
         "PHASE_OF_ACTION",
@@ -149,7 +160,163 @@ __all__ = (
 )
 
 
+# ----------------------------------------------------------------- one scripted arm
+class _Machine(NamedTuple):
+    """One scripted arm's state machine as data.
+
+    transitions: its :class:`sims.operator_table.Transition` table (highest priority
+      first); conditions and effects read the tick's context (``_advance``).
+    goals: per mode, ``ctx -> (3,)`` the tip's goal.
+    fine, rolls: per mode (bool): the goal's fine tolerance; the jaws turn across the rim.
+    moving, grip, react: per mode: hesitations may interrupt it, the jaw command, the
+      reaction-time factor of its exit (``sims.saras_operator_modes``).
+    """
+
+    transitions: tuple[Transition, ...]
+    goals: tuple[Callable[[dict], jax.Array], ...]
+    fine: np.ndarray
+    rolls: np.ndarray
+    moving: np.ndarray
+    grip: np.ndarray
+    react: np.ndarray
+
+
+def _mask(n, modes):
+    return np.isin(np.arange(n), modes)
+
+
+def _advance(m: _Machine, arm: ArmState, a, ctx: dict, env: EnvState, user, key, ctrl_dt):
+    """One tick of scripted arm ``a``: (arm, action row (5,)).
+
+    The transition whose condition holds fires once its reaction delay is spent
+    (:func:`sims.saras_operator_arm._tick`); its effect (``anchor``, ``misses``, ``miss``,
+    extra delay ``extra`` in ticks) applies when it fires. ``ctx`` holds the tick's points
+    and checks; ``reached`` (the mode's goal) and ``miss_draw`` (a fresh grasp-miss draw,
+    at most two misses in a row) are added here.
+    """
+    k_tick, k_miss = jax.random.split(key)
+    tip = ctx["tip"]
+    goal = jnp.stack([g(ctx) for g in m.goals])[arm.mode]
+    fine = jnp.asarray(m.fine)[arm.mode]
+    draw = (jax.random.uniform(k_miss) < user.grasp_fail) & (arm.misses < 2)
+    ctx = dict(ctx, reached=_reached(jnp.linalg.norm(goal - tip), fine), miss_draw=draw)
+    record = dict(anchor=arm.anchor, misses=arm.misses, miss=arm.miss, extra=0.0)
+    nxt, holds, rec = operator_table.step(m.transitions, arm.mode, ctx, record)
+    go = jnp.any(jnp.stack(holds))
+    extra = jnp.asarray(rec["extra"]).astype(jnp.int32)
+    new, v, grip_cmd, fired = _tick(
+        arm,
+        nxt,
+        go,
+        goal,
+        fine,
+        m.moving,
+        m.grip,
+        m.react,
+        user,
+        user.speed,
+        tip,
+        extra,
+        k_tick,
+        ctrl_dt,
+    )
+    new = new.replace(
+        **{k: jnp.where(fired, rec[k], getattr(arm, k)) for k in record if k != "extra"}
+    )
+    rolls = jnp.asarray(m.rolls)[arm.mode]
+    vroll = _roll_rate(a, env.tip[a, 3], ctx["rpos"], rolls)
+    return new, jnp.concatenate([v, vroll[None], grip_cmd[None]])
+
+
+def _attempt(c: dict) -> dict:
+    return dict(miss=c["miss_draw"])  # a grasp attempt begins: a fresh miss draw
+
+
+_reached_now = lambda c: c["reached"]  # noqa: E731
+_always = lambda c: jnp.ones((), bool)  # noqa: E731
+
+
 # ----------------------------------------------------------------- main surgeon
+def _ms_missed(c: dict) -> dict:
+    return dict(anchor=c["tip"] + jnp.array([0.0, 0.0, 0.015]), misses=c["misses"] + 1)
+
+
+def _ms_withdraws(c: dict) -> dict:
+    back = 0.5 * (jnp.asarray(S.MS_HOME) - c["tip"]) * jnp.array([1.0, 1.0, 0.0])
+    return dict(anchor=c["tip"] + back + jnp.array([0.0, 0.0, 0.01]))
+
+
+_N_MS = len(MS_MODES)
+_MS_GOALS = {
+    MS_START: lambda c: c["tip"],
+    MS_REACH: lambda c: c["hover"],
+    MS_DESCEND: lambda c: c["gp"],
+    MS_CLOSE: lambda c: c["tip"],
+    MS_MISS: lambda c: c["anchor"],
+    MS_RETRY: lambda c: c["hover"],
+    MS_LIFT: lambda c: jnp.append(c["tip"][:2], LIFT_Z - c["off"][2]),
+    MS_SHOW: lambda c: jnp.asarray(S.SHOW_POINT),
+    MS_PRESENT: lambda c: c["tip"],
+    MS_CUT: lambda c: jnp.asarray(CUT_POINT),
+    MS_TO_EXCH: lambda c: c["exch_tip"],
+    # An adversary drifts the ring around the exchange point.
+    MS_AT_EXCH: lambda c: c["exch_tip"] + jnp.where(c["adversarial"], 1.0, 0.0) * c["drift"],
+    MS_OPEN: lambda c: c["tip"],
+    MS_WITHDRAW: lambda c: c["anchor"],
+    MS_HOME: lambda c: jnp.asarray(S.MS_HOME),
+    MS_DONE: lambda c: c["tip"],
+}
+# Highest priority first; a mode without a row (DONE) stays.
+MS_TRANSITIONS = (
+    Transition("start: reach for the ring", (MS_START,), _always, MS_REACH, _attempt),
+    Transition("over the ring: descend", (MS_REACH,), _reached_now, MS_DESCEND),
+    Transition("at the rim: close", (MS_DESCEND,), _reached_now, MS_CLOSE),
+    Transition("caught it: lift", (MS_CLOSE,), lambda c: c["closed"] & c["has"], MS_LIFT),
+    Transition(
+        "missed: back off", (MS_CLOSE,), lambda c: c["closed"] & ~c["has"], MS_MISS, _ms_missed
+    ),
+    Transition("backed off: over the ring again", (MS_MISS,), _reached_now, MS_RETRY, _attempt),
+    Transition("over the ring: descend again", (MS_RETRY,), _reached_now, MS_DESCEND),
+    Transition("lifted: to the camera", (MS_LIFT,), _reached_now, MS_SHOW),
+    # Entering PRESENT: hold for show_s.
+    Transition(
+        "at the camera: present",
+        (MS_SHOW,),
+        _reached_now,
+        MS_PRESENT,
+        lambda c: dict(extra=c["show_s"] / c["ctrl_dt"]),
+    ),
+    Transition(
+        "shown: to the exchange (an adversary cuts across first)",
+        (MS_PRESENT,),
+        _always,
+        lambda c: jnp.where(c["adversarial"], MS_CUT, MS_TO_EXCH),
+    ),
+    Transition("cut across: to the exchange", (MS_CUT,), _reached_now, MS_TO_EXCH),
+    # Entering AT_EXCH as an adversary: dawdle_s more.
+    Transition(
+        "at the exchange: wait for the assistant",
+        (MS_TO_EXCH,),
+        _reached_now,
+        MS_AT_EXCH,
+        lambda c: dict(extra=jnp.where(c["adversarial"], c["dawdle_s"] / c["ctrl_dt"], 0.0)),
+    ),
+    Transition("the assistant holds it: open", (MS_AT_EXCH,), lambda c: c["as_holds"], MS_OPEN),
+    Transition("open: withdraw", (MS_OPEN,), lambda c: c["opened"], MS_WITHDRAW, _ms_withdraws),
+    Transition("withdrawn: home", (MS_WITHDRAW,), _reached_now, MS_HOME),
+    Transition("home: done", (MS_HOME,), _reached_now, MS_DONE),
+)
+_SURGEON = _Machine(
+    MS_TRANSITIONS,
+    tuple(_MS_GOALS[i] for i in range(_N_MS)),
+    fine=_mask(_N_MS, [MS_DESCEND]),
+    rolls=_mask(_N_MS, [MS_REACH, MS_DESCEND, MS_RETRY]),
+    moving=_MS_MOVING,
+    grip=_MS_GRIP,
+    react=_MS_REACT,
+)
+
+
 def init_surgeon() -> ArmState:
     return init_arm(S.MS_HOME)
 
@@ -158,134 +325,97 @@ def surgeon_step(
     user: UserParams, ms: ArmState, env: EnvState, spec: TaskSpec, key, ctrl_dt: float = 0.1
 ):
     """One tick of the main surgeon (left arm). Returns (ms, action row (5,))."""
-    k_tick, k_miss = jax.random.split(key)
     a = S.MS_ARM
     tip = env.tip[a, :3]
     rpos = env.ring_pos[spec.ring]
     off = rpos - tip
-    has = env.held[a] == spec.ring
     gp = _grasp_point(a, rpos, ms.miss)
-    hover = gp + jnp.array([0.0, 0.0, HOVER_DZ])
-    exch_tip = jnp.asarray(S.EXCHANGE_POINT) - off
     t = env.tick.astype(jnp.float32) * ctrl_dt
-    drift = 0.008 * jnp.array([jnp.sin(1.3 * t), jnp.sin(0.9 * t + 1.0), 0.0])
-    at_exch_goal = exch_tip + jnp.where(spec.adversarial, 1.0, 0.0) * drift
-    back = 0.5 * (jnp.asarray(S.MS_HOME) - tip) * jnp.array([1.0, 1.0, 0.0])
-    goal = jnp.stack(
-        [
-            tip,  # START
-            hover,  # REACH
-            gp,  # DESCEND
-            tip,  # CLOSE
-            ms.anchor,  # MISS
-            hover,  # RETRY
-            jnp.append(tip[:2], LIFT_Z - off[2]),  # LIFT
-            jnp.asarray(S.SHOW_POINT),  # SHOW
-            tip,  # PRESENT
-            jnp.asarray(CUT_POINT),  # CUT
-            exch_tip,  # TO_EXCH
-            at_exch_goal,  # AT_EXCH
-            tip,  # OPEN
-            ms.anchor,  # WITHDRAW
-            jnp.asarray(S.MS_HOME),  # HOME
-            tip,  # DONE
-        ]
-    )[ms.mode]
-    fine = jnp.isin(ms.mode, jnp.array([MS_DESCEND]))
-    dist = jnp.linalg.norm(goal - tip)
-    reached = _reached(dist, fine)
     grip = env.grip[a]
-    closed, opened = grip < 0.08, grip > 0.92
-    m = ms.mode
-    # (condition, next mode) of the current mode; CLOSE has two exits.
-    to_exch = jnp.where(spec.adversarial, MS_CUT, MS_TO_EXCH)
-    nxt = jnp.select(
-        [
-            m == MS_START,
-            m == MS_REACH,
-            m == MS_DESCEND,
-            (m == MS_CLOSE) & has,
-            m == MS_CLOSE,
-            m == MS_MISS,
-            m == MS_RETRY,
-            m == MS_LIFT,
-            m == MS_SHOW,
-            m == MS_PRESENT,
-            m == MS_CUT,
-            m == MS_TO_EXCH,
-            m == MS_AT_EXCH,
-            m == MS_OPEN,
-            m == MS_WITHDRAW,
-            m == MS_HOME,
-        ],
-        [
-            MS_REACH,
-            MS_DESCEND,
-            MS_CLOSE,
-            MS_LIFT,
-            MS_MISS,
-            MS_RETRY,
-            MS_DESCEND,
-            MS_SHOW,
-            MS_PRESENT,
-            to_exch,
-            MS_TO_EXCH,
-            MS_AT_EXCH,
-            MS_OPEN,
-            MS_WITHDRAW,
-            MS_HOME,
-            MS_DONE,
-        ],
-        m,
+    ctx = dict(
+        tip=tip,
+        rpos=rpos,
+        off=off,
+        gp=gp,
+        hover=gp + jnp.array([0.0, 0.0, HOVER_DZ]),
+        exch_tip=jnp.asarray(S.EXCHANGE_POINT) - off,
+        drift=0.008 * jnp.array([jnp.sin(1.3 * t), jnp.sin(0.9 * t + 1.0), 0.0]),
+        anchor=ms.anchor,
+        misses=ms.misses,
+        has=env.held[a] == spec.ring,
+        as_holds=env.held[S.AS_ARM] == spec.ring,
+        closed=grip < 0.08,
+        opened=grip > 0.92,
+        adversarial=spec.adversarial,
+        show_s=spec.show_s,
+        dawdle_s=spec.dawdle_s,
+        ctrl_dt=ctrl_dt,
     )
-    as_holds = env.held[S.AS_ARM] == spec.ring
-    go = jnp.select(
-        [
-            m == MS_START,
-            m == MS_CLOSE,
-            m == MS_PRESENT,
-            m == MS_AT_EXCH,
-            m == MS_OPEN,
-            m == MS_DONE,
-        ],
-        [True, closed, True, as_holds, opened, False],
-        reached,
-    )
-    # Entering PRESENT: hold for show_s; entering AT_EXCH as an adversary: dawdle_s more.
-    extra = jnp.where(nxt == MS_PRESENT, spec.show_s / ctrl_dt, 0.0)
-    extra = extra + jnp.where((nxt == MS_AT_EXCH) & spec.adversarial, spec.dawdle_s / ctrl_dt, 0.0)
-    ms_new, v, grip_cmd, fired = _tick(
-        ms,
-        nxt,
-        go,
-        goal,
-        fine,
-        _MS_MOVING,
-        _MS_GRIP,
-        _MS_REACT,
-        user,
-        user.speed,
-        tip,
-        extra.astype(jnp.int32),
-        k_tick,
-        ctrl_dt,
-    )
-    # Withdraw targets and grasp-miss draws are fixed when their mode begins.
-    new = ms_new.mode
-    anchor = jnp.where(fired & (new == MS_MISS), tip + jnp.array([0.0, 0.0, 0.015]), ms.anchor)
-    anchor = jnp.where(
-        fired & (new == MS_WITHDRAW), tip + back + jnp.array([0.0, 0.0, 0.01]), anchor
-    )
-    misses = jnp.where(fired & (new == MS_MISS), ms.misses + 1, ms.misses)
-    draw = (jax.random.uniform(k_miss) < user.grasp_fail) & (misses < 2)
-    attempt = fired & jnp.isin(new, jnp.array([MS_REACH, MS_RETRY]))
-    ms_new = ms_new.replace(anchor=anchor, misses=misses, miss=jnp.where(attempt, draw, ms.miss))
-    approaching = jnp.isin(m, jnp.array([MS_REACH, MS_DESCEND, MS_RETRY]))
-    vroll = _roll_rate(a, env.tip[a, 3], rpos, approaching)
-    return ms_new, jnp.concatenate([v, vroll[None], grip_cmd[None]])
+    return _advance(_SURGEON, ms, a, ctx, env, user, key, ctrl_dt)
 
 
 # ----------------------------------------------------------------- assistant
+def _as_missed(c: dict) -> dict:
+    return dict(misses=c["misses"] + 1)
+
+
+def _as_withdraws(c: dict) -> dict:
+    return dict(anchor=c["tip"] + jnp.array([0.0, 0.0, 0.02]))
+
+
+_N_AS = len(AS_MODES)
+_AS_GOALS = {
+    AS_WAIT: lambda c: jnp.asarray(S.AS_HOME),
+    AS_GO: lambda c: c["standoff"],
+    AS_IN: lambda c: c["gp"],
+    AS_CLOSE: lambda c: c["tip"],
+    AS_BACKOFF: lambda c: c["standoff"],
+    AS_HOLD: lambda c: c["tip"],
+    AS_CARRY: lambda c: jnp.append(c["square"], CARRY_Z) - c["off"],
+    AS_LOWER: lambda c: c["target"] - c["off"],
+    AS_OPEN: lambda c: c["tip"],
+    AS_RETREAT: lambda c: c["anchor"],
+    AS_HOME: lambda c: jnp.asarray(S.AS_HOME),
+    AS_DONE: lambda c: c["tip"],
+    AS_REIN: lambda c: c["gp"],  # a second try after a miss: part of A05
+}
+AS_TRANSITIONS = (
+    # The scripted assistant starts once the MS waits at the exchange area.
+    Transition(
+        "the surgeon waits: go for the ring",
+        (AS_WAIT,),
+        lambda c: c["ms_mode"] == MS_AT_EXCH,
+        AS_GO,
+        _attempt,
+    ),
+    Transition("at the stand-off: close in", (AS_GO,), _reached_now, AS_IN),
+    Transition("at the rim: close", (AS_IN,), _reached_now, AS_CLOSE),
+    Transition("caught it: hold", (AS_CLOSE,), lambda c: c["closed"] & c["has"], AS_HOLD),
+    Transition(
+        "missed: back off", (AS_CLOSE,), lambda c: c["closed"] & ~c["has"], AS_BACKOFF, _as_missed
+    ),
+    Transition("backed off: in again", (AS_BACKOFF,), _reached_now, AS_REIN, _attempt),
+    Transition(
+        "the surgeon let go: carry", (AS_HOLD,), lambda c: c["ms_free"] & c["has"], AS_CARRY
+    ),
+    Transition("over the square: lower", (AS_CARRY,), _reached_now, AS_LOWER),
+    Transition("down: open", (AS_LOWER,), _reached_now, AS_OPEN),
+    Transition("open: withdraw", (AS_OPEN,), lambda c: c["opened"], AS_RETREAT, _as_withdraws),
+    Transition("withdrawn: home", (AS_RETREAT,), _reached_now, AS_HOME),
+    Transition("home: done", (AS_HOME,), _reached_now, AS_DONE),
+    Transition("at the rim again: close", (AS_REIN,), _reached_now, AS_CLOSE),
+)
+_ASSISTANT = _Machine(
+    AS_TRANSITIONS,
+    tuple(_AS_GOALS[i] for i in range(_N_AS)),
+    fine=_mask(_N_AS, [AS_IN, AS_LOWER, AS_REIN]),
+    rolls=_mask(_N_AS, [AS_GO, AS_IN, AS_REIN]),
+    moving=_AS_MOVING,
+    grip=_AS_GRIP,
+    react=_AS_REACT,
+)
+
+
 def init_assistant() -> ArmState:
     return init_arm(S.AS_HOME)
 
@@ -304,101 +434,31 @@ def assistant_step(
     ``ms_mode`` is the surgeon's mode: the scripted assistant starts once the
     MS waits at the exchange area (a human assistant watching the scene).
     """
-    k_tick, k_miss = jax.random.split(key)
     a = S.AS_ARM
     tip = env.tip[a, :3]
     g = goals(spec, env)
     rpos = g.ring
-    off = rpos - tip
-    has = env.held[a] == spec.ring
     gp = _grasp_point(a, rpos, as_.miss)
     out = (gp[:2] - rpos[:2]) / jnp.maximum(jnp.linalg.norm(gp[:2] - rpos[:2]), 1e-6)
-    standoff = gp + STANDOFF * jnp.append(out, 0.0)
-    goal = jnp.stack(
-        [
-            jnp.asarray(S.AS_HOME),  # WAIT
-            standoff,  # GO
-            gp,  # IN
-            tip,  # CLOSE
-            standoff,  # BACKOFF
-            tip,  # HOLD
-            jnp.append(g.square, CARRY_Z) - off,  # CARRY
-            g.target - off,  # LOWER
-            tip,  # OPEN
-            as_.anchor,  # RETREAT
-            jnp.asarray(S.AS_HOME),  # HOME
-            tip,  # DONE
-            gp,  # REIN (a second try after a miss: part of A05)
-        ]
-    )[as_.mode]
-    fine = jnp.isin(as_.mode, jnp.array([AS_IN, AS_LOWER, AS_REIN]))
-    reached = _reached(jnp.linalg.norm(goal - tip), fine)
     grip = env.grip[a]
-    closed, opened = grip < 0.08, grip > 0.92
-    m = as_.mode
-    nxt = jnp.select(
-        [
-            m == AS_WAIT,
-            m == AS_GO,
-            m == AS_IN,
-            (m == AS_CLOSE) & has,
-            m == AS_CLOSE,
-            m == AS_BACKOFF,
-            m == AS_HOLD,
-            m == AS_CARRY,
-            m == AS_LOWER,
-            m == AS_OPEN,
-            m == AS_RETREAT,
-            m == AS_HOME,
-            m == AS_REIN,
-        ],
-        [
-            AS_GO,
-            AS_IN,
-            AS_CLOSE,
-            AS_HOLD,
-            AS_BACKOFF,
-            AS_REIN,
-            AS_CARRY,
-            AS_LOWER,
-            AS_OPEN,
-            AS_RETREAT,
-            AS_HOME,
-            AS_DONE,
-            AS_CLOSE,
-        ],
-        m,
+    has = env.held[a] == spec.ring
+    ctx = dict(
+        tip=tip,
+        rpos=rpos,
+        off=rpos - tip,
+        gp=gp,
+        standoff=gp + STANDOFF * jnp.append(out, 0.0),
+        square=g.square,
+        target=g.target,
+        anchor=as_.anchor,
+        misses=as_.misses,
+        has=has,
+        ms_free=env.held[S.MS_ARM] != spec.ring,
+        ms_mode=ms_mode,
+        closed=grip < 0.08,
+        opened=grip > 0.92,
     )
-    ms_free = env.held[S.MS_ARM] != spec.ring
-    go = jnp.select(
-        [m == AS_WAIT, m == AS_CLOSE, m == AS_HOLD, m == AS_OPEN, m == AS_DONE],
-        [ms_mode == MS_AT_EXCH, closed, ms_free & has, opened, False],
-        reached,
-    )
-    as_new, v, grip_cmd, fired = _tick(
-        as_,
-        nxt,
-        go,
-        goal,
-        fine,
-        _AS_MOVING,
-        _AS_GRIP,
-        _AS_REACT,
-        user,
-        user.speed,
-        tip,
-        jnp.zeros((), jnp.int32),
-        k_tick,
-        ctrl_dt,
-    )
-    new = as_new.mode
-    anchor = jnp.where(fired & (new == AS_RETREAT), tip + jnp.array([0.0, 0.0, 0.02]), as_.anchor)
-    misses = jnp.where(fired & (new == AS_BACKOFF), as_.misses + 1, as_.misses)
-    draw = (jax.random.uniform(k_miss) < user.grasp_fail) & (misses < 2)
-    attempt = fired & jnp.isin(new, jnp.array([AS_GO, AS_REIN]))
-    as_new = as_new.replace(anchor=anchor, misses=misses, miss=jnp.where(attempt, draw, as_.miss))
-    vroll = _roll_rate(a, env.tip[a, 3], rpos, jnp.isin(m, jnp.array([AS_GO, AS_IN, AS_REIN])))
-    return as_new, jnp.concatenate([v, vroll[None], grip_cmd[None]])
+    return _advance(_ASSISTANT, as_, a, ctx, env, user, key, ctrl_dt)
 
 
 # ----------------------------------------------------------------- both arms

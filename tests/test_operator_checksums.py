@@ -25,6 +25,7 @@ Run ``python tests/test_operator_checksums.py`` to print the digests of the curr
 from __future__ import annotations
 
 import hashlib
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -272,7 +273,10 @@ def _check(name: str) -> None:
         assert np.issubdtype(a.dtype, np.floating), f"{name}: {k} (integers) differ"
         floats.append(k)
         np.testing.assert_allclose(_summary(a), sums[k], atol=FLOAT_ATOL, err_msg=f"{name}: {k}")
-    assert not floats or all(k in sums for k in floats)
+    if floats:  # shown in pytest's warnings summary
+        warnings.warn(
+            f"{name}: {floats} match to {FLOAT_ATOL} (sums), not bit for bit", stacklevel=2
+        )
 
 
 @pytest.mark.parametrize("name", ["spartan_bimanual_mjc", "saras_mjc"])

@@ -28,7 +28,7 @@ WAIT_MAX_S = 2.0  # longest single pause (a reaction delay or a hesitation)
 CHAIN_REACT = 0.3  # delay between sub-movements of one action, fraction of a reaction time
 # The giver lets go this long after it would react to the receiver's closing: it feels the
 # receiver take the ring first. Receiver grasps of quick users took under 1.5 s without it
-# (7 of the 34 segments under 1.5 s in the session-3 runs).
+# (7 of the 34 segments under 1.5 s in a 4-episode run).
 HANDOFF_S = 0.5
 # SPARTAN-only spread of pace (``sims.users.compress_pace``): each user's speed and reaction
 # time keep this fraction of their log-distance from the population's midpoint. With the

@@ -206,8 +206,8 @@ __all__ = [
 
 
 def _draws(arm, user: UserParams, op: OperatorState, phase, key, ctrl_dt) -> Draws:
-    # The keys of the original seven, then the placement and the coordination draws from
-    # separate folds (so that adding draws did not change the earlier ones).
+    # Seven keys (the last one unused), then the placement and the coordination draws from
+    # separate folds of the key: each draw keeps its key whatever other draws are added.
     k_react, k_hes, k_hlen, k_trem, k_bow, k_miss, _ = jax.random.split(key, 7)
     k_pmiss, k_pang, k_psize = jax.random.split(jax.random.fold_in(key, 7), 3)
     k_par, k_pre, k_think, k_look, k_llen = jax.random.split(jax.random.fold_in(key, 8), 5)

@@ -8,18 +8,24 @@ hold for this jax/jaxlib/mujoco and CPU; XLA may fuse a rewritten program differ
 change a float in its last bit: then the integer arrays (labels, modes, phases, held) must
 still match exactly and the floats to ``FLOAT_ATOL`` of the recorded sums (``_summary``).
 
-Rollouts (all on CPU, MuJoCo C physics where it exists, so the test is quick):
+Rollouts (CPU; MuJoCo C physics where the task has it, so the default test is quick):
 
-* ``spartan_mjc``: SPARTAN, three episodes of the ``tiny`` config for 40 s (the default
-  operator) on the MuJoCo C path (:func:`sims.spartan_task.make_chunk_runner`);
-* ``spartan_bimanual_mjc``: the same with ``sim.bimanual=1`` (handovers, relays, both hands
-  at once);
-* ``saras_mjc``: SARAS, two recordings (one adversarial) for 25 s, the operators driven
-  through the env's MuJoCo C tick (:meth:`sims.env.PegRingEnv.tick_writes`), as
+* ``spartan_bimanual_mjc``: SPARTAN, two episodes of the ``tiny`` config for 25 s with
+  ``sim.bimanual=1`` (handovers, relays, both hands at once) on the MuJoCo C path
+  (:func:`sims.spartan_task.make_chunk_runner`);
+* ``saras_mjc``: SARAS, two recordings (the second adversarial) for 20 s, the operators
+  driven through the env's MuJoCo C tick (:meth:`sims.env.PegRingEnv.tick_writes`), as
   :func:`sims.spartan_task.make_mjc_chunk_runner` does for SPARTAN;
-* ``spartan_mjx`` (slow: MJX compile): SPARTAN, 2.5 s of :func:`sims.rollout.rollout`.
+* slow: ``spartan_mjc`` (three episodes of the default operator, 40 s),
+  ``spartan_long_mjc`` (two whole bimanual episodes, up to 150 s),
+  ``saras_long_mjc`` (40 s), and on MJX ``spartan_mjx`` (2.5 s of
+  :func:`sims.rollout.rollout`) and ``saras_mjx`` (4 s of two adversarial recordings,
+  :func:`sims.saras_task.make_chunk_runner`).
 
-Run ``python tests/test_operator_checksums.py`` to print the digests of the current code.
+The default test's cost is the XLA compile of the vmapped operators (the rollouts run in
+seconds); with the suite's persistent compilation cache warm it takes well under a minute.
+
+Run ``python -m tests.test_operator_checksums [NAME ...]`` to print the digests of the current code.
 """
 
 from __future__ import annotations
@@ -190,6 +196,13 @@ def spartan_mjx() -> dict:
     return out
 
 
+def saras_mjx() -> dict:
+    from sims import saras_task
+
+    cfg = load_config("configs/saras.py:tiny", ["sim.episode_s_max=4.0", "sim.adversarial=True"])
+    return dict(saras_task.make_chunk_runner(cfg)(np.arange(2)))
+
+
 def saras_mjc(seconds: float = 20.0) -> dict:
     from sims import saras_operators as O
     from sims import saras_task
@@ -258,6 +271,7 @@ RUNS = {
     "spartan_long_mjc": lambda: spartan_mjc(150.0, 2, bimanual=True),
     "saras_long_mjc": lambda: saras_mjc(40.0),
     "spartan_mjx": spartan_mjx,
+    "saras_mjx": saras_mjx,
 }
 
 
@@ -286,7 +300,7 @@ def test_operator_rollouts_match_the_recorded_checksums(name):
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    "name", ["spartan_mjc", "spartan_long_mjc", "saras_long_mjc", "spartan_mjx"]
+    "name", ["spartan_mjc", "spartan_long_mjc", "saras_long_mjc", "spartan_mjx", "saras_mjx"]
 )
 def test_longer_and_mjx_rollouts_match_the_recorded_checksums(name):
     _check(name)

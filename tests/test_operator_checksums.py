@@ -22,8 +22,8 @@ Rollouts (CPU; MuJoCo C physics where the task has it, so the default test is qu
   :func:`sims.rollout.rollout`) and ``saras_mjx`` (4 s of two adversarial recordings,
   :func:`sims.saras_task.make_chunk_runner`).
 
-The default test's cost is the XLA compile of the vmapped operators (the rollouts run in
-seconds); with the suite's persistent compilation cache warm it takes well under a minute.
+The default test's cost is the XLA compile of the vmapped operators; with the suite's
+persistent compilation cache warm both rollouts take about 16 s of CPU time.
 
 Run ``python -m tests.test_operator_checksums [NAME ...]`` to print the digests of the current code.
 """

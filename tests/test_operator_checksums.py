@@ -16,7 +16,7 @@ Rollouts (CPU; MuJoCo C physics where the task has it, so the default test is qu
 * ``saras_mjc``: SARAS, two recordings (the second adversarial) for 20 s, the operators
   driven through the env's MuJoCo C tick (:meth:`sims.env.PegRingEnv.tick_writes`), as
   :func:`sims.spartan_task.make_mjc_chunk_runner` does for SPARTAN;
-* slow: ``spartan_mjc`` (three episodes of the default operator, 40 s),
+* long (``pytest -m long tests``, not in the default run): ``spartan_mjc`` (three episodes of the default operator, 40 s),
   ``spartan_long_mjc`` (two whole bimanual episodes, up to 150 s),
   ``saras_long_mjc`` (40 s), and on MJX ``spartan_mjx`` (2.5 s of
   :func:`sims.rollout.rollout`) and ``saras_mjx`` (4 s of two adversarial recordings,
@@ -321,7 +321,7 @@ def test_operator_rollouts_match_the_recorded_checksums(name):
     _check(name)
 
 
-@pytest.mark.slow
+@pytest.mark.long  # minutes of MJX compile and whole episodes: `pytest -m long tests`
 @pytest.mark.parametrize(
     "name", ["spartan_mjc", "spartan_long_mjc", "saras_long_mjc", "spartan_mjx", "saras_mjx"]
 )

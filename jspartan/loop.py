@@ -44,6 +44,7 @@ from flax import struct
 import mpc
 from jspartan import supervisor as SV
 from sims import layout as L
+from sims import render as sim_render
 from sims import saras_layout as S
 from sims import saras_operators as O
 from sims import saras_task as T
@@ -163,43 +164,13 @@ def kinematics(env) -> jax.Array:
 # ------------------------------------------------------------------ rendering
 @functools.partial(jax.jit, static_argnames=("height", "width", "scene"))
 def render_frame(frame, params, bg, height: int, width: int, scene, key):
-    """:func:`sims.render.render` with the static background ``bg`` precomputed."""
-    from sims import render as R
-    from sims import rotations as RT
-    from sims._render_scene import body_poses
+    """:func:`sims.render.render` with the static background ``bg`` precomputed, as uint8.
 
-    f = R._focal(height, scene.cam_fovy)
-    layer = bg
-    bpos, bquat = body_poses(scene, frame.ring_pos, frame.ring_quat, frame.tip, frame.grip)
-    bmat = RT.to_matrix(bquat)
-    if scene.dense.n:
-        d = R._rays(params, jnp.arange(height), jnp.arange(width), f, height, width)
-        b = scene.dense.body
-        pos, mat = R._posed(scene.dense.pos, scene.dense.mat, bpos[b], bmat[b])
-        layer = R._composite(
-            layer, *R._cast_prims(scene.dense, pos, mat, params.cam_pos, d, params)
-        )
-    if scene.windows:
-        hits = [R._window_hits(w, bpos, bmat, params, f, height, width, scene.min_depth)
-                for w in scene.windows]  # fmt: skip
-        idx, t, col, obj = (jnp.concatenate(x) for x in zip(*hits))
-        n = height * width
-        tmin = jnp.full(n, jnp.inf).at[idx].min(t)
-        wins = jnp.isfinite(t) & (t <= tmin[idx])
-        payload = jnp.concatenate([col, obj[:, None].astype(col.dtype)], 1)
-        pay = jnp.zeros((n, 4), col.dtype).at[jnp.where(wins, idx, n)].set(payload, mode="drop")
-        layer = R._composite(layer, tmin, pay[:, :3], pay[:, 3].astype(jnp.int32))
-    img = R._jitter(layer[1].reshape(height, width, 3), params)
-    img = img + params.noise_std * jax.random.normal(key, img.shape, img.dtype)
-    return jnp.round(jnp.clip(img, 0.0, 1.0) * 255.0).astype(jnp.uint8)
-
-
-@struct.dataclass
-class _Frame:
-    ring_pos: jax.Array
-    ring_quat: jax.Array
-    tip: jax.Array
-    grip: jax.Array
+    ``bg``: :func:`sims.render.background` of ``params`` at this size (the camera is
+    fixed within an episode); ``key``: the frame's pixel-noise key.
+    """
+    img = sim_render.render(frame, params, height, width, key=key, scene=scene, bg=bg)
+    return jnp.round(img * 255.0).astype(jnp.uint8)
 
 
 # ------------------------------------------------------------------ loop
@@ -239,7 +210,7 @@ class TickOut:
     u: jax.Array  # (4,) MPC command
     feasible: jax.Array
     distance: jax.Array  # capsule distance after the step
-    frame: object  # _Frame (record_poses) or None
+    frame: object  # sims.render.Frame (record_poses) or None
 
 
 class ClosedLoop:
@@ -307,9 +278,7 @@ class ClosedLoop:
         return [S.render_scene(k) for k in range(S.N_ORIENT)]
 
     def _background(self, params, orient):
-        from sims import render as R
-
-        bgs = [R.background(params, self.size, self.size, sc) for sc in self._scenes()]
+        bgs = [sim_render.background(params, self.size, self.size, sc) for sc in self._scenes()]
         return jax.tree_util.tree_map(lambda *x: jnp.stack(x)[orient], *bgs)
 
     def _perceive(self, carry: Carry, task: Task, true_action, variables, key):
@@ -322,7 +291,7 @@ class ClosedLoop:
             )
         stream, bg = carry.perc
         env = carry.env
-        frame = _Frame(env.ring_pos, env.ring_quat, env.tip, env.grip)
+        frame = sim_render.Frame(env.ring_pos, env.ring_quat, env.tip, env.grip)
         img = render_frame(frame, task.render, bg, self.size, self.size, self._scenes()[0],
                            jax.random.fold_in(task.render.noise_key, env.tick))  # fmt: skip
         stream, out = self.streamer.step(stream.replace(variables=variables), img[None],
@@ -343,13 +312,11 @@ class ClosedLoop:
             perc = (jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32),
                     jnp.ones((), jnp.float32))  # fmt: skip
         elif self.perception == "model":
-            from sims import render as R
-
             sc = self._scenes()[0]
             if self.cfg.randomize_render:
-                render = R.sample_render_params(k_render, self.render_cfg.dr, sc)
+                render = sim_render.sample_render_params(k_render, self.render_cfg.dr, sc)
             else:
-                render = R.nominal_render_params(sc)
+                render = sim_render.nominal_render_params(sc)
             perc = (self._empty_stream(), self._background(render, spec.orient))
         else:
             perc = jnp.zeros((), jnp.int32)
@@ -397,7 +364,11 @@ class ClosedLoop:
         done = delivered(env, spec, O.goals(spec, env))
         success_tick = jnp.where((carry.success_tick < 0) & done, env.tick, carry.success_tick)
         success_tick = jnp.where(done, success_tick, -1)  # must still rest there
-        frame = _Frame(env.ring_pos, env.ring_quat, env.tip, env.grip) if record_poses else None
+        frame = (
+            sim_render.Frame(env.ring_pos, env.ring_quat, env.tip, env.grip)
+            if record_poses
+            else None
+        )
         out = TickOut(mode=sup.mode, action=action, confidence=conf, true_action=true_action,
                       alpha=alpha, u=u, feasible=info.feasible, distance=dist, frame=frame)  # fmt: skip
         carry = Carry(env=env, ms=ms, sup=sup, mpc=mstate, perc=perc, stage=stage,

@@ -57,6 +57,7 @@ def bench(args) -> dict:
     from jspartan.config import load_config
     from jspartan.loop_cli import load_variables
     from sims import layout as L
+    from sims import render as sim_render
     from sims import saras_layout as S
 
     cfg = LP.default_config()
@@ -86,7 +87,7 @@ def bench(args) -> dict:
     act = jnp.zeros((b, 2, 5)).at[:, :, 4].set(1.0)
     split["sim"] = _time(jax.jit(jax.vmap(cl.env.step)), env, act, reps=args.reps)
     if args.perception == "model":
-        frames = jax.vmap(lambda e: LP._Frame(e.ring_pos, e.ring_quat, e.tip, e.grip))(env)
+        frames = jax.vmap(lambda e: sim_render.Frame(e.ring_pos, e.ring_quat, e.tip, e.grip))(env)
         scene, size = S.render_scene(0), cl.size
         bg = carry.perc[1]
         ren = jax.jit(jax.vmap(

@@ -1,19 +1,21 @@
 """Jittable RGB renderer of the peg-and-ring scene: an analytic ray caster in JAX.
 
-``img = render(frame, params, height, width)`` draws one frame (anything with
-``ring_pos`` (4, 3), ``ring_quat`` (4, 4), ``tip`` (2, 4), ``grip`` (2,), e.g.
-:class:`sims.rollout.Frame`) as an (H, W, 3) float32 image in [0, 1]. It is
+``img = render(frame, params, height, width)`` draws one frame (a :class:`Frame`,
+or anything with ``ring_pos`` (4, 3), ``ring_quat`` (4, 4), ``tip`` (2, 4),
+``grip`` (2,), e.g. :class:`sims.rollout.Frame`) as an (H, W, 3) float32 image in [0, 1]. It is
 pure and jitted (``height``, ``width`` and ``scene`` static; called eagerly it would
 dispatch op by op, ~10x slower on CPU than compiling it); vmap it over frames, over
 :class:`RenderParams`, or both, inside other jitted code too.
 
-How (measured in ``../shared/SIM-NOTES.md``): the static geoms (table, board,
+How: the static geoms (table, board,
 pegs, any other static geom of the model) are cast over every pixel into a
 background of depth, shaded colour and object id, which depends only on the
 camera and light; vmapped over frames with shared params it is computed once.
 Each moving body's small geoms (ring segments, wrist, jaws) are then cast only
 inside a fixed-size pixel window around the projection of the body's bounding
-sphere and depth-composited; the long instrument shafts are cast densely.
+sphere and depth-composited; a caller whose camera is fixed over many frames
+computes :func:`background` once and passes it to :func:`render` (the closed
+loop does, per episode); the long instrument shafts are cast densely.
 Shading is Lambert (one directional light plus a headlight) plus ambient.
 Window sizes are static: they bound a body at camera depth >= ``min_depth``
 of the scene (7 cm: the closest in-view workspace point under the default
@@ -41,16 +43,33 @@ from sims import rotations as R
 from sims._render_scene import RenderScene, body_poses, render_scene
 
 __all__ = [
+    "Frame",
     "RenderParams",
     "default_render_config",
     "nominal_render_params",
     "sample_render_params",
+    "background",
+    "layers",
     "render",
     "render_ids",
     "object_names",
     "render_scene",
     "bench_render",
 ]
+
+
+@struct.dataclass
+class Frame:
+    """The state fields the renderer reads (leading axes allowed for vmap).
+
+    Fields: ring_pos (4, 3), ring_quat (4, 4) (w, x, y, z), tip (2, 4) (x, y, z,
+    roll), grip (2,) opening in [0, 1].
+    """
+
+    ring_pos: jax.Array
+    ring_quat: jax.Array
+    tip: jax.Array
+    grip: jax.Array
 
 
 @struct.dataclass
@@ -323,15 +342,19 @@ def _window_hits(win, bpos, bmat, params, f, height, width, min_depth):
 def _as_frame(frame):
     """Accepts any object with the four fields, or a mapping of them."""
     if isinstance(frame, dict):
-        return _BenchFrame(frame["ring_pos"], frame["ring_quat"], frame["tip"], frame["grip"])
+        return Frame(frame["ring_pos"], frame["ring_quat"], frame["tip"], frame["grip"])
     return frame
 
 
-def _layers(frame, params, height, width, scene):
+def layers(frame, params: RenderParams, height: int, width: int, scene: RenderScene, bg=None):
+    """Composited depth (H * W,), linear colour (H * W, 3) and object ids (H * W,) of a frame.
+
+    ``bg``: :func:`background` of the same params, size and scene, when precomputed
+    (it depends only on the camera and light); cast here when None.
+    """
     frame = _as_frame(frame)
-    """Composited depth, linear colour and object ids of one frame, flat (H * W, ...)."""
     f = _focal(height, scene.cam_fovy)
-    layer = background(params, height, width, scene)
+    layer = background(params, height, width, scene) if bg is None else bg
     bpos, bquat = body_poses(scene, frame.ring_pos, frame.ring_quat, frame.tip, frame.grip)
     bmat = R.to_matrix(bquat)
     if scene.dense.n:
@@ -379,6 +402,7 @@ def render(
     *,
     key=None,
     scene: RenderScene | None = None,
+    bg=None,
 ) -> jax.Array:
     """RGB image of one frame.
 
@@ -389,11 +413,13 @@ def render(
       key: PRNG key of the pixel noise; ``params.noise_key`` when None (pass a
         per-frame key when one params is shared by many frames).
       scene: :func:`render_scene` of the task (static); the SPARTAN board when None.
+      bg: the precomputed :func:`background` of ``params`` (a camera fixed over many
+        frames); cast here when None.
     Returns:
       (height, width, 3) float32 in [0, 1].
     """
     scene = _scene(scene)
-    _, rgb, _ = _layers(frame, params, height, width, scene)
+    _, rgb, _ = layers(frame, params, height, width, scene, bg)
     img = _jitter(rgb.reshape(height, width, 3), params)
     key = params.noise_key if key is None else key
     img = img + params.noise_std * jax.random.normal(key, img.shape, img.dtype)
@@ -411,7 +437,7 @@ def render_ids(
 ) -> jax.Array:
     """Per-pixel object ids (height, width) int32; names in :func:`object_names`."""
     scene = _scene(scene)
-    return _layers(frame, params, height, width, scene)[2].reshape(height, width).astype(jnp.int32)
+    return layers(frame, params, height, width, scene)[2].reshape(height, width).astype(jnp.int32)
 
 
 def object_names(scene: RenderScene | None = None) -> tuple:
@@ -444,7 +470,7 @@ def bench_render(
     ring_pos = jnp.concatenate([ring_xy, jnp.full((4, 1), 0.01)], 1)[None] + jitter
     ring_quat = jnp.tile(jnp.array([1.0, 0, 0, 0]), (batch, 4, 1))
     tip = jnp.tile(jnp.concatenate([jnp.asarray(L.TIP_HOME), jnp.zeros((2, 1))], 1), (batch, 1, 1))
-    frames = _BenchFrame(ring_pos, ring_quat, tip + 0.01 * jitter[:, :2, :1], jnp.ones((batch, 2)))
+    frames = Frame(ring_pos, ring_quat, tip + 0.01 * jitter[:, :2, :1], jnp.ones((batch, 2)))
     if shared_params:
         params, axes = sample_render_params(kp), None
     else:
@@ -457,11 +483,3 @@ def bench_render(
         fn(frames, params).block_until_ready()
         times.append(time.perf_counter() - t0)
     return batch / float(np.median(times))
-
-
-@struct.dataclass
-class _BenchFrame:
-    ring_pos: jax.Array
-    ring_quat: jax.Array
-    tip: jax.Array
-    grip: jax.Array

@@ -132,7 +132,7 @@ def test_render_frame_matches_renderer():
     params = R.sample_render_params(jax.random.PRNGKey(1), None, scene).replace(noise_std=0.0)
     env = LP.KinematicEnv().reset(jnp.asarray(np.c_[S.PARK_XY, np.full(4, 0.002)]), jnp.zeros(4))
     env = env.replace(ring_pos=env.ring_pos.at[0].set(jnp.array([0.0, 0.0, 0.03])))
-    fr = LP._Frame(env.ring_pos, env.ring_quat, env.tip, env.grip)
+    fr = R.Frame(env.ring_pos, env.ring_quat, env.tip, env.grip)
     bg = R.background(params, 32, 32, scene)
     mine = np.asarray(LP.render_frame(fr, params, bg, 32, 32, scene, params.noise_key))
     ref = np.round(np.asarray(R.render(fr, params, 32, 32, scene=scene)) * 255).astype(int)
@@ -165,7 +165,7 @@ def test_model_perception_matches_streamer():
     env = carry.env
     confs = []
     for t in range(cl.n_ticks):
-        fr = LP._Frame(env.ring_pos, env.ring_quat, env.tip, env.grip)
+        fr = R.Frame(env.ring_pos, env.ring_quat, env.tip, env.grip)
         img = np.round(
             np.asarray(
                 R.render(

@@ -17,7 +17,6 @@ import jax.numpy as jnp  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
-from flax import struct  # noqa: E402
 
 from sims import layout as L  # noqa: E402
 from sims import render as RD  # noqa: E402
@@ -27,15 +26,7 @@ from sims._render_scene import build_scene  # noqa: E402
 from sims.export_video import interpolate_frames, mj_data_from_frame, render_video_mujoco  # noqa: E402
 
 
-@struct.dataclass
-class _Frame:
-    ring_pos: jax.Array
-    ring_quat: jax.Array
-    tip: jax.Array
-    grip: jax.Array
-
-
-def _frame(variant: int = 0) -> _Frame:
+def _frame(variant: int = 0) -> RD.Frame:
     """Hand-placed states: rings on pegs, tilted, in the air; tools over the board."""
     rp = np.array(
         [[*L.PEG_XY[0], 0.006], [*L.PEG_XY[5], 0.0016], [0.0, 0.0, 0.04], [0.03, -0.01, 0.0016]],
@@ -49,7 +40,7 @@ def _frame(variant: int = 0) -> _Frame:
     tip = np.array([[-0.02, 0.0, 0.045, 0.3], [0.03, -0.01, 0.02, -0.4]], np.float32)
     tip[:, 0] += 0.01 * variant
     rp[2, 1] -= 0.01 * variant
-    return _Frame(
+    return RD.Frame(
         jnp.asarray(rp), rq, jnp.asarray(tip), jnp.array([1.0, 0.2]) * (1 - 0.3 * variant)
     )
 

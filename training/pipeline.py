@@ -13,23 +13,16 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import ml_collections
-from flax import struct
 
 from jspartan.errors import UserError
 from jspartan.models import SpartanNet
+from sims import render as sim_render
 from training.baselines import FrameOnlyNet
 
 ROWS = ("spartan", "frame_only", "prior")
 
 
-@struct.dataclass
-class Frame:
-    """The state fields the renderer reads (leading axes allowed for vmap)."""
-
-    ring_pos: jax.Array
-    ring_quat: jax.Array
-    tip: jax.Array
-    grip: jax.Array
+Frame = sim_render.Frame  # the renderer's input type, re-exported under its old name
 
 
 def compute_dtype(name: str) -> str:
@@ -114,10 +107,12 @@ def chunk_render_inputs(key: jax.Array, n: int, randomize: bool, render_cfg=None
     The params are :func:`sims.render.sample_render_params` of the first half of
     ``split(key)`` (nominal ones when not ``randomize``); the noise keys split the second.
     """
-    from sims import render as R
-
     kp, kn = jax.random.split(key)
-    params = R.sample_render_params(kp, render_cfg) if randomize else R.nominal_render_params()
+    params = (
+        sim_render.sample_render_params(kp, render_cfg)
+        if randomize
+        else sim_render.nominal_render_params()
+    )
     return params, jax.random.split(kn, n)
 
 
@@ -126,15 +121,13 @@ def render_frames(
 ) -> jax.Array:
     """Renders frames under one set of params. states: (N, ...) per field, keys (N,) ->
     (N, H, W, 3) float32 in [0, 1]; frame i gets noise key ``keys[i]``."""
-    from sims import render as R
-
     frames = Frame(**{k: states[k] for k in ("ring_pos", "ring_quat", "tip", "grip")})
     if renderer == "splat":
-        fovy = float(R.render_scene("spartan").cam_fovy)
+        fovy = float(sim_render.render_scene("spartan").cam_fovy)
         return jax.vmap(lambda f: splat(f, params, height, width, fovy))(frames)
     if renderer != "raycast":
         raise UserError(f"unknown train.renderer '{renderer}': use one of {', '.join(RENDERERS)}")
-    return jax.vmap(lambda f, k: R.render(f, params, height, width, key=k))(frames, keys)
+    return jax.vmap(lambda f, k: sim_render.render(f, params, height, width, key=k))(frames, keys)
 
 
 def render_chunk(

@@ -34,12 +34,10 @@ evaluation per predicted state.
 
 from __future__ import annotations
 
-import contextlib
-
 import jax
 import jax.numpy as jnp
-import numpy as np
 
+from mpc.problem import at_trace_time, concrete, project_velocity_axis, scaled_problem
 from mpc.types import MPCConfig, MPCParams
 
 __all__ = [
@@ -52,27 +50,11 @@ __all__ = [
     "thomas_factors",
 ]
 
-_RELAX = 1.6
+RELAX = 1.6  # over-relaxation (as OSQP)
 # float32 products in full precision: XLA:GPU's default lets cuBLAS use TF32 (10-bit
 # mantissa), which on an H100 put the XLA plans 0.076 u_max away from the (dot-free) Pallas
 # plans; 2.1e-5 with HIGHEST (measured 2026-12-15, docs/bench/mpc.md).
 _EXACT = jax.lax.Precision.HIGHEST
-
-
-def concrete(*trees) -> bool:
-    """True when no leaf of ``trees`` is a tracer (their values are known while tracing)."""
-    try:
-        for leaf in jax.tree_util.tree_leaves(trees):
-            np.asarray(leaf)
-    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
-        return False
-    return True
-
-
-def at_trace_time(*trees):
-    """``jax.ensure_compile_time_eval()`` when ``trees`` are concrete, else no-op: values
-    that depend on known parameters only become constants of the compiled solve."""
-    return jax.ensure_compile_time_eval() if concrete(*trees) else contextlib.nullcontext()
 
 
 def _cumsum(a: jax.Array, axis: int = 0) -> jax.Array:
@@ -125,7 +107,7 @@ def admm_core(config: MPCConfig, sp, alpha, v0, y1, y2, halfspaces):
 
     Args:
       config: static settings.
-      sp: ``mpc.qp.ScaledProblem`` whose array fields have trailing batch
+      sp: ``mpc.problem.ScaledProblem`` whose array fields have trailing batch
         axes (g, tw, eff: (4, *batch); wc_p, step_len: (*batch)).
       alpha: (*batch) confidence; v0, y1, y2: (p, 4, *batch) warm start and
         unscaled multipliers of the velocity and state blocks.
@@ -139,8 +121,6 @@ def admm_core(config: MPCConfig, sp, alpha, v0, y1, y2, halfspaces):
     then one batched matmul with no transposes, and XLA:CPU emits 8 thunks per
     iteration instead of ~15 (batched call 1.6x faster, docs/bench/mpc.md, session 5).
     """
-    from mpc.qp import project_velocity_axis
-
     p = config.horizon
     cm = lambda a: jnp.swapaxes(a, 0, 1)  # (p, 4, ...) <-> (4, p, ...)
     g = sp.g[:, None]  # (4, 1, *batch)
@@ -215,8 +195,8 @@ def admm_core(config: MPCConfig, sp, alpha, v0, y1, y2, halfspaces):
         w, v = solve_wv(diff_t(rho_v * (z1 - u1)) + rho_c * (z2 - u2))
         if config.relinearize:
             hs = cm_halfspaces(v)
-        r1 = _RELAX * v + (1 - _RELAX) * z1
-        r2 = _RELAX * w + (1 - _RELAX) * z2
+        r1 = RELAX * v + (1 - RELAX) * z1
+        r2 = RELAX * w + (1 - RELAX) * z2
         z1n = proj(r1 + u1)
         z2n = prox_states(r2 + u2, weights(z2), hs)
         return jnp.stack([z1n, z2n, u1 + r1 - z1n, u2 + r2 - z2n]), hs
@@ -243,8 +223,6 @@ def admm_solve(
     ``dual_init``/returned dual: (p, 8), the multipliers of V in C
     (columns 0-3) and of the state block (columns 4-7), unscaled.
     """
-    from mpc.qp import scaled_problem
-
     sp = scaled_problem(config, params, x0, x_w, halfspaces)
     v, y1, y2 = admm_core(
         config, sp, alpha, u_init / sp.vmax, dual_init[:, :4], dual_init[:, 4:], sp.halfspaces
@@ -256,8 +234,6 @@ def batched_scaled(config, params, x0, x_w, normals, offsets):
     """Scaled batch of convex problems: per-problem ``ScaledProblem`` sp (batch-major),
     the shared-factor problem spt (tw, eff: (4, 1)), unit normals n_hat (B, p, 3) and
     scaled offsets c (B, p) of the half-spaces n_hat . (S V) >= c."""
-    from mpc.qp import scaled_problem
-
     sp = jax.vmap(
         lambda a, w: scaled_problem(config, params, a, w, None)._replace(halfspaces=None)
     )(x0, x_w)

@@ -27,7 +27,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from mpc.admm import _RELAX, batched_scaled, concrete, thomas_factors
+from mpc.admm import RELAX, batched_scaled, thomas_factors
+from mpc.problem import concrete, scaled_problem
 
 __all__ = ["admm_convex_batched_pallas", "shared_factors"]
 
@@ -39,8 +40,6 @@ def _pow2(n: int) -> int:
 def shared_factors(config, params, dtype=jnp.float32) -> jax.Array:
     """The scalars of the V-system, shared by the batch (they depend on ``params`` only):
     rho_c (4), rho_v (4), off (4), Thomas cps (p * 4) and invs (p * 4), rho; one flat vector."""
-    from mpc.qp import scaled_problem
-
     zero = jnp.zeros(4, dtype)
     sp0 = scaled_problem(config, params, zero, zero, None)
     p = config.horizon
@@ -107,8 +106,8 @@ def _kernel(x_ref, o_ref, *, p, iterations, norm, factors, f_row, unroll):
             for i in range(p - 2, -1, -1):
                 w[at(i, c)] = dp[i] - fac(CPS + 4 * i + c) * w[at(i + 1, c)]
         v = [w[k] - w[k - 4] if k >= 4 else w[k] for k in range(4 * p)]
-        q1 = [_RELAX * v[k] + (1 - _RELAX) * z1[k] + u1[k] for k in range(4 * p)]
-        q2 = [_RELAX * w[k] + (1 - _RELAX) * z2[k] + u2[k] for k in range(4 * p)]
+        q1 = [RELAX * v[k] + (1 - RELAX) * z1[k] + u1[k] for k in range(4 * p)]
+        q2 = [RELAX * w[k] + (1 - RELAX) * z2[k] + u2[k] for k in range(4 * p)]
         z1n, z2n = proj(q1), prox(q2)
         u1n = [a - b for a, b in zip(q1, z1n)]
         u2n = [a - b for a, b in zip(q2, z2n)]
@@ -143,7 +142,7 @@ def admm_convex_batched_pallas(
     ``unroll``: iterations per compiled loop step; ``interpret``: run in the
     Pallas interpreter (default: when the arrays are not on a GPU).
     """
-    from jax.experimental import pallas as pl
+    from jax.experimental import pallas as pl  # optional: Pallas, imported only on this path
 
     if config.objective != "squared":
         raise ValueError("the Pallas kernel solves the squared (convex) objective only")
@@ -171,7 +170,7 @@ def admm_convex_batched_pallas(
         interpret = jax.devices()[0].platform != "gpu"
     kw = {}
     if not interpret:
-        from jax.experimental.pallas import triton as plt
+        from jax.experimental.pallas import triton as plt  # optional: Triton, GPU only
 
         kw["compiler_params"] = plt.CompilerParams(num_warps=num_warps, num_stages=1)
     kernel = functools.partial(

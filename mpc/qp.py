@@ -25,14 +25,19 @@ count is static (``lax.fori_loop``, which reverse-differentiates as a scan).
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from typing import NamedTuple
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mpc.admm import admm_solve
 from mpc.geometry import safe_norm
+from mpc.problem import (
+    Halfspaces,
+    project_velocity,
+    scaled_problem,
+    state_weights,
+    tips,
+)
 from mpc.types import MPCConfig, MPCParams
 
 __all__ = [
@@ -44,51 +49,9 @@ __all__ = [
     "tips",
 ]
 
-Halfspaces = Callable[[jax.Array], tuple[jax.Array, jax.Array]]
-
 
 def _lambda_max(p: int) -> float:
     return float(1.0 / (4.0 * np.sin(np.pi / (4 * p + 2)) ** 2))
-
-
-def _vmax(params: MPCParams) -> jax.Array:
-    return jnp.stack([params.u_max, params.u_max, params.u_max, params.rot_max])
-
-
-def _state_weights(params: MPCParams) -> jax.Array:
-    return jnp.stack([params.w_pos, params.w_pos, params.w_pos, params.w_rot])
-
-
-def tips(x0: jax.Array, u_plan: jax.Array, dt: float) -> jax.Array:
-    """Predicted states X(k+1..k+p): (p, 4) from x0 (4,) and u_plan (p, 4)."""
-    return x0 + dt * jnp.cumsum(u_plan, axis=0)
-
-
-def project_velocity(u: jax.Array, bound: jax.Array, rot_bound: jax.Array, norm: str) -> jax.Array:
-    """Projects velocities (..., 4) onto |u_xyz| <= bound, |omega| <= rot_bound.
-
-    ``norm`` "l2" bounds the Euclidean norm of u_xyz (radial projection),
-    "inf" each axis (clipping). Both bounds are scalars >= 0.
-    """
-    return project_velocity_axis(u, bound, rot_bound, norm, axis=-1)
-
-
-def project_velocity_axis(u, bound, rot_bound, norm: str, axis: int):
-    """``project_velocity`` with the 4 components along ``axis``; the bounds
-    broadcast against the trailing (batch) axes."""
-    axis = axis % u.ndim
-    take = lambda a, b: jax.lax.slice_in_dim(u, a, b, axis=axis)
-    xyz, w = take(0, 3), take(3, 4)
-    if norm == "l2":
-        n = safe_norm(xyz, axis=axis)
-        n = jnp.expand_dims(n, axis)
-        xyz = xyz * jnp.where(n > bound, bound / jnp.where(n > 0, n, 1.0), 1.0)
-        # A vector so small that its norm underflows to 0 is not shrunk above; a zero
-        # bound must still give exactly zero.
-        xyz = jnp.where(bound > 0, xyz, 0.0)
-    else:
-        xyz = jnp.clip(xyz, -bound, bound)
-    return jnp.concatenate([xyz, jnp.clip(w, -rot_bound, rot_bound)], axis=axis)
 
 
 def objective(
@@ -104,7 +67,7 @@ def objective(
     sum_i sqrt(|e_i|_W^2 + delta^2) - delta; all plus w_effort sum |u|^2 / 2.
     """
     e = x_w - tips(x0, u_plan, config.dt)
-    q = jnp.sum(_state_weights(params) * e * e, axis=-1)
+    q = jnp.sum(state_weights(params) * e * e, axis=-1)
     if config.objective == "squared":
         f = 0.5 * jnp.sum(q)
     elif config.objective == "norm":
@@ -122,69 +85,6 @@ def halfspace_violation(
     t = tips(x0, u_plan, dt)[:, :3]
     nn = jnp.maximum(safe_norm(normals), jnp.finfo(t.dtype).tiny)
     return jnp.max(jnp.maximum(offsets - jnp.sum(normals * t, axis=-1), 0.0) / nn)
-
-
-class ScaledProblem(NamedTuple):
-    """The horizon problem in scaled units (V = U / v_max, positions in steps).
-
-    Attributes:
-      vmax: (4,) velocity scale; sc: (4,) one step's travel dt * vmax.
-      g: (4,) waypoint offset in steps; wc: (4,) tracking curvature w * sc^2.
-      wc_p: position curvature wc[0]; tw: (4,) wc / wc_p.
-      eff: (4,) effort curvature relative to wc_p; step_len: weighted length
-        of one step [m], sqrt(wc_p).
-      halfspaces: ``f(V (p, 4)) -> (n_hat (p, 3), c (p,))``, the constraints
-        n_hat_i . (S V)_i >= c_i with unit (or zero) normals.
-    """
-
-    vmax: jax.Array
-    sc: jax.Array
-    g: jax.Array
-    wc: jax.Array
-    wc_p: jax.Array
-    tw: jax.Array
-    eff: jax.Array
-    step_len: jax.Array
-    halfspaces: Callable
-
-
-def scaled_problem(config, params, x0, x_w, halfspaces) -> ScaledProblem:
-    """Scales the problem so that every instance has the same conditioning."""
-    dtype = x0.dtype
-    # The scales depend on params only: evaluated while tracing when params are known,
-    # so that the solver's factors become compile-time constants (no set-up per call).
-    from mpc.admm import at_trace_time
-
-    with at_trace_time(params):
-        vmax = _vmax(params)
-        sc = config.dt * vmax
-        wc = _state_weights(params) * sc * sc
-        wc_p = jnp.maximum(wc[0], jnp.finfo(dtype).tiny)
-        tw = jnp.maximum(wc / wc_p, 1e-6)
-        eff = params.w_effort * vmax * vmax / wc_p
-        step_len = jnp.sqrt(wc_p)
-
-    def scaled_halfspaces(v):
-        # v: (p, 4); the ADMM core passes the same layout for one problem.
-        n, b = halfspaces(x0[:3] + sc[:3] * jnp.cumsum(v, axis=0)[:, :3])
-        nn = safe_norm(n)
-        ok = nn > 0
-        inv = jnp.where(ok, 1.0 / jnp.where(ok, nn, 1.0), 0.0)
-        # n . (x0 + sc S v) >= b  <=>  n_hat . (S v) >= (b - n . x0) / (|n| sc)
-        c = (b - jnp.sum(n * x0[:3], axis=-1)) * inv / sc[0]
-        return n * inv[:, None], jnp.where(ok, c, 0.0)
-
-    return ScaledProblem(
-        vmax=vmax,
-        sc=sc,
-        g=(x_w - x0) / sc,
-        wc=wc,
-        wc_p=wc_p,
-        tw=tw,
-        eff=eff,
-        step_len=step_len,
-        halfspaces=scaled_halfspaces,
-    )
 
 
 def solve_halfspaces(
@@ -212,8 +112,6 @@ def solve_halfspaces(
       (u_plan (p, 4), exactly in C; dual (p, 8)).
     """
     if config.method == "admm":
-        from mpc.admm import admm_solve
-
         return admm_solve(config, params, x0, x_w, alpha, halfspaces, u_init, dual_init)
     u, lam = _fista(config, params, x0, x_w, alpha, halfspaces, u_init, dual_init[:, 0])
     return u, jnp.zeros_like(dual_init).at[:, 0].set(lam)

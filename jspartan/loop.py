@@ -47,6 +47,7 @@ from sims import layout as L
 from sims import render as sim_render
 from sims import saras_layout as S
 from sims import saras_operators as O
+from sims import saras_scene
 from sims import saras_task as T
 from sims.kinematic_env import KinematicEnv, KinState  # noqa: F401  (re-exported)
 from sims.users import sample_user
@@ -275,7 +276,7 @@ class ClosedLoop:
         )  # fmt: skip
 
     def _scenes(self):
-        return [S.render_scene(k) for k in range(S.N_ORIENT)]
+        return [saras_scene.render_scene(k) for k in range(S.N_ORIENT)]
 
     def _background(self, params, orient):
         bgs = [sim_render.background(params, self.size, self.size, sc) for sc in self._scenes()]

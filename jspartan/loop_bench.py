@@ -59,6 +59,7 @@ def bench(args) -> dict:
     from sims import layout as L
     from sims import render as sim_render
     from sims import saras_layout as S
+    from sims import saras_scene
 
     cfg = LP.default_config()
     cfg.perception, cfg.physics, cfg.episode_s = args.perception, args.physics, args.episode_s
@@ -88,7 +89,7 @@ def bench(args) -> dict:
     split["sim"] = _time(jax.jit(jax.vmap(cl.env.step)), env, act, reps=args.reps)
     if args.perception == "model":
         frames = jax.vmap(lambda e: sim_render.Frame(e.ring_pos, e.ring_quat, e.tip, e.grip))(env)
-        scene, size = S.render_scene(0), cl.size
+        scene, size = saras_scene.render_scene(0), cl.size
         bg = carry.perc[1]
         ren = jax.jit(jax.vmap(
             lambda f, p, g: LP.render_frame(f, p, g, size, size, scene, p.noise_key)))  # fmt: skip

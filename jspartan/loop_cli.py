@@ -277,9 +277,9 @@ def write_video(traj, orient: int, ctrl_dt: float, path: str) -> str:
     import jax
 
     from sims import render as R
-    from sims import saras_layout as S
+    from sims import saras_scene
 
-    scene = S.render_scene(int(orient))
+    scene = saras_scene.render_scene(int(orient))
     params = R.nominal_render_params(scene)
     fn = jax.jit(jax.vmap(lambda f, p: R.render(f, p, 240, 320, scene=scene), in_axes=(0, None)))
     imgs = np.asarray(fn(fr, params)) * 255.0

@@ -24,6 +24,7 @@ import numpy as np
 
 from sims import _raycast as RC
 from sims import scene as scene_lib
+from sims.tool_geometry import tool_poses
 
 # Moving geoms whose bounding sphere is wider than this are cast densely.
 DENSE_RADIUS = 0.03
@@ -250,8 +251,6 @@ def render_scene(task: str = "spartan") -> RenderScene:
 
 def body_poses(scene: RenderScene, ring_pos, ring_quat, tip, grip):
     """World poses of the moving bodies: (B, 3) positions and (B, 4) quaternions."""
-    from sims.env import tool_poses
-
     tip_q, jaw_q = tool_poses(tip, grip)
     pos, quat = [], []
     for src in scene.bodies:

@@ -38,6 +38,12 @@ from jspartan.shapes import check_finite, check_shape
 from sims import layout as L
 from sims import rotations as R
 from sims import scene
+from sims.tool_geometry import (  # noqa: F401  (GRASP_* re-exported)
+    GRASP_CLOSE,
+    GRASP_OPEN,
+    ring_axis_distance,
+    tool_poses,
+)
 
 # ``reset`` called eagerly (outside jit) would run ``mjx.forward`` op by op: ~45 s on CPU.
 # Jitted here it compiles once per model shape; inside an outer jit it is simply inlined.
@@ -74,8 +80,6 @@ def solver_mode(mode: str, what: str = "sim.solver") -> str:
     return mode
 
 
-GRASP_CLOSE = 0.3
-GRASP_OPEN = 0.55
 N_RINGS = len(L.RING_COLOURS)
 
 
@@ -119,32 +123,6 @@ class EnvState:
 
 
 _IDS_CACHE: dict = {}
-
-
-def ring_axis_distance(tip, ring_pos, ring_quat):
-    """Distance from points to each ring's centre line: tip (..., 3) -> (..., 4)."""
-    n = R.rotate(ring_quat, jnp.array([0.0, 0.0, 1.0]))  # (4, 3) ring normals
-    d = tip[..., None, :] - ring_pos  # (..., 4, 3)
-    h = jnp.sum(d * n, -1)
-    radial = jnp.linalg.norm(d - h[..., None] * n, axis=-1)
-    return jnp.sqrt((radial - L.RING_RADIUS) ** 2 + h**2)
-
-
-def tool_poses(tip, grip):
-    """Instrument poses from the arm state (pure; the renderer uses it too).
-
-    Args:
-      tip: (2, 4) tip x, y, z, roll per arm. grip: (2,) opening in [0, 1].
-    Returns:
-      tip_quat (2, 4): the tip body (shaft + wrist), local z toward the trocar.
-      jaw_quat (2, 2, 4): the two jaw bodies, both at the tip position, local -z
-        along each jaw; they open symmetrically about the tip's local x axis.
-    """
-    q = R.align_z(jnp.asarray(L.TROCARS) - tip[:, :3], tip[:, 3])
-    ex = R.rotate(q, jnp.array([1.0, 0.0, 0.0]))  # jaw hinge axis (2, 3)
-    ang = 0.15 + 0.45 * grip  # half opening angle, rad
-    jaws = [R.quat_mul(R.axis_angle(ex, s * ang), q) for s in (1.0, -1.0)]
-    return q, jnp.stack(jaws, axis=1)
 
 
 MAX_LIN, MAX_ANG = 0.8, 40.0  # m/s, rad/s: above anything the task produces (a 3 cm fall: 0.77 m/s)

@@ -13,20 +13,18 @@ Needs an OpenGL backend: set ``MUJOCO_GL=egl`` (or ``osmesa`` after
 
 from __future__ import annotations
 
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 
 from sims import scene as scene_lib
+from sims.tool_geometry import tool_poses
 
 __all__ = ["mj_data_from_frame", "interpolate_frames", "render_video_mujoco"]
 
 
 def mj_data_from_frame(m: mujoco.MjModel, d: mujoco.MjData, ring_pos, ring_quat, tip, grip) -> None:
     """Writes one frame's ring poses and instrument mocap poses into ``d`` and runs mj_forward."""
-    import jax.numpy as jnp
-
-    from sims.env import tool_poses
-
     ids = scene_lib.Ids(m)
     tip_q, jaw_q = (
         np.asarray(x, np.float64) for x in tool_poses(jnp.asarray(tip), jnp.asarray(grip))
@@ -78,7 +76,7 @@ def render_video_mujoco(
     camera: str = "endoscope",
 ) -> int:
     """Renders ``frames`` (10 Hz ticks by default) to an MP4 at ``fps``; returns the frame count."""
-    import imageio.v2 as imageio
+    import imageio.v2 as imageio  # heavy (ffmpeg plugin), only when writing a video
 
     m = scene_lib.load_model(task)
     if width > m.vis.global_.offwidth or height > m.vis.global_.offheight:

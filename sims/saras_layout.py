@@ -13,8 +13,8 @@ trocars and camera) and adds three visual-only geoms families (``contype 0``):
 Why discrete orientations: static geoms are baked into the renderer's
 per-camera background (:mod:`sims._render_scene`), so a continuous yaw would
 recompile the renderer for every recording. Each orientation is its own MJCF
-(``model_xml(k)``; the committed ``sims/assets/saras.xml`` is orientation 0)
-and its own cached :func:`render_scene` (one compile each). Physics does not
+(:func:`sims.saras_scene.model_xml`; the committed ``sims/assets/saras.xml`` is orientation 0)
+and its own cached :func:`sims.saras_scene.render_scene` (one compile each). Physics does not
 see the squares, so one MJX model serves every orientation.
 
 Rings: only one ring (red, green or blue) is in play per recording; the other
@@ -23,8 +23,6 @@ camera view even under the 20 degree camera cone, where they rest untouched.
 """
 
 from __future__ import annotations
-
-import functools
 
 import jax.numpy as jnp
 import numpy as np
@@ -94,25 +92,3 @@ def extra_geoms_xml(orient: int = 0) -> str:
             f'contype="0" conaffinity="0" rgba="{rgba}"/>'
         )
     return "\n".join(lines)
-
-
-def model_xml(orient: int = 0) -> str:
-    """The SARAS MJCF with the target plate at orientation ``orient``."""
-    from sims import scene
-
-    xml = scene.build_xml("saras")
-    if orient == 0:
-        return xml
-    return xml.replace(extra_geoms_xml(0), extra_geoms_xml(orient))
-
-
-@functools.cache
-def render_scene(orient: int = 0):
-    """The cached :class:`sims._render_scene.RenderScene` of orientation ``orient``."""
-    import mujoco
-
-    from sims._render_scene import build_scene
-
-    if not 0 <= int(orient) < N_ORIENT:
-        raise ValueError(f"orientation {orient} out of range 0..{N_ORIENT - 1}")
-    return build_scene(mujoco.MjModel.from_xml_string(model_xml(int(orient))), "saras")

@@ -31,6 +31,7 @@ from flax import struct
 from sims import layout as L
 from sims import saras_layout as S
 from sims import saras_operators as O
+from sims import saras_scene
 from sims.env import PegRingEnv, solver_mode
 from sims.users import sample_users
 
@@ -226,7 +227,7 @@ def render_params(dr_cfg, render_seed: int, orient: int, randomize: bool = True)
     """The recording's :class:`sims.render.RenderParams` (light, camera cone, jitter, noise)."""
     from sims import render as R
 
-    scene = S.render_scene(int(orient))
+    scene = saras_scene.render_scene(int(orient))
     if not randomize:
         return R.nominal_render_params(scene)
     return R.sample_render_params(jax.random.PRNGKey(int(render_seed)), dr_cfg, scene)
@@ -236,7 +237,7 @@ def render_params(dr_cfg, render_seed: int, orient: int, randomize: bool = True)
 def _render_fn(orient: int, height: int, width: int):
     from sims import render as R
 
-    scene = S.render_scene(orient)
+    scene = saras_scene.render_scene(orient)
 
     def one(frame, params, t):
         img = R.render(

@@ -39,6 +39,7 @@ import mujoco
 import numpy as np
 
 from sims import layout as L
+from sims import saras_layout
 
 ASSET_DIR = os.path.join(os.path.dirname(__file__), "assets")
 TIMESTEP = 0.002
@@ -169,8 +170,6 @@ def build_xml(task: str = "spartan", max_geom_pairs: int = 32) -> str:
     )
     extra = ""
     if task == "saras":
-        from sims import saras_layout  # noqa: F401  (added by the SARAS task)
-
         extra = saras_layout.extra_geoms_xml()
     cam = _xyaxes(L.CAMERA_POS, L.CAMERA_TARGET)
     cx, cy, cz = L.CAMERA_POS

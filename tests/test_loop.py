@@ -20,6 +20,7 @@ from jspartan import supervisor as SV
 from sims import layout as L
 from sims import saras_layout as S
 from sims import saras_operators as O
+from sims import saras_scene
 from sims import saras_task as T
 
 # The module fixture is built once, on one worker (conftest.py).
@@ -128,7 +129,7 @@ def test_render_frame_matches_renderer():
     """render_frame with the background cached equals sims.render.render (uint8, +-1)."""
     from sims import render as R
 
-    scene = S.render_scene(1)
+    scene = saras_scene.render_scene(1)
     params = R.sample_render_params(jax.random.PRNGKey(1), None, scene).replace(noise_std=0.0)
     env = LP.KinematicEnv().reset(jnp.asarray(np.c_[S.PARK_XY, np.full(4, 0.002)]), jnp.zeros(4))
     env = env.replace(ring_pos=env.ring_pos.at[0].set(jnp.array([0.0, 0.0, 0.03])))
@@ -161,7 +162,7 @@ def test_model_perception_matches_streamer():
     state = st.init(raw, 1)
     from sims import render as R
 
-    scene = S.render_scene(int(task.spec.orient))
+    scene = saras_scene.render_scene(int(task.spec.orient))
     env = carry.env
     confs = []
     for t in range(cl.n_ticks):

@@ -15,6 +15,7 @@ import pytest
 from jspartan import loop as LP
 from sims import render as sim_render
 from sims import saras_layout as S
+from sims import saras_scene
 
 # (plate orientation of the background, image size) -> SHA-256 of the uint8 frame.
 EXPECTED = {
@@ -30,14 +31,16 @@ def test_loop_frames_are_unchanged(i, orient, size):
     orientation-0 scene for the moving bodies and the episode's background."""
     if jax.default_backend() != "cpu":
         pytest.skip("checksums taken on CPU")
-    scene = S.render_scene(orient)
+    scene = saras_scene.render_scene(orient)
     params = sim_render.sample_render_params(jax.random.PRNGKey(10 + i), None, scene)
     env = LP.KinematicEnv().reset(jnp.asarray(np.c_[S.PARK_XY, np.full(4, 0.002)]), jnp.zeros(4))
     env = env.replace(ring_pos=env.ring_pos.at[i].set(jnp.array([0.01 * i, 0.0, 0.03])))
     frame = sim_render.Frame(env.ring_pos, env.ring_quat, env.tip, env.grip)
     bg = sim_render.background(params, size, size, scene)
     key = jax.random.PRNGKey(100 + i)
-    img = np.asarray(LP.render_frame(frame, params, bg, size, size, S.render_scene(0), key))
+    img = np.asarray(
+        LP.render_frame(frame, params, bg, size, size, saras_scene.render_scene(0), key)
+    )
     assert img.dtype == np.uint8 and img.shape == (size, size, 3)
     assert hashlib.sha256(img.tobytes()).hexdigest() == EXPECTED[(orient, size)]
     # The same frame without the precomputed background.

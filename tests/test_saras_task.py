@@ -14,8 +14,8 @@ from jspartan.config import load_config
 from jspartan.data import dataset as D
 from sims import saras_layout as S
 from sims import saras_operators as O
+from sims import saras_scene, scene
 from sims import saras_task as T
-from sims import scene
 
 # One worker, in order: later tests reuse the earlier ones' compiled rollouts (conftest.py).
 pytestmark = pytest.mark.xdist_group("sim-data")
@@ -36,7 +36,7 @@ def tiny(tmp_path_factory):
 def test_asset_matches_builder():
     """The committed sims/assets/saras.xml is scene.build_xml('saras') (orientation 0)."""
     with open(scene.asset_path("saras")) as f:
-        assert f.read() == scene.build_xml("saras") == S.model_xml(0)
+        assert f.read() == scene.build_xml("saras") == saras_scene.model_xml(0)
 
 
 def test_squares_visual_only_at_their_places():
@@ -44,7 +44,7 @@ def test_squares_visual_only_at_their_places():
     k * 90 deg, and the squares and exchange patch never collide (contype 0)."""
     seen = set()
     for k in range(S.N_ORIENT):
-        m = mujoco.MjModel.from_xml_string(S.model_xml(k))
+        m = mujoco.MjModel.from_xml_string(saras_scene.model_xml(k))
         d = mujoco.MjData(m)
         mujoco.mj_forward(m, d)
         for c, name in enumerate(S.COLOURS):
@@ -81,13 +81,13 @@ def test_render_shows_squares_where_the_camera_projects_them():
         mode=None,
     )
     for k in (0, 1):
-        m = mujoco.MjModel.from_xml_string(S.model_xml(k))
+        m = mujoco.MjModel.from_xml_string(saras_scene.model_xml(k))
         d = mujoco.MjData(m)
         mujoco.mj_forward(m, d)
         cam = m.camera("endoscope").id
         pos, mat = d.cam_xpos[cam], d.cam_xmat[cam].reshape(3, 3)
         f = 0.5 * h / np.tan(np.deg2rad(m.cam_fovy[cam]) / 2)
-        rs = S.render_scene(k)
+        rs = saras_scene.render_scene(k)
         ids = np.asarray(R.render_ids(frame, R.nominal_render_params(rs), h, w, scene=rs))
         names = R.object_names(rs)
         for name in S.COLOURS:

@@ -37,6 +37,7 @@ from jspartan.errors import UserError
 from jspartan.options import add_overwrite
 from sims import vocab
 from training import pipeline as PL
+from training.train_state import init_state
 
 N_ARMS = 2
 
@@ -201,7 +202,6 @@ def evaluate_workdir(workdir: str, data: str | None = None, split: str | None = 
     import ml_collections
 
     from training import checkpoint as ckpt
-    from training import spartan as T
 
     rec = ckpt.read_workdir(workdir)
     cfg = ml_collections.ConfigDict(rec["config"])
@@ -219,7 +219,7 @@ def evaluate_workdir(workdir: str, data: str | None = None, split: str | None = 
 
         # Only the state's structure matters here: a schedule gives the trained layout.
         tx = optax.adamw(lambda step: 1e-4, weight_decay=tc.weight_decay)
-        template = T.init_state(model, cfg, jax.random.PRNGKey(0), tx)
+        template = init_state(model, cfg, jax.random.PRNGKey(0), tx)
         mgr = ckpt.manager(workdir, tc.checkpoint_every, tc.keep_checkpoints)
         state = ckpt.restore(mgr, template)
         if state is None:

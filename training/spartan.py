@@ -28,14 +28,12 @@ import json
 import os
 import signal
 import time
-from typing import Any
 
 import jax
 import jax.numpy as jnp
 import ml_collections
 import numpy as np
 import optax
-from flax import struct
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
@@ -44,22 +42,14 @@ from jspartan.data import splits as S
 from jspartan.data import windows as W
 from jspartan.errors import UserError
 from training import checkpoint as ckpt
+from training import evaluate as E
 from training import frame_cache as FC
 from training import pipeline as PL
 from training.logs import MetricLogger
+from training.train_state import TrainState, init_state  # noqa: F401  (re-exported)
 
 # Set to a step number to have the run SIGKILL itself right after that step (tests).
 KILL_ENV = "JSPARTAN_FAULT_KILL_AT_STEP"
-
-
-@struct.dataclass
-class TrainState:
-    """step: () int32; params, batch_stats: model variables; opt_state: AdamW state."""
-
-    step: jax.Array
-    params: Any
-    batch_stats: Any
-    opt_state: Any
 
 
 def schedule(tc: ml_collections.ConfigDict, steps_per_epoch: int):
@@ -76,23 +66,6 @@ def schedule(tc: ml_collections.ConfigDict, steps_per_epoch: int):
 
     sched = optax.join_schedules([stage(tc.lr1, s1), stage(tc.lr2, s2)], [s1])
     return sched, s1, s1 + s2
-
-
-def init_state(model, cfg, key, tx) -> TrainState:
-    h, w = cfg.model.image_size
-    dummy = jnp.zeros((1, cfg.model.long_len, h, w, 3), jnp.float32)
-    kp, kd = jax.random.split(key)
-
-    # One jitted init: eager Flax init dispatches hundreds of small compiled ops.
-    @jax.jit
-    def make(kp, kd):
-        variables = model.init({"params": kp, "dropout": kd}, dummy, False)
-        params = variables["params"]
-        return TrainState(
-            jnp.zeros((), jnp.int32), params, variables.get("batch_stats", {}), tx.init(params)
-        )
-
-    return make(kp, kd)
 
 
 def losses(out: dict, labels: dict, w_trip, ant_weight: float) -> tuple[jax.Array, dict]:
@@ -290,8 +263,6 @@ def train(cfg, workdir: str, data: str, progress: bool = True) -> dict:
 
 def train_and_evaluate(cfg, workdir: str, data: str | None = None, progress: bool = True) -> dict:
     """Trains (or fits the prior), evaluates on the test split, writes ``eval.json``."""
-    from training import evaluate as E
-
     os.makedirs(workdir, exist_ok=True)
     data = ensure_data(cfg, workdir, data, progress)
     if cfg.model.name == "prior":

@@ -34,7 +34,7 @@ _default_gl()
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("jspartan.demo", "run the whole pipeline on an embedded default"),
-    "generate": ("sims.generate", "generate a simulated dataset (batched MJX rollouts)"),
+    "generate": ("jspartan.data.generate", "generate a simulated dataset (batched MJX rollouts)"),
     "stats": ("jspartan.data.stats", "print the statistics of a generated dataset"),
     "render": ("sims.export", "render an episode of a dataset to PNG/MP4"),
     "train": ("training.cli", "train a model from a config"),

@@ -92,9 +92,9 @@ def contact_sheet(root: str, index: int, path: str, n: int = 12, size: int = 128
 
 
 def stage_dataset(args, out, report, **_):
+    from jspartan.data.generate import generate
     from jspartan.data.stats import dataset_stats
     from sims.export_video import render_video_mujoco
-    from sims.generate import generate
 
     cfg = load_config(f"spartan:{_variant(args)}")
     data = os.path.join(out, "spartan-data")

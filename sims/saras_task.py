@@ -1,4 +1,4 @@
-"""The SARAS handover task as the dataset generator sees it (see :mod:`sims.generate`).
+"""The SARAS handover task as the dataset generator sees it (see :mod:`jspartan.data.generate`).
 
 Per recording ``i`` (key ``fold_in(PRNGKey(seed), i)``), randomised as in the
 paper's acquisition protocol: ring colour (``i % 3`` when ``sim.balanced``,
@@ -272,50 +272,3 @@ def render_episode(ep: dict, render_cfg, height: int, width: int, chunk: int = 6
         )
         out.append(np.asarray(fn(frame, params, jnp.asarray(idx)))[: min(chunk, n - s)])
     return np.concatenate(out)
-
-
-# ----------------------------------------------------------------- statistics
-def _runs(x):
-    x = np.asarray(x)
-    change = np.flatnonzero(np.diff(x)) + 1
-    starts = np.concatenate([[0], change])
-    ends = np.concatenate([change, [len(x)]])
-    return x[starts], ends - starts
-
-
-def stats(root: str, manifest: dict) -> dict:
-    """What ``jspartan stats`` prints for a SARAS dataset."""
-    from jspartan.data import dataset as D
-
-    fps_ = float(manifest["fps"])
-    durs, per_action = [], {a: [] for a in O.ACTIONS}
-    colours, orients, users = [0, 0, 0], [0] * S.N_ORIENT, set()
-    in_order = phases_in_order = complete = 0
-    for e in manifest["episodes"]:
-        ep = D.read_episode(root, e["index"])
-        act = ep["action"].astype(np.int32)
-        durs.append(len(act) / fps_)
-        labs, lens = _runs(act)
-        in_order += list(labs) == list(range(O.N_ACTIONS))
-        for lab, n in zip(labs, lens):
-            per_action[O.ACTIONS[lab]].append(n / fps_)
-        phases_in_order += list(_runs(ep["phase"])[0]) == [0, 1, 2]
-        colours[int(scalar(ep["colour"]))] += 1
-        orients[int(scalar(ep["orient"]))] += 1
-        users.add(int(scalar(ep["user"])))
-        complete += bool(scalar(ep["complete"]))
-    summ = lambda v: {"mean": float(np.mean(v)), "std": float(np.std(v))} if v else None
-    return {
-        "task": "saras",
-        "episodes": len(manifest["episodes"]),
-        "users": len(users),
-        "frames": int(sum(e["frames"] for e in manifest["episodes"])),
-        "fps": fps_,
-        "duration_s": summ(durs),
-        "per_colour": dict(zip(S.COLOURS, colours)),
-        "per_orientation": orients,
-        "actions_in_order": int(in_order),
-        "phases_in_order": int(phases_in_order),
-        "complete": int(complete),
-        "action_duration_s": {k: summ(v) for k, v in per_action.items()},
-    }

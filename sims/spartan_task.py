@@ -1,4 +1,4 @@
-"""The SPARTAN task as the dataset generator sees it (see :mod:`sims.generate`).
+"""The SPARTAN task as the dataset generator sees it (see :mod:`jspartan.data.generate`).
 
 Stored per episode (frames on axis 0, at the control rate ``fps``):
 ``ring_pos (T,4,3)``, ``ring_quat (T,4,4)``, ``tip (T,2,4)``, ``tip_vel (T,2,4)``,

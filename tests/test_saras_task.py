@@ -12,6 +12,7 @@ import pytest
 
 from jspartan.config import load_config
 from jspartan.data import dataset as D
+from jspartan.data.stats import saras_stats
 from sims import saras_layout as S
 from sims import saras_operators as O
 from sims import saras_scene, scene
@@ -23,7 +24,7 @@ pytestmark = pytest.mark.xdist_group("sim-data")
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
-    from sims.generate import generate
+    from jspartan.data.generate import generate
 
     cfg = load_config("configs/saras.py:tiny")
     root = str(tmp_path_factory.mktemp("saras") / "data")
@@ -148,7 +149,7 @@ def test_recordings_follow_the_task(tiny):
 def test_stats_count_the_files(tiny):
     """`jspartan stats` numbers against counts taken directly from the episode files."""
     cfg, root, m = tiny
-    s = T.stats(root, m)
+    s = saras_stats(root, m)
     eps = [D.read_episode(root, e["index"]) for e in m["episodes"]]
     assert s["frames"] == sum(len(ep["action"]) for ep in eps)
     assert s["actions_in_order"] == s["phases_in_order"] == s["complete"] == len(eps)

@@ -17,11 +17,11 @@ import pytest
 from jspartan.config import load_config
 from jspartan.data import dataset as D
 from jspartan.data import labels as LB
+from jspartan.data.generate import chunk_size, generate
 from jspartan.data.stats import dataset_stats
 from jspartan.errors import UserError
 from sims import board_state as B
 from sims import vocab
-from sims.generate import chunk_size, generate
 
 # One worker, in order: later tests reuse the earlier ones' compiled rollouts (conftest.py).
 pytestmark = pytest.mark.xdist_group("sim-data")
@@ -117,7 +117,7 @@ def test_same_seed_same_bytes_and_resume(tiny, tmp_path):
 _KILLED_RUN = """
 import os, signal, sys
 import numpy as np
-import sims.generate as G
+import jspartan.data.generate as G
 from jspartan.config import load_config
 from jspartan.data import dataset as D
 from sims import spartan_task as task
@@ -208,7 +208,7 @@ def test_refuses_to_resume_a_dataset_of_another_scene(tiny, tmp_path, monkeypatc
     current physics: one clear error, nothing written."""
     import shutil
 
-    import sims.generate as G
+    import jspartan.data.generate as G
 
     cfg, src = tiny
     out = str(tmp_path / "partial")

@@ -251,7 +251,7 @@ def _stage_data_spartan(cfg, out, data=None):
 
 def _stage_data_saras(cfg):
     from jspartan.data import dataset as D
-    from sims.generate import generate
+    from jspartan.data.generate import generate
 
     root = cfg.train.dataset
     m = D.read_manifest(root)

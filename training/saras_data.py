@@ -30,7 +30,7 @@ def load_recordings(cfg, workdir: str) -> list[dict]:
     """Episodes of the config's dataset with rendered frames (cached in ``workdir``)."""
     root = cfg.train.dataset or os.path.join(workdir, "data")
     if D.read_manifest(root) is None or not cfg.train.dataset:
-        from sims.generate import generate
+        from jspartan.data.generate import generate
 
         generate(cfg, root, progress=False)
     m = D.open_dataset(root)

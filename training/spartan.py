@@ -145,7 +145,7 @@ def ensure_data(cfg, workdir: str, data: str | None, progress: bool) -> str:
     if data is not None:
         return data
     data = os.path.join(workdir, "data")
-    from sims.generate import generate
+    from jspartan.data.generate import generate
 
     gen = ml_collections.ConfigDict(cfg.to_dict())
     for k in ("model", "train"):  # the generator's config has neither

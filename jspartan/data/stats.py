@@ -12,7 +12,7 @@ from jspartan.data import labels as LB
 from jspartan.data import splits as SP
 from jspartan.metrics.anticipation import anticipation_targets
 from jspartan.models.prior import clock_scores
-from sims import vocab
+from sims import saras_layout, saras_operators, saras_task, vocab
 from sims.layout import WORKSPACE_HI, WORKSPACE_LO
 
 
@@ -80,12 +80,54 @@ def clock_figures(labels: list, label_hz: float) -> dict:
     }
 
 
+def _runs(x):
+    x = np.asarray(x)
+    change = np.flatnonzero(np.diff(x)) + 1
+    starts = np.concatenate([[0], change])
+    ends = np.concatenate([change, [len(x)]])
+    return x[starts], ends - starts
+
+
+def saras_stats(root: str, manifest: dict) -> dict:
+    """What ``jspartan stats`` prints for a SARAS dataset."""
+    fps_ = float(manifest["fps"])
+    durs, per_action = [], {a: [] for a in saras_operators.ACTIONS}
+    colours, orients, users = [0, 0, 0], [0] * saras_layout.N_ORIENT, set()
+    in_order = phases_in_order = complete = 0
+    for e in manifest["episodes"]:
+        ep = D.read_episode(root, e["index"])
+        act = ep["action"].astype(np.int32)
+        durs.append(len(act) / fps_)
+        labs, lens = _runs(act)
+        in_order += list(labs) == list(range(saras_operators.N_ACTIONS))
+        for lab, n in zip(labs, lens):
+            per_action[saras_operators.ACTIONS[lab]].append(n / fps_)
+        phases_in_order += list(_runs(ep["phase"])[0]) == [0, 1, 2]
+        colours[int(saras_task.scalar(ep["colour"]))] += 1
+        orients[int(saras_task.scalar(ep["orient"]))] += 1
+        users.add(int(saras_task.scalar(ep["user"])))
+        complete += bool(saras_task.scalar(ep["complete"]))
+    summ = lambda v: {"mean": float(np.mean(v)), "std": float(np.std(v))} if v else None
+    return {
+        "task": "saras",
+        "episodes": len(manifest["episodes"]),
+        "users": len(users),
+        "frames": int(sum(e["frames"] for e in manifest["episodes"])),
+        "fps": fps_,
+        "duration_s": summ(durs),
+        "per_colour": dict(zip(saras_layout.COLOURS, colours)),
+        "per_orientation": orients,
+        "actions_in_order": int(in_order),
+        "phases_in_order": int(phases_in_order),
+        "complete": int(complete),
+        "action_duration_s": {k: summ(v) for k, v in per_action.items()},
+    }
+
+
 def dataset_stats(root: str) -> dict:
     m = D.open_dataset(root)
     if m["task"] != "spartan":
-        from sims import saras_task
-
-        return saras_task.stats(root, m)
+        return saras_stats(root, m)
     fps, label_hz = float(m["fps"]), float(m["label_hz"])
     phases, lefts, rights = [], [], []
     durations, phase_dur = [], {k: [] for k in range(vocab.N_PHASES)}

@@ -50,6 +50,7 @@ from sims import saras_operators as O
 from sims import saras_scene
 from sims import saras_task as T
 from sims.kinematic_env import KinematicEnv, KinState  # noqa: F401  (re-exported)
+from sims.saras_operator_modes import MS_ACTION
 from sims.users import sample_user
 
 __all__ = [
@@ -146,7 +147,7 @@ def true_stage(stage, ms_mode, env, spec: O.TaskSpec, g: O.Goals):
     dropped = (s >= 5) & (s <= 6) & ~a_holds & ~m_holds & (off_sq > S.SQUARE_HALF)
     s = jnp.where(dropped, 3, s)
     s = jnp.where((s == 6) & ~a_holds, 7, s)
-    action = jnp.where(s == 0, jnp.asarray(O._MS_ACTION)[ms_mode], s)
+    action = jnp.where(s == 0, jnp.asarray(MS_ACTION)[ms_mode], s)
     return s.astype(jnp.int32), action.astype(jnp.int32)
 
 
@@ -271,7 +272,7 @@ class ClosedLoop:
             variables=None, prev_gray=jnp.zeros((1, h, w)),
             age=jnp.full((1, h, w), m.mhi_window, jnp.int32),
             kin=jnp.zeros((1, m.kin_window, m.kin_dim)),
-            feats=jnp.zeros((1, m.seq_len, self.streamer._feature_dim())),
+            feats=jnp.zeros((1, m.seq_len, self.streamer.feature_dim())),
             count=jnp.zeros((1,), jnp.int32),
         )  # fmt: skip
 

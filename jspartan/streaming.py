@@ -152,7 +152,7 @@ class SarasStreamer(_Streamer):
         self.fold_bn = fold_bn and model.uses_image
         self._run = model.clone(fused_backbone=True) if self.fold_bn else model
 
-    def _feature_dim(self) -> int:
+    def feature_dim(self) -> int:
         m = self.model
         if m.variant == "kClass":
             return m.kclass_hidden
@@ -169,7 +169,7 @@ class SarasStreamer(_Streamer):
             prev_gray=jnp.zeros((batch_size, h, w), jnp.float32),
             age=jnp.full((batch_size, h, w), m.mhi_window, jnp.int32),
             kin=jnp.zeros((batch_size, m.kin_window, m.kin_dim), jnp.float32),
-            feats=jnp.zeros((batch_size, m.seq_len, self._feature_dim()), jnp.float32),
+            feats=jnp.zeros((batch_size, m.seq_len, self.feature_dim()), jnp.float32),
             count=jnp.zeros((batch_size,), jnp.int32),
         )
 

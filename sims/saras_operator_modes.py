@@ -63,7 +63,8 @@ MS_MODES = (
 AS_MODES = "wait go in close backoff hold carry lower open retreat home done rein".split()
 
 # Action of each mode (-1: the AS is waiting, the MS's mode decides).
-_MS_ACTION = np.array([0, 0, 1, 1, 1, 1, 1, 1, 1, 2, 2, 2, 2, 2, 2, 2], np.int32)
+MS_ACTION = np.array([0, 0, 1, 1, 1, 1, 1, 1, 1, 2, 2, 2, 2, 2, 2, 2], np.int32)
+_MS_ACTION = MS_ACTION  # the name sims.saras_operators imports
 _AS_ACTION = np.array([-1, 3, 3, 4, 4, 4, 5, 6, 6, 7, 7, 7, 4], np.int32)
 _MS_GRIP = np.array([1, 1, 1, 0, 1, 1, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1], np.float32)
 _AS_GRIP = np.array([1, 1, 1, 0, 1, 0, 0, 0, 1, 1, 1, 1, 1], np.float32)

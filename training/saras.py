@@ -57,15 +57,15 @@ import optax
 from jspartan import metrics
 from jspartan.errors import UserError
 from jspartan.models import EdSkResNet
+from training.saras_data import eval_table as _eval_table
+from training.saras_data import folds as _folds
+from training.saras_data import index_table as _index_table
 from training.saras_data import (  # noqa: F401  (re-exported: the data half of this module)
-    _eval_table,
-    _folds,
-    _index_table,
-    _stack,
     kinematics_of,
     load_recordings,
     shifted,
 )
+from training.saras_data import stack_recordings as _stack
 from training.saras_plots import confusion  # noqa: F401
 from training.saras_plots import plots as _plots
 

@@ -73,7 +73,7 @@ def kinematics_of(ep: dict) -> np.ndarray:
     return ((kin - _KIN_CENTRE) / _KIN_SCALE).reshape(len(kin), 8).astype(np.float32)
 
 
-def _stack(recs, mcfg):
+def stack_recordings(recs, mcfg):
     """Flattened device arrays over all frames plus per-recording offsets."""
     lens = np.array([len(r["action"]) for r in recs])
     start = np.concatenate([[0], np.cumsum(lens)[:-1]])
@@ -97,7 +97,7 @@ def _stack(recs, mcfg):
     }
 
 
-def _folds(n_rec: int, tcfg):
+def folds(n_rec: int, tcfg):
     """(test rec, selection rec, training recs) per fold."""
     k = int(tcfg.folds) or n_rec
     if tcfg.select_on not in ("val", "test"):
@@ -111,7 +111,7 @@ def _folds(n_rec: int, tcfg):
     return out
 
 
-def _index_table(rows, data):
+def index_table(rows, data):
     """Padded frame-index table (F, N) plus lengths (F,) of each fold's row of recordings."""
     idx = [
         np.concatenate(
@@ -123,7 +123,7 @@ def _index_table(rows, data):
     return jnp.asarray(np.stack([np.resize(i, n) for i in idx])), jnp.asarray([len(i) for i in idx])
 
 
-def _eval_table(folds, data):
+def eval_table(folds, data):
     """(F, 2, Tmax) frame indices of each fold's [test, selection] recording, padded."""
     tmax = int(data["lens"].max())
     tab = np.zeros((len(folds), 2, tmax), np.int32)

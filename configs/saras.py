@@ -15,6 +15,7 @@ Variants:
 
 import ml_collections
 
+from jspartan.errors import UserError
 from jspartan.models import saras_default_config, saras_tiny_config
 from sims.render import default_render_config
 
@@ -138,8 +139,6 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
         c.train.select_on = "test"  # two recordings leave none for a separate selection one
         c.train.augment_shift = 1
     else:
-        from jspartan.errors import UserError
-
         raise UserError(
             f"unknown saras config variant '{variant}': use default, results, cpu, demo or tiny"
         )

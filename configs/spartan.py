@@ -11,10 +11,12 @@ a CPU demo), ``tiny`` (tests).
 
 import ml_collections
 
+from jspartan.errors import UserError
+from jspartan.models import spartan as spartan_model
+from sims import scene, users
+
 
 def sim_config() -> ml_collections.ConfigDict:
-    from sims import scene, users
-
     c = ml_collections.ConfigDict()
     c.timestep = scene.TIMESTEP  # physics step, s (the asset's)
     c.iterations = scene.ITERATIONS  # MJX's Newton iterations, at most (the asset's)
@@ -47,9 +49,7 @@ def sim_config() -> ml_collections.ConfigDict:
 
 def model_config() -> ml_collections.ConfigDict:
     """The network (``jspartan.models.spartan.default_config`` plus the row ``name``)."""
-    from jspartan.models.spartan import default_config
-
-    c = default_config()
+    c = spartan_model.default_config()
     c.name = "spartan"  # spartan (unified network), frame_only or prior (baselines)
     c.image_size = (128, 128)  # frames are rendered at this size during training
     c.dtype = "auto"  # bfloat16 on GPU, float32 on CPU
@@ -152,10 +152,8 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
         c.sim.speed_scale = 3.0
         c.sim.chunk = 2
         c.render.height = c.render.width = 32
-        from jspartan.models.spartan import tiny_config
-
         name = c.model.name
-        c.model = tiny_config()
+        c.model = spartan_model.tiny_config()
         c.model.name = name
         c.model.dtype = "auto"
         c.train.batch_size = 4
@@ -169,8 +167,6 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
         c.train.n_users_out = 1
         c.train.eval_batch = 16
     else:
-        from jspartan.errors import UserError
-
         raise UserError(
             f"unknown spartan config variant '{variant}': use default, cpu, demo or tiny"
         )

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import os
 
+from jspartan.errors import UserError
+
 
 def enable(path: str | None = None) -> str | None:
     path = (
@@ -25,8 +27,6 @@ def enable(path: str | None = None) -> str | None:
     try:
         min_s = float(raw)
     except ValueError:
-        from jspartan.errors import UserError
-
         raise UserError(
             f"JSPARTAN_CACHE_MIN_COMPILE_S='{raw}' is not a number of seconds: unset it or set e.g. 1.0"
         ) from None

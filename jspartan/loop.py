@@ -43,6 +43,8 @@ from flax import struct
 
 import mpc
 from jspartan import supervisor as SV
+from jspartan.models import EdSkResNet
+from jspartan.streaming import SarasStreamer, SarasStreamState
 from sims import layout as L
 from sims import render as sim_render
 from sims import saras_layout as S
@@ -249,9 +251,6 @@ class ClosedLoop:
         self.render_cfg = render_cfg
         self.streamer = None
         if self.perception == "model":
-            from jspartan.models import EdSkResNet
-            from jspartan.streaming import SarasStreamer
-
             model = EdSkResNet.from_config(model_cfg, variant="EdSkResNet")
             if tuple(model.image_size) != (self.size, self.size):
                 model = model.clone(image_size=(self.size, self.size))
@@ -265,8 +264,6 @@ class ClosedLoop:
         return self.streamer.init(variables, 1).variables
 
     def _empty_stream(self):
-        from jspartan.streaming import SarasStreamState
-
         m, (h, w) = self.streamer.model, self.streamer.model.image_size
         return SarasStreamState(
             variables=None, prev_gray=jnp.zeros((1, h, w)),

@@ -47,6 +47,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from sims import saras_operators as O
+
 __all__ = [
     "IDLE",
     "GO_TO_RING",
@@ -206,8 +208,6 @@ def goal_of(mode: jax.Array, goals, tip: jax.Array, t: jax.Array, wiggle: float 
     Returns:
       (4,) goal; in Error/UserInput the current tip (the arm stops anyway).
     """
-    from sims import saras_operators as O
-
     sg = jax.lax.stop_gradient(tip)  # switching tests carry no gradient
     dz = jnp.array([0.0, 0.0, O.CARRY_Z - O.DROP_Z])
     carry = goals.target_tip + dz

@@ -23,6 +23,7 @@ import mujoco
 import numpy as np
 
 from sims import _raycast as RC
+from sims import layout as L
 from sims import scene as scene_lib
 from sims.tool_geometry import tool_poses
 
@@ -216,7 +217,6 @@ def build_scene(m: mujoco.MjModel, task: str = "spartan", min_depth: float = 0.0
     )
     cam = m.camera("endoscope").id
     cam_mat = d.cam_xmat[cam].reshape(3, 3).astype(np.float32)
-    from sims import layout as L
 
     view = -cam_mat[:, 2]
     pivot = float(np.dot(L.CAMERA_TARGET - d.cam_xpos[cam], view))

@@ -38,6 +38,7 @@ from jspartan.shapes import check_finite, check_shape
 from sims import layout as L
 from sims import rotations as R
 from sims import scene
+from sims.solver_unroll import masked_solver
 from sims.tool_geometry import (  # noqa: F401  (GRASP_* re-exported)
     GRASP_CLOSE,
     GRASP_OPEN,
@@ -322,7 +323,6 @@ class PegRingEnv:
         """One ``mjx.step`` (solver loops masked if the env asks for it)."""
         if self.solver == "loops":
             return mjx.step(self.model, data)
-        from sims.solver_unroll import masked_solver
 
         with masked_solver(self.mj_model.opt.iterations, self.solver):
             return mjx.step(self.model, data)

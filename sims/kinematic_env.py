@@ -14,6 +14,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from sims import layout as L
+from sims import rotations as R
 from sims.env import GRASP_CLOSE, GRASP_OPEN, ring_axis_distance
 
 __all__ = ["KinState", "KinematicEnv"]
@@ -45,8 +46,6 @@ class KinematicEnv:
         self.grasp_tol, self.fall_speed = grasp_tol, fall_speed
 
     def reset(self, ring_pos, ring_yaw, tip=None) -> KinState:
-        from sims import rotations as R
-
         tip = (
             jnp.concatenate([jnp.asarray(L.TIP_HOME), jnp.zeros((2, 1))], 1) if tip is None else tip
         )

@@ -39,6 +39,7 @@ import numpy as np
 from flax import struct
 
 from sims import _raycast as RC
+from sims import layout as L
 from sims import rotations as R
 from sims._render_scene import RenderScene, body_poses, render_scene
 
@@ -460,8 +461,6 @@ def bench_render(
     background is cast once); False: randomised params per frame.
     """
     import time
-
-    from sims import layout as L
 
     key = jax.random.PRNGKey(seed)
     kf, kp = jax.random.split(key)

@@ -29,6 +29,7 @@ import numpy as np
 from flax import struct
 
 from sims import layout as L
+from sims import render as R
 from sims import saras_layout as S
 from sims import saras_operators as O
 from sims import saras_scene
@@ -225,8 +226,6 @@ def scalar(x):
 
 def render_params(dr_cfg, render_seed: int, orient: int, randomize: bool = True):
     """The recording's :class:`sims.render.RenderParams` (light, camera cone, jitter, noise)."""
-    from sims import render as R
-
     scene = saras_scene.render_scene(int(orient))
     if not randomize:
         return R.nominal_render_params(scene)
@@ -235,8 +234,6 @@ def render_params(dr_cfg, render_seed: int, orient: int, randomize: bool = True)
 
 @functools.cache
 def _render_fn(orient: int, height: int, width: int):
-    from sims import render as R
-
     scene = saras_scene.render_scene(orient)
 
     def one(frame, params, t):

@@ -20,8 +20,16 @@ import numpy as np
 from jspartan.errors import UserError
 from sims import vocab
 from sims.env import PegRingEnv, solver_mode
-from sims.mjc_physics import physics_mode
-from sims.rollout import episode_end, rollout_segment, rollout_start
+from sims.mjc_physics import MjcScenes, home_tip, host_state, physics_mode, ring_qpos0
+from sims.operators import init_operator
+from sims.rollout import (
+    episode_end,
+    initial_rings,
+    next_phase,
+    operate,
+    rollout_segment,
+    rollout_start,
+)
 from sims.users import BIMANUAL_DEFAULT, episode_form, sample_users
 
 
@@ -210,10 +218,6 @@ def make_mjc_chunk_runner(cfg, threads: int | None = None):
     and the chunk stops when every episode has (frames past an episode's end are not
     stored), so a chunk costs the sum of its episodes' lengths."""
     import os
-
-    from sims.mjc_physics import MjcScenes, home_tip, host_state, ring_qpos0
-    from sims.operators import init_operator
-    from sims.rollout import initial_rings, next_phase, operate
 
     env = env_of(cfg)
     users = users_of(cfg)

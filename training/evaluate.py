@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jspartan import files
+from jspartan import files, weights
 from jspartan import metrics as M
 from jspartan.data import dataset as D
 from jspartan.data import splits as S
@@ -36,7 +36,9 @@ from jspartan.data.labels import label_stride
 from jspartan.errors import UserError
 from jspartan.options import add_overwrite
 from sims import vocab
+from training import checkpoint as ckpt
 from training import pipeline as PL
+from training.baselines import PhasePrior
 from training.train_state import init_state
 
 N_ARMS = 2
@@ -172,8 +174,6 @@ def evaluate_model(cfg, model, variables, data: str, test: list[int]) -> dict:
 
 def evaluate_prior(cfg, data: str, manifest: dict, split: dict | None = None) -> dict:
     """Fits the elapsed-time phase prior on the train split and scores the test split."""
-    from training.baselines import PhasePrior
-
     tc, mc = cfg.train, cfg.model
     split = split or S.make_split(manifest, tc.split, tc.split_seed, n_users_out=tc.n_users_out)
     _, train_labels, label_hz = _episodes(cfg, data, manifest, split["train"])
@@ -200,8 +200,6 @@ def save_predictions(path: str, pred: dict) -> None:
 def evaluate_workdir(workdir: str, data: str | None = None, split: str | None = None) -> dict:
     """Loads the last checkpoint of ``workdir`` and evaluates it (the ``jspartan eval`` body)."""
     import ml_collections
-
-    from training import checkpoint as ckpt
 
     rec = ckpt.read_workdir(workdir)
     cfg = ml_collections.ConfigDict(rec["config"])
@@ -237,8 +235,6 @@ def evaluate_workdir(workdir: str, data: str | None = None, split: str | None = 
 
 def evaluate_shipped(data: str | None, split: str | None = None) -> dict:
     """The shipped unified network (:mod:`jspartan.weights`) on the test split of ``data``."""
-    from jspartan import weights
-
     if data is None:
         raise UserError(
             "`jspartan eval` without --workdir evaluates the shipped network: pass --data DIR "

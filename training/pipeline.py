@@ -15,7 +15,7 @@ import jax.numpy as jnp
 import ml_collections
 
 from jspartan.errors import UserError
-from jspartan.models import SpartanNet
+from jspartan.models import DTYPES, SpartanNet
 from sims import render as sim_render
 from training.baselines import FrameOnlyNet
 
@@ -44,7 +44,6 @@ def build_model(cfg: ml_collections.ConfigDict) -> nn.Module:
         base = ml_collections.ConfigDict(m.to_dict())
         base.dtype = dtype
         return SpartanNet.from_config(base)
-    from jspartan.models import DTYPES
 
     keys = (
         "backbone",

@@ -17,6 +17,8 @@ import sys
 
 import numpy as np
 
+from sims import vocab
+
 ROWS = (
     ("prior", "Phase prior (elapsed time)"),
     ("frame_only", "Frame-only network"),
@@ -90,8 +92,6 @@ def plots(out: str, runs: dict) -> list[str]:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from sims import vocab
 
     os.makedirs(os.path.join(out, "plots"), exist_ok=True)
     written = []

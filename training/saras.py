@@ -57,6 +57,7 @@ import optax
 from jspartan import metrics
 from jspartan.errors import UserError
 from jspartan.models import EdSkResNet
+from jspartan.streaming import SarasStreamer
 from training.saras_data import eval_table as _eval_table
 from training.saras_data import folds as _folds
 from training.saras_data import index_table as _index_table
@@ -436,8 +437,6 @@ def train_and_evaluate(cfg, workdir: str, log=print) -> dict:
 
 def streaming_latency(cfg, workdir: str, steps: int = 200) -> dict:
     """Per-step online latency (batch 1) of the kept EdSkResNet in the streaming predictor."""
-    from jspartan.streaming import SarasStreamer
-
     model = EdSkResNet.from_config(cfg.model, variant="EdSkResNet")
     h, w = (int(v) for v in cfg.model.image_size)
     frame = jnp.zeros((1, h, w, 3), jnp.uint8)

@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jspartan.data import dataset as D
+from jspartan.data.generate import generate
 from jspartan.errors import UserError
 from jspartan.models.mhi import grayscale, motion_history
 from sims import saras_task as T
@@ -30,8 +31,6 @@ def load_recordings(cfg, workdir: str) -> list[dict]:
     """Episodes of the config's dataset with rendered frames (cached in ``workdir``)."""
     root = cfg.train.dataset or os.path.join(workdir, "data")
     if D.read_manifest(root) is None or not cfg.train.dataset:
-        from jspartan.data.generate import generate
-
         generate(cfg, root, progress=False)
     m = D.open_dataset(root)
     if m.get("task") != "saras":

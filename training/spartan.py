@@ -40,6 +40,7 @@ from jax.sharding import PartitionSpec as P
 from jspartan.data import dataset as D
 from jspartan.data import splits as S
 from jspartan.data import windows as W
+from jspartan.data.generate import generate
 from jspartan.errors import UserError
 from training import checkpoint as ckpt
 from training import evaluate as E
@@ -145,7 +146,6 @@ def ensure_data(cfg, workdir: str, data: str | None, progress: bool) -> str:
     if data is not None:
         return data
     data = os.path.join(workdir, "data")
-    from jspartan.data.generate import generate
 
     gen = ml_collections.ConfigDict(cfg.to_dict())
     for k in ("model", "train"):  # the generator's config has neither

@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
+import mpc
 from jspartan import loop as LP
 from jspartan import supervisor as SV
 from sims import saras_layout as S
@@ -60,8 +61,6 @@ def objective(cl: LP.ClosedLoop, keys, params, w_safe=10.0, margin=0.008, scale=
 
 
 def to_params(theta, cap):
-    import mpc
-
     return mpc.MPCParams(
         w_pos=jnp.exp(theta["log_w_pos"]), w_rot=jnp.asarray(0.01),
         w_effort=jnp.exp(theta["log_w_effort"]),

@@ -28,6 +28,9 @@ from jspartan import files
 from jspartan.config import load_config
 from jspartan.errors import UserError
 
+# Each stage imports the heavy modules it runs (training, the closed loop, the video
+# export: seconds to import) itself, so `--help` and a run of some stages do not pay for all.
+
 
 def add_arguments(p):
     p.add_argument("--out", default="jspartan-demo", help="output directory")

@@ -36,6 +36,10 @@ from jspartan import files
 from jspartan.errors import UserError
 from jspartan.options import add_overwrite, float_in, int_at_least, nonneg_int, positive_float
 
+# A command module: `jspartan` imports it to build the parser, so jax and the computing
+# modules (heavy: seconds to import) are imported inside the functions that run the
+# command, and `--help` stays fast.
+
 OUTPUTS = ("fig8.png", "episode.mp4", "summary.json")
 
 _ACTION_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",

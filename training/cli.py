@@ -15,6 +15,10 @@ import os
 from jspartan.config import load_config
 from jspartan.errors import UserError
 
+# A command module: `jspartan` imports it to build the parser, so jax and the computing
+# modules (heavy: seconds to import) are imported inside the functions that run the
+# command, and `--help` stays fast.
+
 TRAINERS = {"spartan": "training.spartan", "saras": "training.saras"}
 
 

@@ -45,6 +45,10 @@ from dataclasses import dataclass, field
 
 from jspartan.errors import UserError
 
+# A command module: `jspartan` imports it to build the parser, so jax and the computing
+# modules (heavy: seconds to import) are imported inside the functions that run the
+# command, and `--help` stays fast.
+
 RUN_FILE = "run.json"
 SPARTAN_ROWS = ("prior", "frame_only", "spartan")
 ROW_NAMES = {"prior": "prior", "frame_only": "frame_only", "spartan": "unified"}

@@ -153,6 +153,7 @@ class SarasStreamer(_Streamer):
         self._run = model.clone(fused_backbone=True) if self.fold_bn else model
 
     def feature_dim(self) -> int:
+        """Width of the per-frame feature the temporal model reads (backbone + kinematics)."""
         m = self.model
         if m.variant == "kClass":
             return m.kclass_hidden

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import ast
 import difflib
+import hashlib
 import importlib
 import importlib.util
 import math
@@ -335,6 +336,4 @@ def check_values(cfg: ml_collections.ConfigDict) -> None:
 
 def config_fingerprint(cfg: ml_collections.ConfigDict) -> str:
     """A stable hash of a config, used to refuse mixing outputs of two configs."""
-    import hashlib
-
     return hashlib.sha256(cfg.to_json(sort_keys=True).encode()).hexdigest()[:16]

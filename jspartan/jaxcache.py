@@ -30,7 +30,7 @@ def enable(path: str | None = None) -> str | None:
         raise UserError(
             f"JSPARTAN_CACHE_MIN_COMPILE_S='{raw}' is not a number of seconds: unset it or set e.g. 1.0"
         ) from None
-    import jax
+    import jax  # heavy: jax, only when the cache is enabled
 
     os.makedirs(path, exist_ok=True)
     jax.config.update("jax_compilation_cache_dir", path)

@@ -32,7 +32,7 @@ def check_shape(where: str, name: str, x, *expected: tuple) -> None:
 
 def check_finite(where: str, name: str, x) -> None:
     """A concrete ``x`` holds only finite values (traced values are not checked)."""
-    import jax
+    import jax  # heavy: jax; the argument checks themselves need only numpy
 
     if isinstance(x, jax.core.Tracer):
         return

@@ -92,7 +92,7 @@ def solve_cvxpy(data: QPData, velocity_norm: str = "l2") -> np.ndarray:
 
     Returns the plan u (p, 4) in physical units.
     """
-    import cvxpy as cp
+    import cvxpy as cp  # optional: cvxpy (dev extra), the reference solver
 
     p = data.p
     v = cp.Variable((p, 4))
@@ -116,7 +116,7 @@ def solve_clarabel(data: QPData) -> tuple[np.ndarray, str]:
     ``l <= A v <= u`` becomes ``[A; -A] v + s = [u; -l]``, s >= 0, for the finite bounds.
     Returns (plan u (p, 4) in physical units, Clarabel's status).
     """
-    import clarabel
+    import clarabel  # heavy: the interior-point reference, only for benchmarks
 
     hi, lo = np.isfinite(data.u), np.isfinite(data.l)
     A = sp.vstack([data.A[hi], -data.A[lo]], format="csc")
@@ -135,7 +135,7 @@ class OSQPSolver:
 
     def __init__(self, data: QPData, eps: float = 1e-5, polish: bool = False,
                  warm_start: bool = True, max_iter: int = 20000, **settings):  # fmt: skip
-        import osqp
+        import osqp  # heavy: the OSQP reference, only for benchmarks
 
         self.prob = osqp.OSQP()
         # Copies: OSQP's setup scales the arrays it is given in place (osqp 1.1.3 rescaled

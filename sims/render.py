@@ -31,6 +31,7 @@ saturation and hue jitter; Gaussian pixel noise.
 from __future__ import annotations
 
 import functools
+import time
 
 import jax
 import jax.numpy as jnp
@@ -460,8 +461,6 @@ def bench_render(
     ``shared_params=True``: one camera for the batch (a clip; the static
     background is cast once); False: randomised params per frame.
     """
-    import time
-
     key = jax.random.PRNGKey(seed)
     kf, kp = jax.random.split(key)
     ring_xy = jnp.asarray(L.PEG_XY[[0, 2, 5, 7]])

@@ -12,10 +12,12 @@ from __future__ import annotations
 
 import concurrent.futures
 import functools
+import os
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jspartan.errors import UserError
 from sims import vocab
@@ -107,7 +109,6 @@ def episode_sharding():
     """Sharding of a batch of episodes over every device of the process group (None if one)."""
     if jax.device_count() == 1:
         return None
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
     mesh = Mesh(np.asarray(jax.devices()), ("episodes",))
     return NamedSharding(mesh, PartitionSpec("episodes"))
@@ -217,7 +218,6 @@ def make_mjc_chunk_runner(cfg, threads: int | None = None):
     core, at most one per scene). A scene is no longer stepped once its episode has ended,
     and the chunk stops when every episode has (frames past an episode's end are not
     stored), so a chunk costs the sum of its episodes' lengths."""
-    import os
 
     env = env_of(cfg)
     users = users_of(cfg)

@@ -13,6 +13,7 @@ in ``checkpoints-damaged/`` so that its step can be saved again.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import sys
@@ -33,8 +34,6 @@ DAMAGED = "checkpoints-damaged"
 
 def dataset_fingerprint(manifest: dict) -> str:
     """Hash of a dataset's config and episode checksums."""
-    import hashlib
-
     key = json.dumps(
         [manifest.get("config"), [e["sha256"] for e in manifest["episodes"]]], sort_keys=True
     )

@@ -25,7 +25,9 @@ import os
 
 import jax
 import jax.numpy as jnp
+import ml_collections
 import numpy as np
+import optax
 
 from jspartan import files, weights
 from jspartan import metrics as M
@@ -199,8 +201,6 @@ def save_predictions(path: str, pred: dict) -> None:
 
 def evaluate_workdir(workdir: str, data: str | None = None, split: str | None = None) -> dict:
     """Loads the last checkpoint of ``workdir`` and evaluates it (the ``jspartan eval`` body)."""
-    import ml_collections
-
     rec = ckpt.read_workdir(workdir)
     cfg = ml_collections.ConfigDict(rec["config"])
     if cfg.model.name != "prior" and not ckpt.has_checkpoint(workdir):
@@ -213,7 +213,6 @@ def evaluate_workdir(workdir: str, data: str | None = None, split: str | None = 
         result = evaluate_prior(cfg, data, manifest, sp)
     else:
         model = PL.build_model(cfg)
-        import optax
 
         # Only the state's structure matters here: a schedule gives the trained layout.
         tx = optax.adamw(lambda step: 1e-4, weight_decay=tc.weight_decay)

@@ -26,7 +26,7 @@ class MetricLogger:
         self.tb = None
         if tensorboard:
             try:
-                from tensorboardX import SummaryWriter
+                from tensorboardX import SummaryWriter  # optional: TensorBoard
 
                 self.tb = SummaryWriter(os.path.join(workdir, "tb"), purge_step=resume_step + 1)
             except ImportError:  # logs still go to CSV

@@ -88,10 +88,10 @@ def _load_predictions(path: str) -> dict:
 
 
 def plots(out: str, runs: dict) -> list[str]:
-    import matplotlib
+    import matplotlib  # heavy: matplotlib, only for plots
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # heavy: only for plots
 
     os.makedirs(os.path.join(out, "plots"), exist_ok=True)
     written = []
@@ -163,7 +163,7 @@ def plots(out: str, runs: dict) -> list[str]:
 
 
 def _save(fig, out: str, name: str) -> str:
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # heavy: only for plots
 
     path = os.path.join(out, "plots", name)
     fig.savefig(path, dpi=110)

@@ -19,7 +19,7 @@ def confusion(truths: list, preds: list, n: int = O.N_ACTIONS) -> np.ndarray:
 
 def plots(workdir, cm, ribbons):
     """Writes WORKDIR/confusion.png and WORKDIR/ribbons.png (ribbons: [(name, (T,) ids)])."""
-    import matplotlib
+    import matplotlib  # heavy: matplotlib, only for plots
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

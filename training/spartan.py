@@ -36,6 +36,7 @@ import numpy as np
 import optax
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
+from tqdm import tqdm
 
 from jspartan.data import dataset as D
 from jspartan.data import splits as S
@@ -216,7 +217,6 @@ def train(cfg, workdir: str, data: str, progress: bool = True) -> dict:
         donate_argnums=0,
     )
     logger = MetricLogger(workdir, start)
-    from tqdm import tqdm
 
     bar = tqdm(
         total=total,

@@ -145,7 +145,7 @@ def _tool_message(e: Exception) -> str:
 
 
 def _read_video(path: str, size: int):
-    import imageio.v2 as imageio
+    import imageio.v2 as imageio  # heavy: imageio + ffmpeg, only to decode a video
 
     try:
         reader = imageio.get_reader(path)

@@ -79,7 +79,9 @@ def _ap(yt: np.ndarray, st: np.ndarray) -> np.ndarray:
 
 
 def _ap_sklearn(yt: np.ndarray, st: np.ndarray) -> np.ndarray:
-    from sklearn.metrics import average_precision_score
+    from sklearn.metrics import (
+        average_precision_score,  # heavy: scikit-learn, only for the AP metric
+    )
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

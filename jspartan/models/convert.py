@@ -43,7 +43,7 @@ def load_state_dict(path: str) -> dict[str, np.ndarray]:
         with np.load(path) as f:
             return {k: np.asarray(f[k]) for k in f.files}
     if path.endswith(".safetensors"):
-        from safetensors.numpy import load_file
+        from safetensors.numpy import load_file  # only to read a checkpoint file
 
         return dict(load_file(path))
     raise UserError(
@@ -163,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     src, dst = argv
     try:
-        import torch
+        import torch  # optional: PyTorch, only for .pth checkpoints
     except ImportError:
         print(
             "convert: torch is needed to read a .pth file; install it here or export "
@@ -175,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     sd = sd.get("state_dict", sd)
     arrays = {k: v.detach().cpu().numpy() for k, v in sd.items() if hasattr(v, "numpy")}
     if dst.endswith(".safetensors"):
-        from safetensors.numpy import save_file
+        from safetensors.numpy import save_file  # only to write converted weights
 
         save_file(arrays, dst)
     else:

@@ -68,7 +68,9 @@ def _unflatten(flat: dict[str, np.ndarray]) -> dict:
 
 def save(path: str, variables: dict, config: ml_collections.ConfigDict, kind: str, info=None):
     """Writes ``variables`` of a ``kind`` network trained with ``config`` to ``path``."""
-    from safetensors.numpy import save as st_save
+    from safetensors.numpy import (
+        save as st_save,  # optional at import: safetensors, only to write weights
+    )
 
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
@@ -84,7 +86,7 @@ def save(path: str, variables: dict, config: ml_collections.ConfigDict, kind: st
 
 def load(path: str) -> Weights:
     """The :class:`Weights` saved at ``path``; a file of another format is refused."""
-    from safetensors import safe_open
+    from safetensors import safe_open  # only to read weights
 
     if not os.path.exists(path):
         raise UserError(f"no weights file at '{path}': check the path")

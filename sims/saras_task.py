@@ -269,3 +269,12 @@ def render_episode(ep: dict, render_cfg, height: int, width: int, chunk: int = 6
         )
         out.append(np.asarray(fn(frame, params, jnp.asarray(idx)))[: min(chunk, n - s)])
     return np.concatenate(out)
+
+
+def runs(x):
+    """Run-length encoding of a label sequence: (label of each run, its length)."""
+    x = np.asarray(x)
+    change = np.flatnonzero(np.diff(x)) + 1
+    starts = np.concatenate([[0], change])
+    ends = np.concatenate([change, [len(x)]])
+    return x[starts], ends - starts

@@ -129,9 +129,9 @@ def test_recordings_follow_the_task(tiny):
     for e in m["episodes"]:
         ep = D.read_episode(root, e["index"])
         act, held, ring = ep["action"], ep["held"], int(T.scalar(ep["ring"]))
-        labs, _ = T._runs(act)
+        labs, _ = T.runs(act)
         assert list(labs) == list(range(8))
-        assert list(T._runs(ep["phase"])[0]) == [0, 1, 2]
+        assert list(T.runs(ep["phase"])[0]) == [0, 1, 2]
         np.testing.assert_array_equal(ep["phase"], O.PHASE_OF_ACTION[act])
         assert np.all(held[act == 0] == -1)
         assert np.all(held[act == 2, 0] == ring)

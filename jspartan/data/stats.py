@@ -80,14 +80,6 @@ def clock_figures(labels: list, label_hz: float) -> dict:
     }
 
 
-def _runs(x):
-    x = np.asarray(x)
-    change = np.flatnonzero(np.diff(x)) + 1
-    starts = np.concatenate([[0], change])
-    ends = np.concatenate([change, [len(x)]])
-    return x[starts], ends - starts
-
-
 def saras_stats(root: str, manifest: dict) -> dict:
     """What ``jspartan stats`` prints for a SARAS dataset."""
     fps_ = float(manifest["fps"])
@@ -98,11 +90,11 @@ def saras_stats(root: str, manifest: dict) -> dict:
         ep = D.read_episode(root, e["index"])
         act = ep["action"].astype(np.int32)
         durs.append(len(act) / fps_)
-        labs, lens = _runs(act)
+        labs, lens = saras_task.runs(act)
         in_order += list(labs) == list(range(saras_operators.N_ACTIONS))
         for lab, n in zip(labs, lens):
             per_action[saras_operators.ACTIONS[lab]].append(n / fps_)
-        phases_in_order += list(_runs(ep["phase"])[0]) == [0, 1, 2]
+        phases_in_order += list(saras_task.runs(ep["phase"])[0]) == [0, 1, 2]
         colours[int(saras_task.scalar(ep["colour"]))] += 1
         orients[int(saras_task.scalar(ep["orient"]))] += 1
         users.add(int(saras_task.scalar(ep["user"])))

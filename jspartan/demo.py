@@ -32,6 +32,9 @@ from jspartan import files
 from jspartan.config import load_config
 from jspartan.errors import UserError
 
+# Each stage imports the heavy modules it runs (training, the closed loop, the video
+# export: seconds to import) itself, so `--help` and a run of some stages do not pay for all.
+
 
 def add_arguments(p):
     p.add_argument("--out", default="jspartan-demo", help="output directory")
@@ -96,9 +99,9 @@ def contact_sheet(root: str, index: int, path: str, n: int = 12, size: int = 128
 
 
 def stage_dataset(args, out, report, **_):
+    from jspartan.data.generate import generate
     from jspartan.data.stats import dataset_stats
     from sims.export_video import render_video_mujoco
-    from sims.generate import generate
 
     cfg = load_config(f"spartan:{_variant(args)}")
     data = os.path.join(out, "spartan-data")

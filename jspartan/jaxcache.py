@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import os
 
+from jspartan.errors import UserError
+
 
 def enable(path: str | None = None) -> str | None:
     path = (
@@ -25,12 +27,10 @@ def enable(path: str | None = None) -> str | None:
     try:
         min_s = float(raw)
     except ValueError:
-        from jspartan.errors import UserError
-
         raise UserError(
             f"JSPARTAN_CACHE_MIN_COMPILE_S='{raw}' is not a number of seconds: unset it or set e.g. 1.0"
         ) from None
-    import jax
+    import jax  # heavy: jax, only when the cache is enabled
 
     os.makedirs(path, exist_ok=True)
     jax.config.update("jax_compilation_cache_dir", path)

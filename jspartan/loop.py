@@ -46,11 +46,16 @@ from flax import struct
 import mpc
 from jspartan import perturb as PT
 from jspartan import supervisor as SV
+from jspartan.models import EdSkResNet
+from jspartan.streaming import SarasStreamer, SarasStreamState
 from sims import layout as L
+from sims import render as sim_render
 from sims import saras_layout as S
 from sims import saras_operators as O
+from sims import saras_scene
 from sims import saras_task as T
 from sims.kinematic_env import KinematicEnv, KinState  # noqa: F401  (re-exported)
+from sims.saras_operator_modes import MS_ACTION
 from sims.users import sample_user
 
 __all__ = [
@@ -147,7 +152,7 @@ def true_stage(stage, ms_mode, env, spec: O.TaskSpec, g: O.Goals):
     dropped = (s >= 5) & (s <= 6) & ~a_holds & ~m_holds & (off_sq > S.SQUARE_HALF)
     s = jnp.where(dropped, 3, s)
     s = jnp.where((s == 6) & ~a_holds, 7, s)
-    action = jnp.where(s == 0, jnp.asarray(O._MS_ACTION)[ms_mode], s)
+    action = jnp.where(s == 0, jnp.asarray(MS_ACTION)[ms_mode], s)
     return s.astype(jnp.int32), action.astype(jnp.int32)
 
 
@@ -166,43 +171,13 @@ def kinematics(env) -> jax.Array:
 # ------------------------------------------------------------------ rendering
 @functools.partial(jax.jit, static_argnames=("height", "width", "scene"))
 def render_frame(frame, params, bg, height: int, width: int, scene, key):
-    """:func:`sims.render.render` with the static background ``bg`` precomputed."""
-    from sims import render as R
-    from sims import rotations as RT
-    from sims._render_scene import body_poses
+    """:func:`sims.render.render` with the static background ``bg`` precomputed, as uint8.
 
-    f = R._focal(height, scene.cam_fovy)
-    layer = bg
-    bpos, bquat = body_poses(scene, frame.ring_pos, frame.ring_quat, frame.tip, frame.grip)
-    bmat = RT.to_matrix(bquat)
-    if scene.dense.n:
-        d = R._rays(params, jnp.arange(height), jnp.arange(width), f, height, width)
-        b = scene.dense.body
-        pos, mat = R._posed(scene.dense.pos, scene.dense.mat, bpos[b], bmat[b])
-        layer = R._composite(
-            layer, *R._cast_prims(scene.dense, pos, mat, params.cam_pos, d, params)
-        )
-    if scene.windows:
-        hits = [R._window_hits(w, bpos, bmat, params, f, height, width, scene.min_depth)
-                for w in scene.windows]  # fmt: skip
-        idx, t, col, obj = (jnp.concatenate(x) for x in zip(*hits))
-        n = height * width
-        tmin = jnp.full(n, jnp.inf).at[idx].min(t)
-        wins = jnp.isfinite(t) & (t <= tmin[idx])
-        payload = jnp.concatenate([col, obj[:, None].astype(col.dtype)], 1)
-        pay = jnp.zeros((n, 4), col.dtype).at[jnp.where(wins, idx, n)].set(payload, mode="drop")
-        layer = R._composite(layer, tmin, pay[:, :3], pay[:, 3].astype(jnp.int32))
-    img = R._jitter(layer[1].reshape(height, width, 3), params)
-    img = img + params.noise_std * jax.random.normal(key, img.shape, img.dtype)
-    return jnp.round(jnp.clip(img, 0.0, 1.0) * 255.0).astype(jnp.uint8)
-
-
-@struct.dataclass
-class _Frame:
-    ring_pos: jax.Array
-    ring_quat: jax.Array
-    tip: jax.Array
-    grip: jax.Array
+    ``bg``: :func:`sims.render.background` of ``params`` at this size (the camera is
+    fixed within an episode); ``key``: the frame's pixel-noise key.
+    """
+    img = sim_render.render(frame, params, height, width, key=key, scene=scene, bg=bg)
+    return jnp.round(img * 255.0).astype(jnp.uint8)
 
 
 # ------------------------------------------------------------------ loop
@@ -246,7 +221,7 @@ class TickOut:
     distance: jax.Array  # capsule distance after the step
     flag: jax.Array  # the MPC's FLAG_* bit field
     next_distance: jax.Array  # distance the MPC kept against the surgeon's predicted capsules
-    frame: object  # _Frame (record_poses) or None
+    frame: object  # sims.render.Frame (record_poses) or None
 
 
 class ClosedLoop:
@@ -284,9 +259,6 @@ class ClosedLoop:
         self.render_cfg = render_cfg
         self.streamer = None
         if self.perception == "model":
-            from jspartan.models import EdSkResNet
-            from jspartan.streaming import SarasStreamer
-
             model = EdSkResNet.from_config(model_cfg, variant="EdSkResNet")
             if tuple(model.image_size) != (self.size, self.size):
                 model = model.clone(image_size=(self.size, self.size))
@@ -300,24 +272,20 @@ class ClosedLoop:
         return self.streamer.init(variables, 1).variables
 
     def _empty_stream(self):
-        from jspartan.streaming import SarasStreamState
-
         m, (h, w) = self.streamer.model, self.streamer.model.image_size
         return SarasStreamState(
             variables=None, prev_gray=jnp.zeros((1, h, w)),
             age=jnp.full((1, h, w), m.mhi_window, jnp.int32),
             kin=jnp.zeros((1, m.kin_window, m.kin_dim)),
-            feats=jnp.zeros((1, m.seq_len, self.streamer._feature_dim())),
+            feats=jnp.zeros((1, m.seq_len, self.streamer.feature_dim())),
             count=jnp.zeros((1,), jnp.int32),
         )  # fmt: skip
 
     def _scenes(self):
-        return [S.render_scene(k) for k in range(S.N_ORIENT)]
+        return [saras_scene.render_scene(k) for k in range(S.N_ORIENT)]
 
     def _background(self, params, orient):
-        from sims import render as R
-
-        bgs = [R.background(params, self.size, self.size, sc) for sc in self._scenes()]
+        bgs = [sim_render.background(params, self.size, self.size, sc) for sc in self._scenes()]
         return jax.tree_util.tree_map(lambda *x: jnp.stack(x)[orient], *bgs)
 
     def _perceive(self, carry: Carry, task: Task, true_action, variables, key):
@@ -330,7 +298,7 @@ class ClosedLoop:
             )
         stream, bg = carry.perc
         env = carry.env
-        frame = _Frame(env.ring_pos, env.ring_quat, env.tip, env.grip)
+        frame = sim_render.Frame(env.ring_pos, env.ring_quat, env.tip, env.grip)
         img = render_frame(frame, task.render, bg, self.size, self.size, self._scenes()[0],
                            jax.random.fold_in(task.render.noise_key, env.tick))  # fmt: skip
         stream, out = self.streamer.step(stream.replace(variables=variables), img[None],
@@ -351,13 +319,11 @@ class ClosedLoop:
             perc = (jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32), jnp.zeros((), jnp.int32),
                     jnp.ones((), jnp.float32))  # fmt: skip
         elif self.perception == "model":
-            from sims import render as R
-
             sc = self._scenes()[0]
             if self.cfg.randomize_render:
-                render = R.sample_render_params(k_render, self.render_cfg.dr, sc)
+                render = sim_render.sample_render_params(k_render, self.render_cfg.dr, sc)
             else:
-                render = R.nominal_render_params(sc)
+                render = sim_render.nominal_render_params(sc)
             perc = (self._empty_stream(), self._background(render, spec.orient))
         else:
             perc = jnp.zeros((), jnp.int32)
@@ -418,7 +384,11 @@ class ClosedLoop:
         done = delivered(env, spec, O.goals(spec, env))
         success_tick = jnp.where((carry.success_tick < 0) & done, env.tick, carry.success_tick)
         success_tick = jnp.where(done, success_tick, -1)  # must still rest there
-        frame = _Frame(env.ring_pos, env.ring_quat, env.tip, env.grip) if record_poses else None
+        frame = (
+            sim_render.Frame(env.ring_pos, env.ring_quat, env.tip, env.grip)
+            if record_poses
+            else None
+        )
         out = TickOut(mode=sup.mode, action=action, confidence=conf, true_action=true_action,
                       alpha=alpha, u=u, feasible=info.feasible, distance=dist, flag=info.flag,
                       next_distance=info.next_distance, frame=frame)  # fmt: skip

@@ -42,6 +42,10 @@ from jspartan import files
 from jspartan.errors import UserError
 from jspartan.options import add_overwrite, float_in, int_at_least, nonneg_int, positive_float
 
+# A command module: `jspartan` imports it to build the parser, so jax and the computing
+# modules (heavy: seconds to import) are imported inside the functions that run the
+# command, and `--help` stays fast.
+
 OUTPUTS = ("fig8.png", "episode.mp4", "summary.json")
 
 _ACTION_COLOURS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
@@ -286,9 +290,9 @@ def write_video(traj, orient: int, ctrl_dt: float, path: str) -> str:
     import jax
 
     from sims import render as R
-    from sims import saras_layout as S
+    from sims import saras_scene
 
-    scene = S.render_scene(int(orient))
+    scene = saras_scene.render_scene(int(orient))
     params = R.nominal_render_params(scene)
     fn = jax.jit(jax.vmap(lambda f, p: R.render(f, p, 240, 320, scene=scene), in_axes=(0, None)))
     imgs = np.asarray(fn(fr, params)) * 255.0

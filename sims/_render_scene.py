@@ -23,7 +23,9 @@ import mujoco
 import numpy as np
 
 from sims import _raycast as RC
+from sims import layout as L
 from sims import scene as scene_lib
+from sims.tool_geometry import tool_poses
 
 # Moving geoms whose bounding sphere is wider than this are cast densely.
 DENSE_RADIUS = 0.03
@@ -215,7 +217,6 @@ def build_scene(m: mujoco.MjModel, task: str = "spartan", min_depth: float = 0.0
     )
     cam = m.camera("endoscope").id
     cam_mat = d.cam_xmat[cam].reshape(3, 3).astype(np.float32)
-    from sims import layout as L
 
     view = -cam_mat[:, 2]
     pivot = float(np.dot(L.CAMERA_TARGET - d.cam_xpos[cam], view))
@@ -250,8 +251,6 @@ def render_scene(task: str = "spartan") -> RenderScene:
 
 def body_poses(scene: RenderScene, ring_pos, ring_quat, tip, grip):
     """World poses of the moving bodies: (B, 3) positions and (B, 4) quaternions."""
-    from sims.env import tool_poses
-
     tip_q, jaw_q = tool_poses(tip, grip)
     pos, quat = [], []
     for src in scene.bodies:

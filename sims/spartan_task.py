@@ -1,4 +1,4 @@
-"""The SPARTAN task as the dataset generator sees it (see :mod:`sims.generate`).
+"""The SPARTAN task as the dataset generator sees it (see :mod:`jspartan.data.generate`).
 
 Stored per episode (frames on axis 0, at the control rate ``fps``):
 ``ring_pos (T,4,3)``, ``ring_quat (T,4,4)``, ``tip (T,2,4)``, ``tip_vel (T,2,4)``,
@@ -12,16 +12,26 @@ from __future__ import annotations
 
 import concurrent.futures
 import functools
+import os
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from jspartan.errors import UserError
 from sims import vocab
 from sims.env import PegRingEnv, solver_mode
-from sims.mjc_physics import physics_mode
-from sims.rollout import episode_end, rollout_segment, rollout_start
+from sims.mjc_physics import MjcScenes, home_tip, host_state, physics_mode, ring_qpos0
+from sims.operators import init_operator
+from sims.rollout import (
+    episode_end,
+    initial_rings,
+    next_phase,
+    operate,
+    rollout_segment,
+    rollout_start,
+)
 from sims.users import BIMANUAL_DEFAULT, episode_form, sample_users
 
 
@@ -99,7 +109,6 @@ def episode_sharding():
     """Sharding of a batch of episodes over every device of the process group (None if one)."""
     if jax.device_count() == 1:
         return None
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
     mesh = Mesh(np.asarray(jax.devices()), ("episodes",))
     return NamedSharding(mesh, PartitionSpec("episodes"))
@@ -209,11 +218,6 @@ def make_mjc_chunk_runner(cfg, threads: int | None = None):
     core, at most one per scene). A scene is no longer stepped once its episode has ended,
     and the chunk stops when every episode has (frames past an episode's end are not
     stored), so a chunk costs the sum of its episodes' lengths."""
-    import os
-
-    from sims.mjc_physics import MjcScenes, home_tip, host_state, ring_qpos0
-    from sims.operators import init_operator
-    from sims.rollout import initial_rings, next_phase, operate
 
     env = env_of(cfg)
     users = users_of(cfg)

@@ -12,10 +12,11 @@ import pytest
 
 from jspartan.config import load_config
 from jspartan.data import dataset as D
+from jspartan.data.stats import saras_stats
 from sims import saras_layout as S
 from sims import saras_operators as O
+from sims import saras_scene, scene
 from sims import saras_task as T
-from sims import scene
 
 # One worker, in order: later tests reuse the earlier ones' compiled rollouts (conftest.py).
 pytestmark = pytest.mark.xdist_group("sim-data")
@@ -23,7 +24,7 @@ pytestmark = pytest.mark.xdist_group("sim-data")
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
-    from sims.generate import generate
+    from jspartan.data.generate import generate
 
     cfg = load_config("configs/saras.py:tiny")
     root = str(tmp_path_factory.mktemp("saras") / "data")
@@ -36,7 +37,7 @@ def tiny(tmp_path_factory):
 def test_asset_matches_builder():
     """The committed sims/assets/saras.xml is scene.build_xml('saras') (orientation 0)."""
     with open(scene.asset_path("saras")) as f:
-        assert f.read() == scene.build_xml("saras") == S.model_xml(0)
+        assert f.read() == scene.build_xml("saras") == saras_scene.model_xml(0)
 
 
 def test_squares_visual_only_at_their_places():
@@ -44,7 +45,7 @@ def test_squares_visual_only_at_their_places():
     k * 90 deg, and the squares and exchange patch never collide (contype 0)."""
     seen = set()
     for k in range(S.N_ORIENT):
-        m = mujoco.MjModel.from_xml_string(S.model_xml(k))
+        m = mujoco.MjModel.from_xml_string(saras_scene.model_xml(k))
         d = mujoco.MjData(m)
         mujoco.mj_forward(m, d)
         for c, name in enumerate(S.COLOURS):
@@ -81,13 +82,13 @@ def test_render_shows_squares_where_the_camera_projects_them():
         mode=None,
     )
     for k in (0, 1):
-        m = mujoco.MjModel.from_xml_string(S.model_xml(k))
+        m = mujoco.MjModel.from_xml_string(saras_scene.model_xml(k))
         d = mujoco.MjData(m)
         mujoco.mj_forward(m, d)
         cam = m.camera("endoscope").id
         pos, mat = d.cam_xpos[cam], d.cam_xmat[cam].reshape(3, 3)
         f = 0.5 * h / np.tan(np.deg2rad(m.cam_fovy[cam]) / 2)
-        rs = S.render_scene(k)
+        rs = saras_scene.render_scene(k)
         ids = np.asarray(R.render_ids(frame, R.nominal_render_params(rs), h, w, scene=rs))
         names = R.object_names(rs)
         for name in S.COLOURS:
@@ -128,9 +129,9 @@ def test_recordings_follow_the_task(tiny):
     for e in m["episodes"]:
         ep = D.read_episode(root, e["index"])
         act, held, ring = ep["action"], ep["held"], int(T.scalar(ep["ring"]))
-        labs, _ = T._runs(act)
+        labs, _ = T.runs(act)
         assert list(labs) == list(range(8))
-        assert list(T._runs(ep["phase"])[0]) == [0, 1, 2]
+        assert list(T.runs(ep["phase"])[0]) == [0, 1, 2]
         np.testing.assert_array_equal(ep["phase"], O.PHASE_OF_ACTION[act])
         assert np.all(held[act == 0] == -1)
         assert np.all(held[act == 2, 0] == ring)
@@ -148,7 +149,7 @@ def test_recordings_follow_the_task(tiny):
 def test_stats_count_the_files(tiny):
     """`jspartan stats` numbers against counts taken directly from the episode files."""
     cfg, root, m = tiny
-    s = T.stats(root, m)
+    s = saras_stats(root, m)
     eps = [D.read_episode(root, e["index"]) for e in m["episodes"]]
     assert s["frames"] == sum(len(ep["action"]) for ep in eps)
     assert s["actions_in_order"] == s["phases_in_order"] == s["complete"] == len(eps)

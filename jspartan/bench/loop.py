@@ -23,6 +23,10 @@ import time
 
 from jspartan.bench.timing import timed
 
+# A command module: `jspartan` imports it to build the parser, so jax and the computing
+# modules (heavy: seconds to import) are imported inside the functions that run the
+# command, and `--help` stays fast.
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--episodes", type=int, default=4096)
@@ -45,7 +49,9 @@ def bench(args) -> dict:
     from jspartan.config import load_config
     from jspartan.loop_cli import load_variables
     from sims import layout as L
+    from sims import render as sim_render
     from sims import saras_layout as S
+    from sims import saras_scene
 
     cfg = LP.default_config()
     cfg.perception, cfg.physics, cfg.episode_s = args.perception, args.physics, args.episode_s
@@ -74,8 +80,8 @@ def bench(args) -> dict:
     act = jnp.zeros((b, 2, 5)).at[:, :, 4].set(1.0)
     split["sim"] = timed(jax.jit(jax.vmap(cl.env.step)), env, act, reps=args.reps).median
     if args.perception == "model":
-        frames = jax.vmap(lambda e: LP._Frame(e.ring_pos, e.ring_quat, e.tip, e.grip))(env)
-        scene, size = S.render_scene(0), cl.size
+        frames = jax.vmap(lambda e: sim_render.Frame(e.ring_pos, e.ring_quat, e.tip, e.grip))(env)
+        scene, size = saras_scene.render_scene(0), cl.size
         bg = carry.perc[1]
         ren = jax.jit(jax.vmap(
             lambda f, p, g: LP.render_frame(f, p, g, size, size, scene, p.noise_key)))  # fmt: skip

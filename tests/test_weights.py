@@ -161,7 +161,7 @@ def test_the_shipped_cpu_scale_weights_load_and_run():
         assert fa.keys() == fb.keys()
         for name in fa:
             assert np.shape(fa[name]) == np.shape(fb[name]), name
-            assert np.asarray(fa[name]).dtype == np.asarray(fb[name]).dtype, name
+            assert np.dtype(fa[name].dtype) == np.dtype(fb[name].dtype), name
 
     sp = JW.load(paths["spartan"])
     m = sp.config.model
@@ -204,3 +204,33 @@ def test_the_shipped_cpu_scale_weights_load_and_run():
     )
     cl, prepared = LC.build(args)
     assert cl.cfg.image_size == 64
+
+
+def test_float16_storage_halves_the_file_and_loads_back_as_float32(tmp_path):
+    """``save(..., storage="float16")`` (how the weights are shipped): the file drops about
+    half of the float32 arrays' bytes (the header, with the config, is kept), every float32 array loads back as float32 within float16 rounding
+    (relative 2**-11, absolute 6e-8 near zero) and the network's outputs stay within 1e-2."""
+    import os
+
+    cfg, model, variables, x = _spartan()
+    exact, half = str(tmp_path / "exact.safetensors"), str(tmp_path / "half.safetensors")
+    JW.save(exact, variables, cfg, "spartan")
+    JW.save(half, variables, cfg, "spartan", storage="float16")
+    f32 = sum(
+        np.asarray(v).nbytes
+        for v in jax.tree_util.tree_leaves(variables)
+        if np.asarray(v).dtype == np.float32
+    )
+    assert os.path.getsize(exact) - os.path.getsize(half) > 0.4 * f32  # 2 of 4 bytes a value
+    w = JW.load(half)
+    a = jax.tree_util.tree_leaves(variables)
+    b = jax.tree_util.tree_leaves(w.variables)
+    for u, v in zip(a, b):
+        assert v.dtype == np.asarray(u).dtype
+        np.testing.assert_allclose(v, np.asarray(u), rtol=2.0**-11, atol=6e-8)
+    y0 = model.apply(variables, x, False)
+    y1 = model.apply(jax.tree_util.tree_map(jnp.asarray, w.variables), x, False)
+    for k in y0:
+        np.testing.assert_allclose(np.asarray(y1[k]), np.asarray(y0[k]), atol=1e-2)
+    with pytest.raises(ValueError, match="storage"):
+        JW.save(str(tmp_path / "x.safetensors"), variables, cfg, "spartan", storage="int8")

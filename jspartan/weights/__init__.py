@@ -66,8 +66,20 @@ def _unflatten(flat: dict[str, np.ndarray]) -> dict:
     return tree
 
 
-def save(path: str, variables: dict, config: ml_collections.ConfigDict, kind: str, info=None):
-    """Writes ``variables`` of a ``kind`` network trained with ``config`` to ``path``."""
+def save(
+    path: str,
+    variables: dict,
+    config: ml_collections.ConfigDict,
+    kind: str,
+    info=None,
+    storage: str = "exact",
+):
+    """Writes ``variables`` of a ``kind`` network trained with ``config`` to ``path``.
+
+    ``storage``: ``"exact"`` keeps every array's dtype; ``"float16"`` stores float32
+    arrays as float16 (half the file: the shipped weights), which :func:`load` casts back
+    to float32 (relative rounding error <= 2**-11 per value; values below 6e-5 lose more).
+    """
     from safetensors.numpy import (
         save as st_save,  # optional at import: safetensors, only to write weights
     )
@@ -80,12 +92,20 @@ def save(path: str, variables: dict, config: ml_collections.ConfigDict, kind: st
         "config": config.to_json(sort_keys=True),
         "info": json.dumps(info or {}, sort_keys=True),
     }
-    data = st_save(_flatten(variables), metadata=meta)
+    flat = _flatten(variables)
+    if storage == "float16":
+        cast = sorted(k for k, v in flat.items() if v.dtype == np.float32)
+        flat = {k: v.astype(np.float16) if k in cast else v for k, v in flat.items()}
+        meta["float32_as_float16"] = json.dumps(cast)
+    elif storage != "exact":
+        raise ValueError(f"storage must be 'exact' or 'float16', got {storage!r}")
+    data = st_save(flat, metadata=meta)
     files.atomic_write_bytes(path, data)
 
 
 def load(path: str) -> Weights:
-    """The :class:`Weights` saved at ``path``; a file of another format is refused."""
+    """The :class:`Weights` saved at ``path`` (arrays stored as float16 by ``storage=
+    "float16"`` come back as float32); a file of another format is refused."""
     from safetensors import safe_open  # only to read weights
 
     if not os.path.exists(path):
@@ -101,6 +121,8 @@ def load(path: str) -> Weights:
             f"'{path}' is not a jspartan weights file (format {meta.get('format')!r}): "
             f"write it with jspartan.weights.save"
         )
+    for k in json.loads(meta.get("float32_as_float16", "[]")):
+        flat[k] = flat[k].astype(np.float32)
     config = ml_collections.ConfigDict(json.loads(meta["config"]))
     return Weights(_unflatten(flat), config, meta["kind"], json.loads(meta.get("info", "{}")))
 

@@ -132,8 +132,7 @@ def bench_saras(args, key) -> dict:
 
 
 def bench_backbone(args, key) -> dict:
-    from jspartan.models import inputs
-    from jspartan.models import DTYPES
+    from jspartan.models import DTYPES, inputs
     from jspartan.models.fold import fold_batchnorm
     from jspartan.models.resnet import make_backbone
 

@@ -19,10 +19,10 @@ from sims import rotations as R
 from sims.env import EnvState
 from sims.operator_choice import choose_work, placed
 from sims.operator_modes import (
-    _ENDING,
     CARRY,
     CLOSE,
     DESCEND,
+    ENDING,
     GIVE_BACK,
     GIVE_GO,
     GIVE_OPEN,
@@ -242,14 +242,14 @@ def pre_position(arm, user, op: OperatorState, env: EnvState, phase, ring_loc, w
         & last
         & settled_next[pr]
         & ~(other_busy & (ring_loc[pr] == op.dest_loc[other]))
-        & jnp.isin(om, jnp.asarray(_ENDING))
+        & jnp.isin(om, jnp.asarray(ENDING))
         & (op.pre_u[arm] < user.anticipate)
     )
     idle_free = (mode == IDLE) & ~work["start_recv"] & ~work["reserved"] & (work["ring"] < 0)
     # The ring hovered over was taken, moved or covered, or the other hand took up new work
     # (a ring fell, say) and the phase will not end soon: stand down.
     pre_lost = (mode == PRE) & (
-        ~jnp.isin(om, jnp.append(jnp.asarray(_ENDING), PRE))
+        ~jnp.isin(om, jnp.append(jnp.asarray(ENDING), PRE))
         | jnp.any(env.held == ring)
         | ((op.ring[other] == ring) & other_busy)
         | ~B.on_top(pos)[jnp.maximum(ring, 0)]

@@ -15,7 +15,7 @@ from sims import board_state as B
 from sims import layout as L
 from sims import rotations as R
 from sims.env import EnvState
-from sims.operator_modes import _FREE_SOON, CARRY, IDLE, LOWER, OPEN, PRE, RETREAT, OperatorState
+from sims.operator_modes import CARRY, FREE_SOON, IDLE, LOWER, OPEN, PRE, RETREAT, OperatorState
 
 # Modes of a hand finishing its own ring: the other hand may fetch a ring for it.
 _FINISHING = (CARRY, LOWER, OPEN, RETREAT)
@@ -128,7 +128,7 @@ def choose_work(
     # the time this one has picked the ring up (it is carrying or putting a ring down), so
     # the giver does not stand at the exchange point for long.
     give_r = (dest_side == -my_side) & (ring_side != 0)  # (4,)
-    other_free = jnp.isin(op.mode[other], jnp.asarray(_FREE_SOON))
+    other_free = jnp.isin(op.mode[other], jnp.asarray(FREE_SOON))
     # Routes of a ring bound for the other half (the draw per ring): across, relay, handover.
     u = op.route_u[wp]
     far = jnp.abs(dest_xy[0]) > FAR_X

@@ -1,8 +1,8 @@
 """The SPARTAN operator's state: modes, their labels and grip commands, and OperatorState.
 
-Each arm runs a small state machine over ``MODES``; ``_LABEL`` maps every mode to the
-(verb, target kind) an annotator would give it (the mode's intent), ``_GRIP`` to the jaw
-command, and ``_CHAINED`` marks the transitions inside one labelled action.
+Each arm runs a small state machine over ``MODES``; ``LABEL`` maps every mode to the
+(verb, target kind) an annotator would give it (the mode's intent), ``GRIP`` to the jaw
+command, and ``CHAINED`` marks the transitions inside one labelled action.
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ N_MODES = len(MODES)
 
 # Per mode: verb id and target kind (0 null, 1 ring, 2 destination, 3 other arm).
 _R, _G, _X, _N = 0, 1, 2, V.NULL_VERB
-_LABEL = np.array(
+LABEL = np.array(
     [
         (_N, 0),
         (_R, 1),
@@ -70,11 +70,11 @@ _LABEL = np.array(
     np.int32,
 )
 # Gripper command per mode (1 open, 0 closed).
-_GRIP = np.array([1, 1, 1, 0, 0, 0, 0, 1, 1, 1, 0, 0, 1, 1, 1, 1, 0, 0, 1], np.float32)
+GRIP = np.array([1, 1, 1, 0, 0, 0, 0, 1, 1, 1, 0, 0, 1, 1, 1, 1, 0, 0, 1], np.float32)
 
 # Transitions inside one labelled action (the hand does not stop to plan). Opening for the
 # receiver is not one of them: it is a new action and a reaction to the other hand's grasp.
-_CHAINED = np.zeros((N_MODES, N_MODES), bool)
+CHAINED = np.zeros((N_MODES, N_MODES), bool)
 for _a, _b in [
     (DESCEND, CLOSE),
     (CLOSE, LIFT),
@@ -84,13 +84,13 @@ for _a, _b in [
     (RECV_IN, RECV_CLOSE),
     (RECV_CLOSE, RECV_HOLD),
 ]:
-    _CHAINED[_a, _b] = True
+    CHAINED[_a, _b] = True
 
 # Modes after which a hand has at most one short action left: it can receive a handover.
-_FREE_SOON = np.array([IDLE, CARRY, LOWER, OPEN, RETREAT, GIVE_BACK, PRE], np.int32)
+FREE_SOON = np.array([IDLE, CARRY, LOWER, OPEN, RETREAT, GIVE_BACK, PRE], np.int32)
 # Modes of the other hand in which a hand with no work left in this phase pre-positions
 # over its ring of the next phase: the other hand is putting its (last) ring down or has none.
-_ENDING = np.array([IDLE, LOWER, OPEN, RETREAT, GIVE_BACK], np.int32)
+ENDING = np.array([IDLE, LOWER, OPEN, RETREAT, GIVE_BACK], np.int32)
 
 _LOC_TARGET = np.array(
     [V.T_PEG[c] for c in L.PEG_COLOURS] + [V.T_INSIDE, V.T_OUTSIDE, V.NULL_TARGET, V.NULL_TARGET],
@@ -173,7 +173,7 @@ def init_operator(key: jax.Array) -> OperatorState:
 
 def labels_of(op: OperatorState):
     """(verb (2,), target (2,)) ids of the arms' current actions."""
-    lab = jnp.asarray(_LABEL)[op.mode]
+    lab = jnp.asarray(LABEL)[op.mode]
     verb, kind = lab[:, 0], lab[:, 1]
     ring_t = jnp.asarray([V.T_RING[c] for c in L.RING_COLOURS])[jnp.maximum(op.ring, 0)]
     dest_t = jnp.asarray(_LOC_TARGET)[op.dest_loc]

@@ -67,7 +67,7 @@ hesitations, aim errors and grasp attempts that miss (the arm opens, lifts a
 little and descends again).
 
 Labels come from the operator's intent, as an annotator would label them:
-each mode maps to a verb and a target (``_LABEL``): reach <ring> while
+each mode maps to a verb and a target (``LABEL``): reach <ring> while
 approaching, grasp <ring> while descending, closing and lifting, reach <dest>
 while carrying, release <dest> while lowering, opening and withdrawing,
 reach/release <other arm> in a handover, release <ring> after a missed grasp,
@@ -102,16 +102,16 @@ from sims.operator_choice import (
     slot_xy,
 )
 from sims.operator_modes import (  # noqa: F401  (re-exported: every mode's name)
-    _CHAINED,
-    _ENDING,
-    _GRIP,
     CARRY,
+    CHAINED,
     CLOSE,
     DESCEND,
+    ENDING,
     GIVE_BACK,
     GIVE_GO,
     GIVE_OPEN,
     GIVE_WAIT,
+    GRIP,
     IDLE,
     LIFT,
     LOWER,
@@ -130,7 +130,7 @@ from sims.operator_modes import (  # noqa: F401  (re-exported: every mode's name
     init_operator,
     labels_of,
 )
-from sims.operator_modes import _LABEL as _LABEL  # re-exported (tests read the label table here)
+from sims.operator_modes import LABEL as LABEL  # re-exported (tests read the label table here)
 from sims.operator_motion import (
     FITTS_D,
     HOVER_DZ,
@@ -256,7 +256,7 @@ def _commit(t: Tick, nxt, rec: dict) -> OperatorState:
     changed = nxt != mode
     # Within one action (descend-close-lift, lower-open-withdraw, ...) the sub-movements
     # flow into each other: only a short pause, not a full reaction time.
-    chained = jnp.asarray(_CHAINED)[mode, nxt] | rec["chained"]
+    chained = jnp.asarray(CHAINED)[mode, nxt] | rec["chained"]
     react = jnp.where(chained, CHAIN_REACT * d.react, d.react) + rec["handoff"]
     hes = d.hes & jnp.asarray(MODE_MOVING)[mode] & (op.wait[arm] <= 0)
     wait = jnp.where(changed, react, jnp.where(hes, d.hes_len, op.wait[arm] - 1))
@@ -325,7 +325,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
         t.draws.tremor
     )
     vroll = roll_rate(arm, op, env, g)
-    return _commit(t, nxt, rec), jnp.append(v, vroll), jnp.asarray(_GRIP)[t.mode]
+    return _commit(t, nxt, rec), jnp.append(v, vroll), jnp.asarray(GRIP)[t.mode]
 
 
 def operator_step(user: UserParams, op: OperatorState, env: EnvState, phase, key, ctrl_dt=0.1):

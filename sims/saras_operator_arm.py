@@ -1,6 +1,6 @@
 """One scripted arm of the SARAS task: its state and the shared per-tick motion update.
 
-``_tick`` moves an arm toward its mode's goal (:func:`sims.operator_motion.move_velocity`,
+``arm_tick`` moves an arm toward its mode's goal (:func:`sims.operator_motion.move_velocity`,
 constant speed), spends a reaction delay before each transition, adds hesitations and AR(1)
 tremor; the surgeon and the assistant (:mod:`sims.saras_operators`) differ only in their
 modes, goals and transition conditions.
@@ -44,7 +44,7 @@ def _react_ticks(key, user: UserParams, ctrl_dt):
     return (jax.random.exponential(key) * user.reaction / ctrl_dt).astype(jnp.int32)
 
 
-def _roll_rate(arm, tip_roll, rpos, approaching):
+def roll_rate(arm, tip_roll, rpos, approaching):
     """Turn the jaws across the rim while approaching a ring (as the SPARTAN operator)."""
     gp = grasp_point(arm, rpos, False)
     u = gp[:2] - rpos[:2]
@@ -52,7 +52,7 @@ def _roll_rate(arm, tip_roll, rpos, approaching):
     return jnp.where(approaching, 1.5 * err, 0.0)
 
 
-def _tick(
+def arm_tick(
     arm: ArmState,
     nxt,
     go,
@@ -101,5 +101,5 @@ def _tick(
     return arm, v, jnp.asarray(grip_of)[arm.mode], fire
 
 
-def _reached(dist, fine):
+def reached_goal(dist, fine):
     return dist < jnp.where(fine, TOL_FINE, TOL_COARSE)

@@ -64,18 +64,17 @@ AS_MODES = "wait go in close backoff hold carry lower open retreat home done rei
 
 # Action of each mode (-1: the AS is waiting, the MS's mode decides).
 MS_ACTION = np.array([0, 0, 1, 1, 1, 1, 1, 1, 1, 2, 2, 2, 2, 2, 2, 2], np.int32)
-_MS_ACTION = MS_ACTION  # the name sims.saras_operators imports
-_AS_ACTION = np.array([-1, 3, 3, 4, 4, 4, 5, 6, 6, 7, 7, 7, 4], np.int32)
-_MS_GRIP = np.array([1, 1, 1, 0, 1, 1, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1], np.float32)
-_AS_GRIP = np.array([1, 1, 1, 0, 1, 0, 0, 0, 1, 1, 1, 1, 1], np.float32)
+AS_ACTION = np.array([-1, 3, 3, 4, 4, 4, 5, 6, 6, 7, 7, 7, 4], np.int32)
+MS_GRIP = np.array([1, 1, 1, 0, 1, 1, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1], np.float32)
+AS_GRIP = np.array([1, 1, 1, 0, 1, 0, 0, 0, 1, 1, 1, 1, 1], np.float32)
 # Reaction-time factor of each mode's exit: full at waits on the other arm (and the
 # start), a third between the sub-movements of one action (people chain those).
-_MS_REACT = np.array(
+MS_REACT = np.array(
     [1, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 1, 0.3, 0.3, 0.3, 0.3], np.float32
 )
-_AS_REACT = np.array([1, 0.3, 0.3, 0.3, 0.3, 1, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3], np.float32)
-_MS_MOVING = np.array([0, 1, 1, 0, 1, 1, 1, 1, 0, 1, 1, 0, 0, 1, 1, 0], bool)
-_AS_MOVING = np.array([0, 1, 1, 0, 1, 0, 1, 1, 0, 1, 1, 0, 1], bool)
+AS_REACT = np.array([1, 0.3, 0.3, 0.3, 0.3, 1, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3, 0.3], np.float32)
+MS_MOVING = np.array([0, 1, 1, 0, 1, 1, 1, 1, 0, 1, 1, 0, 0, 1, 1, 0], bool)
+AS_MOVING = np.array([0, 1, 1, 0, 1, 0, 1, 1, 0, 1, 1, 0, 1], bool)
 
 LIFT_Z = 0.02  # ring centre height after the pick (then straight on to the camera)
 CARRY_Z = 0.035  # ring centre height while the AS carries it
@@ -149,8 +148,8 @@ def goals(spec: TaskSpec, env: EnvState) -> Goals:
 
 def action_of(ms_mode, as_mode):
     """Action id 0..7 (A01..A08) of the current tick from both arms' modes."""
-    as_act = jnp.asarray(_AS_ACTION)[as_mode]
-    return jnp.where(as_act >= 0, as_act, jnp.asarray(_MS_ACTION)[ms_mode]).astype(jnp.int32)
+    as_act = jnp.asarray(AS_ACTION)[as_mode]
+    return jnp.where(as_act >= 0, as_act, jnp.asarray(MS_ACTION)[ms_mode]).astype(jnp.int32)
 
 
 def phase_of(action):

@@ -7,7 +7,7 @@ right arm) moves to the ring, grasps it, waits for the MS to release it,
 delivers it to the square of its colour, releases it and returns home.
 
 Each arm is a small state machine (``MS_MODES``, ``AS_MODES``) written as data: per mode
-a goal (``_MS_GOALS``, ``_AS_GOALS``) and a table of named transitions, each with the mode
+a goal (``MS_GOALS``, ``AS_GOALS``) and a table of named transitions, each with the mode
 it leaves, its condition, the mode it enters and its effect (``MS_TRANSITIONS``,
 ``AS_TRANSITIONS``, :mod:`sims.operator_table`); one tick is
 ``surgeon_step(user, ms, env, spec, key) -> (ms, action (5,))`` and
@@ -68,26 +68,23 @@ from sims.env import EnvState
 from sims.operator_motion import HOVER_DZ
 from sims.operator_motion import grasp_point as _grasp_point
 from sims.operator_table import Transition
-from sims.saras_operator_arm import ArmState, _reached, _roll_rate, _tick, init_arm
+from sims.saras_operator_arm import ArmState, arm_tick, init_arm, reached_goal, roll_rate
 from sims.saras_operator_modes import (
-    _AS_GRIP,
-    _AS_MOVING,
-    _AS_REACT,
-    _MS_GRIP,
-    _MS_MOVING,
-    _MS_REACT,
     ACTIONS,
     AS_BACKOFF,
     AS_CARRY,
     AS_CLOSE,
     AS_DONE,
     AS_GO,
+    AS_GRIP,
     AS_HOLD,
     AS_HOME,
     AS_IN,
     AS_LOWER,
     AS_MODES,
+    AS_MOVING,
     AS_OPEN,
+    AS_REACT,
     AS_REIN,
     AS_RETREAT,
     AS_WAIT,
@@ -100,13 +97,16 @@ from sims.saras_operator_modes import (
     MS_CUT,
     MS_DESCEND,
     MS_DONE,
+    MS_GRIP,
     MS_HOME,
     MS_LIFT,
     MS_MISS,
     MS_MODES,
+    MS_MOVING,
     MS_OPEN,
     MS_PRESENT,
     MS_REACH,
+    MS_REACT,
     MS_RETRY,
     MS_SHOW,
     MS_START,
@@ -123,7 +123,7 @@ from sims.saras_operator_modes import (
     make_spec,
     phase_of,
 )
-from sims.saras_operator_modes import _MS_ACTION as _MS_ACTION  # re-exported (jspartan.loop)
+from sims.saras_operator_modes import MS_ACTION as MS_ACTION  # re-exported (jspartan.loop)
 from sims.users import UserParams
 
 __all__ = (
@@ -199,12 +199,12 @@ def _advance(m: _Machine, arm: ArmState, a, ctx: dict, env: EnvState, user, key,
     goal = jnp.stack([g(ctx) for g in m.goals])[arm.mode]
     fine = jnp.asarray(m.fine)[arm.mode]
     draw = (jax.random.uniform(k_miss) < user.grasp_fail) & (arm.misses < 2)
-    ctx = dict(ctx, reached=_reached(jnp.linalg.norm(goal - tip), fine), miss_draw=draw)
+    ctx = dict(ctx, reached=reached_goal(jnp.linalg.norm(goal - tip), fine), miss_draw=draw)
     record = dict(anchor=arm.anchor, misses=arm.misses, miss=arm.miss, extra=0.0)
     nxt, holds, rec = operator_table.step(m.transitions, arm.mode, ctx, record)
     go = jnp.any(jnp.stack(holds))
     extra = jnp.asarray(rec["extra"]).astype(jnp.int32)
-    new, v, grip_cmd, fired = _tick(
+    new, v, grip_cmd, fired = arm_tick(
         arm,
         nxt,
         go,
@@ -224,7 +224,7 @@ def _advance(m: _Machine, arm: ArmState, a, ctx: dict, env: EnvState, user, key,
         **{k: jnp.where(fired, rec[k], getattr(arm, k)) for k in record if k != "extra"}
     )
     rolls = jnp.asarray(m.rolls)[arm.mode]
-    vroll = _roll_rate(a, env.tip[a, 3], ctx["rpos"], rolls)
+    vroll = roll_rate(a, env.tip[a, 3], ctx["rpos"], rolls)
     return new, jnp.concatenate([v, vroll[None], grip_cmd[None]])
 
 
@@ -247,7 +247,7 @@ def _ms_withdraws(c: dict) -> dict:
 
 
 _N_MS = len(MS_MODES)
-_MS_GOALS = {
+MS_GOALS = {
     MS_START: lambda c: c["tip"],
     MS_REACH: lambda c: c["hover"],
     MS_DESCEND: lambda c: c["gp"],
@@ -308,12 +308,12 @@ MS_TRANSITIONS = (
 )
 _SURGEON = _Machine(
     MS_TRANSITIONS,
-    tuple(_MS_GOALS[i] for i in range(_N_MS)),
+    tuple(MS_GOALS[i] for i in range(_N_MS)),
     fine=_mask(_N_MS, [MS_DESCEND]),
     rolls=_mask(_N_MS, [MS_REACH, MS_DESCEND, MS_RETRY]),
-    moving=_MS_MOVING,
-    grip=_MS_GRIP,
-    react=_MS_REACT,
+    moving=MS_MOVING,
+    grip=MS_GRIP,
+    react=MS_REACT,
 )
 
 
@@ -364,7 +364,7 @@ def _as_withdraws(c: dict) -> dict:
 
 
 _N_AS = len(AS_MODES)
-_AS_GOALS = {
+AS_GOALS = {
     AS_WAIT: lambda c: jnp.asarray(S.AS_HOME),
     AS_GO: lambda c: c["standoff"],
     AS_IN: lambda c: c["gp"],
@@ -407,12 +407,12 @@ AS_TRANSITIONS = (
 )
 _ASSISTANT = _Machine(
     AS_TRANSITIONS,
-    tuple(_AS_GOALS[i] for i in range(_N_AS)),
+    tuple(AS_GOALS[i] for i in range(_N_AS)),
     fine=_mask(_N_AS, [AS_IN, AS_LOWER, AS_REIN]),
     rolls=_mask(_N_AS, [AS_GO, AS_IN, AS_REIN]),
-    moving=_AS_MOVING,
-    grip=_AS_GRIP,
-    react=_AS_REACT,
+    moving=AS_MOVING,
+    grip=AS_GRIP,
+    react=AS_REACT,
 )
 
 

@@ -58,12 +58,12 @@ def test_without_fitts_d_the_speed_is_constant_far_from_the_goal():
 
 def test_chained_sub_movements_belong_to_one_labelled_action():
     """Short pauses only between modes with the same (verb, target kind) label."""
-    pairs = np.argwhere(O._CHAINED)
+    pairs = np.argwhere(O.CHAINED)
     assert len(pairs) == 7
     for a, b in pairs:
-        assert tuple(O._LABEL[a]) == tuple(O._LABEL[b]), (O.MODES[a], O.MODES[b])
+        assert tuple(O.LABEL[a]) == tuple(O.LABEL[b]), (O.MODES[a], O.MODES[b])
     # Action boundaries keep the full reaction time.
-    assert not O._CHAINED[O.LIFT, O.CARRY] and not O._CHAINED[O.GIVE_WAIT, O.GIVE_OPEN]
+    assert not O.CHAINED[O.LIFT, O.CARRY] and not O.CHAINED[O.GIVE_WAIT, O.GIVE_OPEN]
 
 
 def _left_only_board():
@@ -247,7 +247,7 @@ def _still_user():
 def test_a_receivers_missed_grasp_is_retried_from_above_and_counted():
     """Hand-built handover: the left arm closed its jaws beside the ring the right arm holds
     at the exchange point without catching it. Like an own-ring miss it opens and backs off
-    (``miss``, labelled release <ring> in ``_LABEL``) and the miss counts toward the limit of
+    (``miss``, labelled release <ring> in ``LABEL``) and the miss counts toward the limit of
     two in a row; from there it goes straight back in (``recv_in``), not back to the
     stand-off approach (``recv_go``, a new reach <other arm> while the giver waits)."""
     user = _still_user()
@@ -262,7 +262,7 @@ def test_a_receivers_missed_grasp_is_retried_from_above_and_counted():
     phase, key = jnp.int32(1), jax.random.PRNGKey(1)
     op1, _, _ = O._arm_update(0, user, op, _handover_env(0.0, tip), phase, key, 0.1)
     assert int(op1.mode[0]) == O.MISS and int(op1.misses[0]) == 1
-    assert tuple(O._LABEL[O.MISS]) == (V.VERBS.index("release"), 1)  # release <ring>
+    assert tuple(O.LABEL[O.MISS]) == (V.VERBS.index("release"), 1)  # release <ring>
     # Backed off above the ring, jaws open, the delay over: back in for the ring.
     op2 = op1.replace(wait=jnp.zeros(2, jnp.int32))
     tip2 = tip.at[0].set(op1.anchor[0])
@@ -319,7 +319,7 @@ def test_a_free_hand_pre_positions_over_its_next_ring_while_the_other_finishes()
     """Hand-built end of phase 2 (red and blue pegs, two rings each): the left arm is putting
     the last ring onto the blue peg. The right arm has nothing left in this phase; it moves
     over its ring of phase 3 (the top ring of the red peg, on its side, going to the centre:
-    ``pre``, labelled reach <ring> in ``_LABEL``), and only once the left arm is putting its
+    ``pre``, labelled reach <ring> in ``LABEL``), and only once the left arm is putting its
     ring down (not while still carrying it). The blue stack (the left arm's destination,
     covered by the ring coming down) is not a candidate."""
     user = _still_user()
@@ -334,7 +334,7 @@ def test_a_free_hand_pre_positions_over_its_next_ring_while_the_other_finishes()
         grip=jnp.array([0.0, 1.0]),
         tip=jnp.concatenate([jnp.asarray(L.TIP_HOME), jnp.zeros((2, 1))], 1),
     )
-    assert tuple(O._LABEL[O.PRE]) == tuple(O._LABEL[O.REACH])
+    assert tuple(O.LABEL[O.PRE]) == tuple(O.LABEL[O.REACH])
     for other_mode, want in ((O.LOWER, O.PRE), (O.CARRY, O.IDLE)):
         op = _ops(
             [other_mode, O.IDLE],
@@ -362,8 +362,8 @@ def test_the_receivers_closing_tolerance_is_inside_the_envs_grasp_tolerance():
 def test_a_receiver_waiting_at_the_stand_off_closes_in_after_a_short_pause():
     """Hand-built handover, the right arm holding ring 0 still at the exchange point. A left
     arm ``RECV_STANDOFF`` outside the rim point (hand-worked: rim point plus that distance
-    along the horizontal outward direction) counts as arrived and goes in (``recv_in``). Its
-    pause before closing in is ``CHAIN_REACT`` of the reaction delay drawn with the same key
+    along the horizontal outward direction) counts as arrived and goes in (``recv_in``); 1 cm
+    further out it is still on its way (``recv_go``). Its pause before closing in is ``CHAIN_REACT`` of the reaction delay drawn with the same key
     for a non-chained exit (the giver gave up: ``recv_go`` -> ``idle``), within the one tick
     of integer rounding."""
     user = _still_user()
@@ -375,7 +375,10 @@ def test_a_receiver_waiting_at_the_stand_off_closes_in_after_a_short_pause():
     for i in range(4):
         key = jax.random.PRNGKey(10 + i)
         waits = {}
-        for dist, giver_mode in ((O.RECV_STANDOFF, O.GIVE_WAIT), (0.015, O.GIVE_WAIT)):
+        for dist, giver_mode in (
+            (O.RECV_STANDOFF, O.GIVE_WAIT),
+            (O.RECV_STANDOFF + 0.01, O.GIVE_WAIT),
+        ):
             tip = jnp.stack([rim + dist * jnp.append(jnp.asarray(out), 0.0), giver_tip])
             op = _ops(
                 [O.RECV_GO, giver_mode],

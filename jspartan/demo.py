@@ -339,7 +339,7 @@ def stage_shipped(args, out, report, spartan_data=None, **_):
     )
     flat = _flatten(res)
     report.append("| metric | value |\n|---|---|")
-    for k in ("phase_accuracy", "wMAE", "mAP_ivt"):
+    for k in ("phase_accuracy", "ant_wMAE", "mAP_ivt"):
         hits = [fk for fk in flat if fk.split(".")[-1] == k]
         if hits:
             report.append(f"| {k} | {_fmt(flat[hits[0]])} |")

@@ -38,7 +38,7 @@ import time
 
 import numpy as np
 
-from jspartan import files
+from jspartan import files, weights
 from jspartan.errors import UserError
 from jspartan.options import add_overwrite, float_in, int_at_least, nonneg_int, positive_float
 
@@ -107,9 +107,16 @@ def check_inputs(args) -> None:
         return
     if args.workdir:
         files.check_input_dir(args.workdir, "--workdir")
+    if not args.workdir and not args.random_weights:
+        weights.load_shipped(  # the shipped EdSkResNet (build uses it)
+            "edskresnet",
+            "pass --workdir of `jspartan train --config configs/saras.py`, or "
+            "--random-weights for a smoke run",
+        )
+        return
     if not args.random_weights:
         path = os.path.join(args.workdir, "models", "EdSkResNet.msgpack")
-        if not args.workdir or not os.path.isfile(path):
+        if not os.path.isfile(path):
             raise UserError(
                 f"--workdir: no trained EdSkResNet at '{path}': pass the --workdir of `jspartan "
                 "train --config configs/saras.py`, or --random-weights for a smoke run"

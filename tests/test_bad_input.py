@@ -256,7 +256,7 @@ CASES = [
     ([*CL, "--perception", "bogus"], "--perception"),
     ([*CL, "--out", "loop"], "--out"),
     ([*CL, "--out", "afile"], "--out"),
-    ([*CL, "--perception", "model", "--out", "new"], "--workdir"),
+    ([*CL, "--perception", "model", "--workdir", "nodir", "--out", "new"], "--workdir"),
     (
         [*CL, "--perception", "model", "--workdir", "badweights", "--config", "saras:tiny"],
         "EdSkResNet.msgpack",

@@ -36,6 +36,9 @@ def sim_config() -> ml_collections.ConfigDict:
     # Variation of a user between episodes, the form of the day (sims.users.episode_form:
     # pace, pauses, per-phase pauses; 0: every episode of a user alike).
     c.episode_spread = 1.0
+    # Uneven learning of the phases (sims.users.at_phase: per-user, per-phase pace and
+    # misaimed releases; 0: every phase at the user's own pace).
+    c.phase_spread = 1.0
     # Ring physics: mjx, mujoco (MuJoCo C on the host, several times MJX's pace on a CPU) or
     # auto = mujoco on CPU, mjx on an accelerator (sims.mjc_physics).
     c.physics = "auto"
@@ -130,6 +133,7 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
         c.sim.bimanual = 1.0
         c.sim.pause_scale = 0.0
         c.sim.episode_spread = 0.0
+        c.sim.phase_spread = 0.0
         c.sim.chunk = 4
         c.render.height = c.render.width = 64
         # A few CPU minutes: a small backbone on 64x64 frames, short schedule.

@@ -163,7 +163,7 @@ from sims.operator_params import (  # noqa: F401  (re-exported: every constant)
     WAIT_MAX_S,
 )
 from sims.operator_transitions import TRANSITIONS, Draws, Tick, record_of
-from sims.users import UserParams, compress_pace
+from sims.users import UserParams, at_phase, compress_pace
 
 # Older names (tests and the SARAS operators used them from here).
 _grasp_point, _move, _choose_work, _side, _slot_xy = (
@@ -330,7 +330,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
 
 def operator_step(user: UserParams, op: OperatorState, env: EnvState, phase, key, ctrl_dt=0.1):
     """One tick of both arms: returns (op, action (2, 5), (verb (2,), target (2,)))."""
-    user = compress_pace(user, PACE_SPREAD)
+    user = at_phase(compress_pace(user, PACE_SPREAD), phase)
     first = user.dominant
     k1, k2 = jax.random.split(key)
     op, v1, g1 = _arm_update(first, user, op, env, phase, k1, ctrl_dt)

@@ -80,6 +80,7 @@ def users_of(cfg):
         place_miss_scale=cfg.sim.get("place_miss_scale", 1.0),
         bimanual=cfg.sim.get("bimanual", BIMANUAL_DEFAULT),
         pause_scale=cfg.sim.get("pause_scale", 1.0),
+        phase_spread=cfg.sim.get("phase_spread", 1.0),
     )
 
 
@@ -101,7 +102,8 @@ def episode_users(cfg, users, indices):
     if spread == 0.0:
         return picked
     keys = jax.vmap(lambda i: jax.random.fold_in(episode_key(cfg, i), _FORM_FOLD))(jnp.asarray(idx))
-    formed = jax.vmap(lambda u, k: episode_form(u, k, spread))(picked, keys)
+    phase_spread = float(cfg.sim.get("phase_spread", 1.0))
+    formed = jax.vmap(lambda u, k: episode_form(u, k, spread, phase_spread))(picked, keys)
     return jax.tree_util.tree_map(np.asarray, formed)
 
 

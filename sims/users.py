@@ -44,6 +44,9 @@ class UserParams:
     phase_think: jax.Array  # (6,) per-phase factor of think_s (this user's hard phases)
     look_p: jax.Array  # probability that a finished piece of work is followed by a long look
     look_s: jax.Array  # mean length of such a look (re-planning, checking the board)
+    # Uneven learning of the phases (SPARTAN only; ``at_phase``):
+    phase_skill: jax.Array  # (6,) per-phase factor on the pace of the work towards that phase
+    phase_miss: jax.Array  # (6,) per-phase factor on ``place_miss`` (a phase this user fumbles)
 
 
 # Geometric midpoints of the drawn speed and reaction ranges (before ``speed_scale``).
@@ -96,6 +99,23 @@ LOOK_S_RANGE = (2.0, 12.0)
 EPISODE_PACE_RANGE = (0.88, 1.14)
 EPISODE_PAUSE_RANGE = (0.4, 2.5)
 EPISODE_PHASE_RANGE = (0.33, 3.0)
+# Uneven learning of the phases (SPARTAN only, read through ``at_phase``): per user and
+# phase, a skill factor log-uniform in PHASE_SKILL_RANGE on the pace of the work towards that
+# phase (speed times it, reaction and hesitations divided by it: a user slow on transfers may
+# be quick on placing) and a factor log-uniform in PHASE_MISS_RANGE on the chance of a
+# misaimed release there, the probability capped at PLACE_MISS_CAP. Their log-widths are
+# times ``phase_spread`` (0: every phase at the user's own pace and misses). The form of the
+# day adds, per episode, a factor log-uniform in EPISODE_WORK_RANGE on each phase's skill (the
+# board of the day: rings far from where they must go) and a factor log-uniform in
+# EPISODE_MISS_RANGE on all of the episode's misaimed releases times one in
+# EPISODE_PHASE_MISS_RANGE per phase (a fumbling day, a phase that goes wrong), each divided
+# by its mean.
+PHASE_SKILL_RANGE = (0.8, 1.25)
+PHASE_MISS_RANGE = (0.4, 2.5)
+PLACE_MISS_CAP = 0.75
+EPISODE_WORK_RANGE = (0.85, 1.18)
+EPISODE_MISS_RANGE = (0.4, 2.5)
+EPISODE_PHASE_MISS_RANGE = (0.5, 2.0)
 
 
 def _log_uniform(key, lo, hi, shape=()):
@@ -108,6 +128,7 @@ def sample_user(
     place_miss_scale: float = 1.0,
     bimanual: float = BIMANUAL_DEFAULT,
     pause_scale: float = 1.0,
+    phase_spread: float = 1.0,
 ) -> UserParams:
     """Draws one user from the population.
 
@@ -117,12 +138,14 @@ def sample_user(
     none of them, see the same users).
     ``place_miss_scale`` multiplies the probability of a misaimed release (0: none);
     ``bimanual`` in [0, 1] is the population's level of two-handed overlap (above);
-    ``pause_scale`` multiplies the planning pauses and looks (0: none).
+    ``pause_scale`` multiplies the planning pauses and looks (0: none); ``phase_spread``
+    scales the log-widths of the per-phase skill and misses (from a fourth fold; 0: ones).
     """
     k = jax.random.split(key, 10)
     kp = jax.random.split(jax.random.fold_in(key, 1), 2)
     kr = jax.random.split(jax.random.fold_in(key, 2), 2)
     kc = jax.random.split(jax.random.fold_in(key, 3), 6)
+    kl = jax.random.split(jax.random.fold_in(key, 4), 2)
     u = lambda i, lo, hi: jax.random.uniform(k[i], (), minval=lo, maxval=hi)
     level = jnp.clip(jnp.asarray(bimanual, jnp.float32), 0.0, 1.0)
     e_par = jax.random.uniform(kc[0], (), minval=PARALLEL_EXP[0], maxval=PARALLEL_EXP[1])
@@ -156,6 +179,8 @@ def sample_user(
         phase_think=_log_uniform(kc[3], *PHASE_THINK_RANGE, shape=(6,)),
         look_p=jax.random.uniform(kc[4], (), minval=LOOK_P_RANGE[0], maxval=LOOK_P_RANGE[1]),
         look_s=_log_uniform(kc[5], *LOOK_S_RANGE) * pause_scale / speed_scale,
+        phase_skill=_log_uniform(kl[0], *PHASE_SKILL_RANGE, shape=(6,)) ** phase_spread,
+        phase_miss=_log_uniform(kl[1], *PHASE_MISS_RANGE, shape=(6,)) ** phase_spread,
     )
 
 
@@ -167,14 +192,17 @@ def _mean_one_log_uniform(key, lo, hi, spread, shape=()):
     return x / mean
 
 
-def episode_form(user: UserParams, key: jax.Array, spread=1.0) -> UserParams:
+def episode_form(user: UserParams, key: jax.Array, spread=1.0, phase_spread=1.0) -> UserParams:
     """``user`` as they perform one episode (the form of the day, ranges above).
 
     ``spread`` 0 returns ``user`` unchanged; the factors come from ``key`` alone, so an
     episode's form does not depend on which other episodes are generated with it. The pace
-    factor keeps the mean speed only approximately (it is near 1 on a narrow range).
+    factor keeps the mean speed only approximately (it is near 1 on a narrow range). The
+    per-phase work and miss factors come from a fold of ``key`` apart from the others and
+    their log-widths are also times ``phase_spread`` (0: none, as for the user's own).
     """
     k_pace, k_pause, k_phase = jax.random.split(key, 3)
+    k_work, k_miss, k_pmiss = jax.random.split(jax.random.fold_in(key, 1), 3)
     pace = jnp.exp(
         jax.random.uniform(
             k_pace,
@@ -185,6 +213,11 @@ def episode_form(user: UserParams, key: jax.Array, spread=1.0) -> UserParams:
     )
     pause = _mean_one_log_uniform(k_pause, *EPISODE_PAUSE_RANGE, spread)
     phase = _mean_one_log_uniform(k_phase, *EPISODE_PHASE_RANGE, spread, shape=(6,))
+    ps = spread * phase_spread
+    work = _mean_one_log_uniform(k_work, *EPISODE_WORK_RANGE, ps, shape=(6,))
+    miss = _mean_one_log_uniform(k_miss, *EPISODE_MISS_RANGE, ps) * _mean_one_log_uniform(
+        k_pmiss, *EPISODE_PHASE_MISS_RANGE, ps, shape=(6,)
+    )
     return user.replace(
         speed=user.speed * pace,
         reaction=user.reaction / pace,
@@ -192,6 +225,23 @@ def episode_form(user: UserParams, key: jax.Array, spread=1.0) -> UserParams:
         think_s=user.think_s * pause,
         look_s=user.look_s * pause,
         phase_think=user.phase_think * phase,
+        phase_skill=user.phase_skill * work,
+        phase_miss=user.phase_miss * miss,
+    )
+
+
+def at_phase(user: UserParams, phase) -> UserParams:
+    """``user`` while working towards phase ``phase + 1`` (clipped to 5; ``phase`` the
+    current phase, a scalar), as the SPARTAN operator reads them: speed times that phase's
+    ``phase_skill``, reaction and hesitations divided by it, ``place_miss`` times its
+    ``phase_miss`` and capped at PLACE_MISS_CAP. Ones leave the user's bits unchanged."""
+    k = jnp.clip(phase + 1, 0, 5)
+    skill = user.phase_skill[k]
+    return user.replace(
+        speed=user.speed * skill,
+        reaction=user.reaction / skill,
+        hesitation_s=user.hesitation_s / skill,
+        place_miss=jnp.minimum(user.place_miss * user.phase_miss[k], PLACE_MISS_CAP),
     )
 
 
@@ -202,11 +252,14 @@ def sample_users(
     place_miss_scale: float = 1.0,
     bimanual: float = BIMANUAL_DEFAULT,
     pause_scale: float = 1.0,
+    phase_spread: float = 1.0,
 ) -> UserParams:
     """``n`` users, stacked on a leading axis."""
-    return jax.vmap(lambda k: sample_user(k, speed_scale, place_miss_scale, bimanual, pause_scale))(
-        jax.random.split(key, n)
-    )
+    return jax.vmap(
+        lambda k: sample_user(
+            k, speed_scale, place_miss_scale, bimanual, pause_scale, phase_spread
+        )
+    )(jax.random.split(key, n))
 
 
 def compress_pace(user: UserParams, spread) -> UserParams:

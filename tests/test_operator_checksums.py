@@ -194,10 +194,15 @@ def _summary(a) -> list[float]:
     return [float(a.sum()), float(np.abs(a).sum())]
 
 
+# The SPARTAN rollouts run with the per-phase skill and misses off (``sims.users.at_phase``
+# with ones), which must leave every bit of the recorded operators unchanged.
+_NO_PHASE_SKILL = ("sim.phase_spread=0.0",)
+
+
 def spartan_mjc(seconds: float, episodes: int, bimanual: bool = False) -> dict:
     from sims import spartan_task
 
-    sets = ["sim.physics=mujoco", f"sim.episode_s_max={seconds}"]
+    sets = ["sim.physics=mujoco", f"sim.episode_s_max={seconds}", *_NO_PHASE_SKILL]
     if bimanual:
         sets.append("sim.bimanual=1.0")
     cfg = load_config("spartan:tiny", sets)
@@ -207,7 +212,7 @@ def spartan_mjc(seconds: float, episodes: int, bimanual: bool = False) -> dict:
 def spartan_mjx() -> dict:
     from sims import rollout, spartan_task
 
-    cfg = load_config("spartan:tiny", ["sim.physics=mjx"])
+    cfg = load_config("spartan:tiny", ["sim.physics=mjx", *_NO_PHASE_SKILL])
     env = spartan_task.env_of(cfg)
     users = spartan_task.episode_users(cfg, spartan_task.users_of(cfg), np.arange(1))
     user = jax.tree_util.tree_map(lambda a: a[0], users)

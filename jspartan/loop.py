@@ -440,6 +440,13 @@ class ClosedLoop:
         bound = traj.alpha * p.u_max + 1e-6
         unsafe = traj.distance < self.mpc.d_s
         ok = carry.success_tick >= 0
+        # The automaton, running, has believed another task state than the scene's for every
+        # one of the last M_tol + 1 ticks: a task that moved on within M_tol of the end is
+        # the automaton's designed wait for confidence (then UserInput), not a wrong state.
+        lag = min(self.sup.m_tol_ticks + 1, self.n_ticks)
+        astray = ~SV.is_stopped(traj.mode) & (
+            traj.mode != jnp.asarray(SV.STATE_OF_ACTION)[traj.true_action]
+        )
         return {
             "success": ok,
             "completion_s": jnp.where(ok, carry.success_tick * self.ctrl_dt, jnp.nan),
@@ -454,9 +461,7 @@ class ClosedLoop:
             "orient": task.spec.orient,
             "final_mode": carry.sup.mode,
             "stopped_s": jnp.sum(SV.is_stopped(traj.mode)) * self.ctrl_dt,
-            # The automaton, running, believes another task state than the scene's.
-            "wrong_final_state": ~SV.is_stopped(traj.mode[-1])
-            & (traj.mode[-1] != jnp.asarray(SV.STATE_OF_ACTION)[traj.true_action[-1]]),
+            "wrong_final_state": jnp.all(astray[-lag:]),
         }
 
     def run(self, keys, variables=None, params=None, record=False, perturbations=None):

@@ -102,8 +102,9 @@ EPISODE_PHASE_RANGE = (0.33, 3.0)
 # Uneven learning of the phases (SPARTAN only, read through ``at_phase``): per user and
 # phase, a skill factor log-uniform in PHASE_SKILL_RANGE on the pace of the work towards that
 # phase (speed times it, reaction and hesitations divided by it: a user slow on transfers may
-# be quick on placing) and a factor log-uniform in PHASE_MISS_RANGE on the chance of a
-# misaimed release there, the probability capped at PLACE_MISS_CAP. Their log-widths are
+# be quick on placing) and a factor log-uniform in PHASE_MISS_RANGE, divided by its mean (the
+# user's misses are kept on average), on the chance of a misaimed release there, the
+# probability capped at PLACE_MISS_CAP. Their log-widths are
 # times ``phase_spread`` (0: every phase at the user's own pace and misses). The form of the
 # day adds, per episode, a factor log-uniform in EPISODE_WORK_RANGE on each phase's skill (the
 # board of the day: rings far from where they must go) and a factor log-uniform in
@@ -114,7 +115,7 @@ PHASE_SKILL_RANGE = (0.8, 1.25)
 PHASE_MISS_RANGE = (0.4, 2.5)
 PLACE_MISS_CAP = 0.75
 EPISODE_WORK_RANGE = (0.85, 1.18)
-EPISODE_MISS_RANGE = (0.4, 2.5)
+EPISODE_MISS_RANGE = (0.5, 2.0)
 EPISODE_PHASE_MISS_RANGE = (0.5, 2.0)
 
 
@@ -180,7 +181,7 @@ def sample_user(
         look_p=jax.random.uniform(kc[4], (), minval=LOOK_P_RANGE[0], maxval=LOOK_P_RANGE[1]),
         look_s=_log_uniform(kc[5], *LOOK_S_RANGE) * pause_scale / speed_scale,
         phase_skill=_log_uniform(kl[0], *PHASE_SKILL_RANGE, shape=(6,)) ** phase_spread,
-        phase_miss=_log_uniform(kl[1], *PHASE_MISS_RANGE, shape=(6,)) ** phase_spread,
+        phase_miss=_mean_one_log_uniform(kl[1], *PHASE_MISS_RANGE, phase_spread, shape=(6,)),
     )
 
 

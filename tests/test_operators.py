@@ -946,3 +946,120 @@ def test_episodes_of_one_user_differ_in_form_only_with_episode_spread():
     assert formed.speed[0] != formed.speed[1] and formed.think_s[0] != formed.think_s[1]
     alone = spartan_task.episode_users(cfg1, users, [4])
     assert alone.speed[0] == formed.speed[1]
+
+
+def test_at_phase_reads_the_phase_being_worked_towards_and_ones_change_no_bit():
+    """``sims.users.at_phase``: in phase p the user works at ``phase_skill[p + 1]`` (speed
+    times it, reaction and hesitations divided by it) and misaims releases with
+    ``place_miss * phase_miss[p + 1]`` capped at PLACE_MISS_CAP; phase 5 reads entry 5; with
+    ones every field keeps its bits."""
+    from sims import users as U
+
+    user = U.sample_user(jax.random.PRNGKey(4))
+    skill = jnp.array([1.0, 0.5, 2.0, 1.0, 1.0, 1.25])
+    miss = jnp.array([1.0, 1.0, 10.0, 1.0, 1.0, 0.5])
+    u = user.replace(phase_skill=skill, phase_miss=miss)
+    at0 = U.at_phase(u, 0)
+    assert float(at0.speed) == pytest.approx(0.5 * float(user.speed))
+    assert float(at0.reaction) == pytest.approx(2.0 * float(user.reaction))
+    assert float(at0.hesitation_s) == pytest.approx(2.0 * float(user.hesitation_s))
+    assert float(at0.place_miss) == pytest.approx(float(user.place_miss))
+    at1 = U.at_phase(u, 1)
+    assert float(at1.speed) == pytest.approx(2.0 * float(user.speed))
+    assert float(at1.place_miss) == pytest.approx(U.PLACE_MISS_CAP)  # 10x, capped
+    for p in (4, 5):
+        assert float(U.at_phase(u, p).speed) == pytest.approx(1.25 * float(user.speed))
+    flat = user.replace(phase_skill=jnp.ones(6), phase_miss=jnp.ones(6))
+    for a, b in zip(jax.tree_util.tree_leaves(U.at_phase(flat, 2)), jax.tree_util.tree_leaves(flat)):
+        assert np.array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_phase_skill_and_misses_are_drawn_in_their_ranges_and_phase_spread_0_turns_them_off():
+    """``sample_users``: each user's per-phase skill lies in PHASE_SKILL_RANGE and miss factor
+    in PHASE_MISS_RANGE divided by its log-uniform mean (they average 1), varying between
+    phases of one user; ``phase_spread`` 0 gives ones and
+    keeps every other field's bits (they come from other folds of the key). ``episode_form``
+    multiplies them by per-episode factors inside EPISODE_WORK_RANGE and EPISODE_MISS_RANGE x
+    EPISODE_PHASE_MISS_RANGE (each divided by its log-uniform mean) that average 1, and none
+    at ``phase_spread`` 0."""
+    from sims import users as U
+
+    users = U.sample_users(jax.random.PRNGKey(1), 400)
+    def mean_of(lo, hi):
+        return (hi - lo) / np.log(hi / lo)
+
+    pm = mean_of(*U.PHASE_MISS_RANGE)
+    for f, (lo, hi), m in (
+        (users.phase_skill, U.PHASE_SKILL_RANGE, 1.0),
+        (users.phase_miss, U.PHASE_MISS_RANGE, pm),  # divided by its mean
+    ):
+        f = np.asarray(f) * m
+        assert f.shape == (400, 6) and f.min() >= lo - 1e-5 and f.max() <= hi + 1e-5
+        # Uniform in log: the within-user std of the log is near log(hi / lo) / sqrt(12).
+        assert np.log(f).std(axis=1).mean() > 0.7 * np.log(hi / lo) / np.sqrt(12)
+    assert abs(np.asarray(users.phase_miss).mean() - 1) < 0.03
+    off = U.sample_users(jax.random.PRNGKey(1), 400, phase_spread=0.0)
+    assert (np.asarray(off.phase_skill) == 1).all() and (np.asarray(off.phase_miss) == 1).all()
+    assert np.array_equal(np.asarray(off.speed), np.asarray(users.speed))
+    assert np.array_equal(np.asarray(off.phase_think), np.asarray(users.phase_think))
+
+    user = jax.tree_util.tree_map(lambda a: a[0], users)
+    keys = jax.random.split(jax.random.PRNGKey(0), 4000)
+    formed = jax.vmap(lambda k: U.episode_form(user, k))(keys)
+    work = np.asarray(formed.phase_skill / user.phase_skill)
+    lo, hi = U.EPISODE_WORK_RANGE
+    m = mean_of(lo, hi)
+    assert work.min() >= lo / m - 1e-5 and work.max() <= hi / m + 1e-5
+    assert abs(work.mean() - 1) < 0.01 and work.std(axis=1).mean() > 0.03
+    miss = np.asarray(formed.phase_miss / user.phase_miss)
+    (a, b), (c, d) = U.EPISODE_MISS_RANGE, U.EPISODE_PHASE_MISS_RANGE
+    m = mean_of(a, b) * mean_of(c, d)
+    assert miss.min() >= a * c / m - 1e-5 and miss.max() <= b * d / m + 1e-5
+    assert abs(miss.mean() - 1) < 0.05
+    still = jax.vmap(lambda k: U.episode_form(user, k, 1.0, 0.0))(keys[:8])
+    assert (np.asarray(still.phase_skill) == np.asarray(user.phase_skill)).all()
+    assert (np.asarray(still.phase_miss) == np.asarray(user.phase_miss)).all()
+
+
+@pytest.mark.slow
+def test_phase_skill_and_misses_move_the_phase_durations_the_way_they_say(monkeypatch):
+    """The same two fast episodes (boards, keys, users; MuJoCo C physics, no form of the day)
+    with the users' skill for the work of phase 0 (entry 1) at 0.5 and at 2, and with the
+    misaimed releases there off (``phase_miss`` 0) and at the cap (10x): half the skill
+    reaches the first configuration (all rings on the green peg) later in both episodes than
+    twice the skill, and at the cap more releases are made before it than with none (each
+    misaimed release is released again)."""
+    from jspartan.config import load_config
+    from sims import spartan_task
+
+    cfg = load_config(
+        "spartan:tiny",
+        ["sim.episode_s_max=60.0", "sim.physics=mujoco", "sim.episode_spread=0.0"],
+    )
+    real = spartan_task.episode_users
+
+    def run(skill, miss):
+        def users_with(cfg_, users, indices):
+            u = real(cfg_, users, indices)
+            n = len(indices)
+            return u.replace(
+                phase_skill=np.tile(np.array([1, skill, 1, 1, 1, 1], np.float32), (n, 1)),
+                phase_miss=np.tile(np.array([1, miss, 1, 1, 1, 1], np.float32), (n, 1)),
+            )
+
+        monkeypatch.setattr(spartan_task, "episode_users", users_with)
+        f = spartan_task.make_chunk_runner(cfg)(np.arange(2))
+        ph = f["phase"]
+        first = np.where((ph >= 1).any(1), np.argmax(ph >= 1, axis=1), ph.shape[1])
+        # Release segments (rising edges of the release verb) before the first configuration.
+        rel = f["verb"] == V.VERBS.index("release")
+        starts = rel & ~np.concatenate([np.zeros_like(rel[:, :1]), rel[:, :-1]], axis=1)
+        before = np.arange(ph.shape[1])[None, :] < first[:, None]
+        return first, int((starts & before[..., None]).sum())
+
+    slow, _ = run(0.5, 1.0)
+    quick, _ = run(2.0, 1.0)
+    assert (slow > quick).all(), (slow, quick)
+    _, none = run(1.0, 0.0)
+    _, many = run(1.0, 10.0)
+    assert many > none, (many, none)

@@ -72,3 +72,21 @@ def test_scenario_invariants(path, replayers):
         assert broke.any() and float(s["min_distance_m"]) < d_s
     if sc["finding"] == "below_d_s":
         assert float(s["min_distance_m"]) < d_s
+
+
+def test_a_task_that_moved_on_within_m_tol_of_the_end_is_not_a_wrong_state(replayers):
+    """``oracle_random_state_0000``: the task moved to A05 0.2 s before the end while the
+    (offset) confidence was below T_h, so the automaton was still in GoToRing at the last
+    tick: its designed wait of up to M_tol before UserInput, cut by the episode's end.
+    ``wrong_final_state`` asks the mismatch to last the M_tol + 1 final ticks, so this
+    episode is not counted, although its last tick alone mismatches."""
+    from jspartan import supervisor as SV
+
+    sc, pert = SC.read(os.path.join(os.path.dirname(__file__), "scenarios",
+                                    "oracle_random_state_0000.json"))  # fmt: skip
+    cl, replay = replayers(sc["loop"])
+    s, tr = replay(F.episode_key(sc["seed"], sc["episode"]), pert)
+    want = SV.STATE_OF_ACTION[tr.true_action]
+    astray = ~SV.is_stopped(tr.mode) & (tr.mode != want)
+    assert astray[-1] and not astray[-(cl.sup.m_tol_ticks + 1):].all()
+    assert not bool(s["wrong_final_state"])

@@ -28,11 +28,14 @@ def sim_config() -> ml_collections.ConfigDict:
     c.episode_s_max = 900.0
     c.hold_s = 5.0
     c.speed_scale = 1.0  # operators' speed multiplier (demo episodes are faster)
-    c.place_miss_scale = 1.0  # scales each user's chance of a misaimed release (0: none)
+    # Scales each user's chance of a misaimed release (0: none) and the planning pauses and
+    # looks between pieces of work (0: none). 0.8 each: with the per-phase skill and misses
+    # (phase_spread) the default episodes last 5-7 minutes (docs/SIMULATOR.md).
+    c.place_miss_scale = 0.8
     # Two-handed overlap of the population in [0, 1] (sims.users): 0 one hand at a time but
     # for handovers, 1 every free hand takes work at once (the fully parallel operator).
     c.bimanual = users.BIMANUAL_DEFAULT
-    c.pause_scale = 1.0  # planning pauses and looks between pieces of work (0: none)
+    c.pause_scale = 0.8
     # Variation of a user between episodes, the form of the day (sims.users.episode_form:
     # pace, pauses, per-phase pauses; 0: every episode of a user alike).
     c.episode_spread = 1.0

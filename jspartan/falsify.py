@@ -71,17 +71,19 @@ def episode_key(seed: int, episode) -> jax.Array:
     return jax.random.fold_in(jax.random.PRNGKey(seed), episode)
 
 
-def evaluate(cl: LP.ClosedLoop, key: jax.Array, z: PT.Perturbation):
+def evaluate(cl: LP.ClosedLoop, key: jax.Array, z: PT.Perturbation, variables=None):
     """One episode under normalised perturbation ``z``: (J, summary dict).
 
-    Differentiable in ``z`` through the kinematic physics and the MPC; the summary
-    also holds ``vel_ratio_max`` (largest |u| / (alpha u_max)).
+    Differentiable in ``z`` through the kinematic physics and the MPC (and, in model
+    mode, the rendered frames and the network: ``variables`` are the loop's prepared
+    EdSkResNet variables); the summary also holds ``vel_ratio_max`` (largest |u| /
+    (alpha u_max)).
     """
     pert = PT.from_unit(z)
-    carry, task = cl.reset(key)
+    carry, task = cl.reset(key, variables)
 
     def body(c, _):
-        return cl.tick(c, task, perturbation=pert)
+        return cl.tick(c, task, variables=variables, perturbation=pert)
 
     carry, traj = jax.lax.scan(body, carry, None, length=cl.n_ticks)
     summary = cl.summarize(carry, traj, task)
@@ -102,17 +104,17 @@ def mpc_speed(u: jax.Array) -> jax.Array:
     return mpc.safe_norm(u[..., :3])
 
 
-def replayer(cl: LP.ClosedLoop):
+def replayer(cl: LP.ClosedLoop, variables=None):
     """``replay(key, pert) -> (numpy summary, numpy TickOut)``: one recorded episode under
-    ``pert`` (physical units), jitted once.
+    ``pert`` (physical units), jitted once (``variables``: model mode's prepared variables).
 
     The one function behind saved scenarios and their replay: the same inputs give
     the same bits.
     """
-    fn = jax.jit(lambda key, pert: cl.episode(key, record=True, perturbation=pert))
+    fn = jax.jit(lambda key, pert, v: cl.episode(key, v, record=True, perturbation=pert))
 
     def replay(key, pert):
-        summ, traj = fn(key, pert)
+        summ, traj = fn(key, pert, variables)
         return ({k: np.asarray(v) for k, v in summ.items()},
                 jax.tree_util.tree_map(np.asarray, traj))  # fmt: skip
 
@@ -173,16 +175,23 @@ class Searcher:
     Args:
       cl: the closed loop.
       lr: Adam step in normalised units.
+      variables: the loop's prepared EdSkResNet variables (model mode; else None), an
+        argument of the compiled programs (not a constant folded into them).
     """
 
-    def __init__(self, cl: LP.ClosedLoop, lr: float = 0.1):
+    def __init__(self, cl: LP.ClosedLoop, lr: float = 0.1, variables=None):
         self.cl = cl
+        self.variables = variables
         self.opt = optax.adam(lr)
-        self.forward = jax.jit(jax.vmap(lambda k, z: evaluate(cl, k, z)[1]))
-        vg = jax.vmap(jax.value_and_grad(lambda z, k: evaluate(cl, k, z), has_aux=True))
+        fwd = jax.vmap(lambda k, z, v: evaluate(cl, k, z, v)[1], in_axes=(0, 0, None))
+        self.forward = jax.jit(fwd)
+        vg = jax.vmap(
+            jax.value_and_grad(lambda z, k, v: evaluate(cl, k, z, v), has_aux=True),
+            in_axes=(0, 0, None),
+        )
 
-        def grad_step(z, st, k):
-            (_, s), g = vg(z, k)
+        def grad_step(z, st, k, v):
+            (_, s), g = vg(z, k, v)
             leaves = jax.tree_util.tree_leaves(g)
             ok = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x.reshape(x.shape[0], -1)), 1)
                                     for x in leaves]), 0)  # fmt: skip
@@ -203,7 +212,8 @@ class Searcher:
         parts = []
         for a, b in _chunks(len(keys), batch):
             zc = _rows(z, a, b)
-            parts.append({k: np.asarray(v) for k, v in self.forward(keys[a:b], zc).items()})
+            out = self.forward(keys[a:b], zc, self.variables)
+            parts.append({k: np.asarray(v) for k, v in out.items()})
         return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
     def search(self, method: str, episodes: int, steps: int, seed: int = 0, batch: int = 64,
@@ -237,7 +247,8 @@ class Searcher:
                 parts, new_z = [], []
                 for c, (a, b) in enumerate(chunks):
                     zc = _rows(z, a, b)
-                    zn, states[c], sc, bad = self.grad_step(zc, states[c], keys[a:b])
+                    zn, states[c], sc, bad = self.grad_step(zc, states[c], keys[a:b],
+                                                            self.variables)  # fmt: skip
                     nonfinite += int(bad)
                     new_z.append(zn)
                     parts.append({k: np.asarray(v) for k, v in sc.items()})

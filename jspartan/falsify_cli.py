@@ -10,11 +10,15 @@ Search space, per episode (bounded; :mod:`jspartan.perturb`):
   2 cm; switched on over 1 s once the surgeon has lifted the ring; the offset
   moves no faster than the surgeon's own free-space speed (0.02-0.04 m/s);
 * the perceived confidence plus a smooth offset (8 knots, each within
-  +-0.3; the result clipped to [0, 1]), the perceived label unchanged.
+  +-0.3; the result clipped to [0, 1]), the perceived label unchanged; with
+  ``--perception model`` the offset is added to the trained EdSkResNet's
+  confidence (the shipped weights, ``--workdir`` or ``--random-weights``), whose
+  frames are rendered from the perturbed scene, so the gradient also runs through
+  the renderer and the network.
 
-Not searched: the domain-randomisation draw (camera, light) only acts with
-``--perception model``, which this command does not run (the oracle and noisy
-perceptions do not render).
+Not searched: the domain-randomisation draw (camera within the 20 degree cone,
+light) of model mode is the episode seed's own draw, as in ``jspartan
+closed-loop --perception model``.
 
 Objectives (:mod:`jspartan.falsify`): the episode's soft-min instrument surface
 distance, the time in Error/UserInput, and the assistant's speed relative to
@@ -58,7 +62,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--episodes", type=int_at_least(1), default=16, help="search episodes (seeds)")
     p.add_argument("--steps", type=int_at_least(1), default=10, help="evaluations per episode")
     p.add_argument("--budget", choices=("gradient", "random", "both"), default="both")
-    p.add_argument("--perception", choices=("oracle", "noisy"), default="oracle")
+    p.add_argument("--perception", choices=("oracle", "noisy", "model"), default="oracle")
+    p.add_argument("--workdir", default="",
+                   help="model mode: training workdir (models/EdSkResNet.msgpack); default: the "
+                   "shipped weights")  # fmt: skip
+    p.add_argument("--config", default="saras", help="model mode: SARAS config of the model")
+    p.add_argument("--random-weights", action="store_true", help="model mode without a checkpoint")
+    p.add_argument("--image-size", type=nonneg_int, default=0,
+                   help="model mode: frame size (0: the model config's)")  # fmt: skip
     p.add_argument("--physics", choices=("kinematic", "mjx"), default="kinematic")
     p.add_argument("--episode-s", type=positive_float, default=20.0, help="episode length [s]")
     p.add_argument("--adversarial", type=float_in(0.0, 1.0), default=1.0)
@@ -96,6 +107,10 @@ def _save(cl, args, method, res, folder, replay, log):
 
     loop = dict(perception=args.perception, physics=args.physics, episode_s=args.episode_s,
                 adversarial=args.adversarial, yield_alpha=0.0)  # fmt: skip
+    if args.perception == "model":
+        from jspartan import loop_cli
+
+        loop["model"] = loop_cli.model_source(args, cl)
     confirmed = {k: [] for k in F.KINDS}
     worst = None
     for kind in F.KINDS:
@@ -121,8 +136,21 @@ def _save(cl, args, method, res, folder, replay, log):
     return confirmed, worst
 
 
+def _loop(args):
+    """(ClosedLoop, prepared variables or None) of the command line."""
+    from jspartan import falsify as F
+    from jspartan import loop_cli
+
+    if args.perception != "model":
+        return F.make_loop(args.perception, args.physics, args.episode_s, args.adversarial), None
+    return loop_cli.build(argparse.Namespace(**vars(args), yield_alpha=0.0))
+
+
 def run(args) -> int:
+    from jspartan import loop_cli
+
     dest = args.out
+    loop_cli.check_inputs(args)  # the model's weights, before anything is written
     files.check_new_files(dest, list(OUTPUTS), "--out", args.overwrite)
     os.makedirs(dest, exist_ok=True)
     tmp = tempfile.mkdtemp(dir=dest, prefix=files.TMP_PREFIX)
@@ -153,11 +181,11 @@ def _run(args, dest: str, scen_dir: str) -> dict:
     from jspartan import perturb as PT
 
     log = None if args.json else print
-    cl = F.make_loop(args.perception, args.physics, args.episode_s, args.adversarial)
+    cl, variables = _loop(args)
     methods = ("gradient", "random") if args.budget == "both" else (args.budget,)
-    replay = F.replayer(cl)
+    replay = F.replayer(cl, variables)
     t0 = time.time()
-    searcher = F.Searcher(cl, args.lr)
+    searcher = F.Searcher(cl, args.lr, variables)
     nom = searcher.nominal(args.episodes, args.seed, args.batch)
     results, confirmed, all_res, worst = {}, {}, {}, None
     for m in methods:

@@ -157,6 +157,60 @@ def load_variables(model_cfg, workdir: str, random_weights: bool, seed: int = 0)
         ) from e
 
 
+def _weights_sha256(args) -> str | None:
+    """sha256 of the EdSkResNet file model mode runs (None: random weights)."""
+    from jspartan.data.dataset import sha256_file
+
+    if args.random_weights:
+        return None
+    if args.workdir:
+        return sha256_file(os.path.join(args.workdir, "models", "EdSkResNet.msgpack"))
+    return sha256_file(weights.shipped_path("edskresnet"))
+
+
+def model_source(args, cl) -> dict:
+    """What a model-mode scenario records of its network: the weights (``shipped``,
+    ``random`` or the absolute --workdir), the config, the frame size, the seed (of random
+    weights) and the sha256 of the weights file, so that a replay runs the same network."""
+    src = (
+        "random"
+        if args.random_weights
+        else os.path.abspath(args.workdir)
+        if args.workdir
+        else "shipped"
+    )
+    return {"weights": src, "config": args.config, "image_size": int(cl.size),
+            "seed": int(args.seed), "sha256": _weights_sha256(args)}  # fmt: skip
+
+
+def scenario_loop(loop: dict):
+    """(ClosedLoop, prepared variables or None) of a saved scenario's loop settings. Model
+    mode rebuilds the network the scenario recorded (``model_source``) and refuses other
+    weights with a UserError."""
+    from jspartan import falsify as F
+
+    if loop["perception"] != "model":
+        cl = F.make_loop(loop["perception"], loop["physics"], loop["episode_s"],
+                         loop["adversarial"], loop["yield_alpha"])  # fmt: skip
+        return cl, None
+    m = loop["model"]
+    ns = argparse.Namespace(
+        perception="model", physics=loop["physics"], adversarial=loop["adversarial"],
+        yield_alpha=loop["yield_alpha"], episode_s=loop["episode_s"], config=m["config"],
+        workdir="" if m["weights"] in ("shipped", "random") else m["weights"],
+        random_weights=m["weights"] == "random", image_size=int(m["image_size"]),
+        seed=int(m["seed"]),
+    )  # fmt: skip
+    check_inputs(ns)
+    now = _weights_sha256(ns)
+    if now != m["sha256"]:
+        raise UserError(
+            f"--scenario: saved with other EdSkResNet weights ({m['weights']}, sha256 "
+            f"{str(m['sha256'])[:12]}; now {str(now)[:12]}): replay it with the weights it was saved with"
+        )
+    return build(ns)
+
+
 def build(args):
     """(ClosedLoop, prepared variables) from the command line."""
     from jspartan import loop as LP
@@ -316,9 +370,8 @@ def run_scenario(args, dest: str) -> int:
 
     sc, pert = SC.read(args.scenario)
     loop = sc["loop"]
-    cl = F.make_loop(loop["perception"], loop["physics"], loop["episode_s"], loop["adversarial"],
-                     loop["yield_alpha"])  # fmt: skip
-    s, traj = F.replayer(cl)(F.episode_key(sc["seed"], sc["episode"]), pert)
+    cl, variables = scenario_loop(loop)
+    s, traj = F.replayer(cl, variables)(F.episode_key(sc["seed"], sc["episode"]), pert)
     now = SC.summary_values(s)
     diff = [k for k in SC.EXPECTED_KEYS if sc["expected"].get(k) != now[k]]
     out = aggregate({k: np.asarray(v)[None] for k, v in s.items()})

@@ -25,12 +25,14 @@ from jspartan import files
 from jspartan import perturb as PT
 from jspartan.errors import UserError
 
-__all__ = ["FORMAT", "EXPECTED_KEYS", "make", "write", "read", "summary_values"]
+__all__ = ["FORMAT", "EXPECTED_KEYS", "MODEL_KEYS", "make", "write", "read", "summary_values"]
 
 FORMAT = 1
 KIND = "jspartan-scenario"
 LOOP_KEYS = ("perception", "physics", "episode_s", "adversarial", "yield_alpha")
-PERCEPTIONS = ("oracle", "noisy")
+PERCEPTIONS = ("oracle", "noisy", "model")
+# What a model-mode scenario records of its network (``jspartan.loop_cli.model_source``).
+MODEL_KEYS = ("weights", "config", "image_size", "seed", "sha256")
 EXPECTED_KEYS = (
     "min_distance_m", "velocity_violations", "distance_violations", "distance_violations_raw",
     "infeasible_ticks", "error_events", "user_input_events", "final_mode", "stopped_s",
@@ -54,7 +56,8 @@ def make(seed: int, episode: int, loop: dict, pert: PT.Perturbation, summary: di
     """The scenario dict of one episode."""
     return {
         "format": FORMAT, "kind": KIND, "seed": int(seed), "episode": int(episode),
-        "loop": {k: loop[k] for k in LOOP_KEYS}, "perturbation": PT.to_dict(pert),
+        "loop": {k: loop[k] for k in LOOP_KEYS + (("model",) if "model" in loop else ())},
+        "perturbation": PT.to_dict(pert),
         "finding": finding, "found_by": found_by, "expected": summary_values(summary),
     }  # fmt: skip
 
@@ -87,6 +90,10 @@ def read(path: str, option: str = "--scenario") -> tuple[dict, PT.Perturbation]:
         if not (float(loop["episode_s"]) > 0 and 0 <= float(loop["adversarial"]) <= 1
                 and 0 <= float(loop["yield_alpha"]) <= 1):  # fmt: skip
             raise ValueError("episode_s, adversarial or yield_alpha out of range")
+        if loop["perception"] == "model":
+            m = loop["model"]
+            if not isinstance(m, dict) or any(k not in m for k in MODEL_KEYS):
+                raise ValueError(f"a model-mode loop needs model {{{', '.join(MODEL_KEYS)}}}")
         for k in ("seed", "episode"):
             if not isinstance(d[k], int) or d[k] < 0:
                 raise ValueError(f"{k} must be a non-negative integer")

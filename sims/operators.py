@@ -330,7 +330,7 @@ def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, 
 
 def operator_step(user: UserParams, op: OperatorState, env: EnvState, phase, key, ctrl_dt=0.1):
     """One tick of both arms: returns (op, action (2, 5), (verb (2,), target (2,)))."""
-    user = at_phase(compress_pace(user, PACE_SPREAD), phase)
+    user = at_phase(compress_pace(user, PACE_SPREAD), phase, PACE_SPREAD)
     first = user.dominant
     k1, k2 = jax.random.split(key)
     op, v1, g1 = _arm_update(first, user, op, env, phase, k1, ctrl_dt)

@@ -49,9 +49,12 @@ class UserParams:
     phase_miss: jax.Array  # (6,) per-phase factor on ``place_miss`` (a phase this user fumbles)
 
 
-# Geometric midpoints of the drawn speed and reaction ranges (before ``speed_scale``).
-SPEED_MID = (0.012 * 0.024) ** 0.5
-REACTION_MID = (0.3 * 1.2) ** 0.5
+# The drawn speed (m/s) and reaction (s) ranges (before ``speed_scale``) and their
+# geometric midpoints.
+SPEED_RANGE = (0.012, 0.024)
+REACTION_RANGE = (0.3, 1.2)
+SPEED_MID = (SPEED_RANGE[0] * SPEED_RANGE[1]) ** 0.5
+REACTION_MID = (REACTION_RANGE[0] * REACTION_RANGE[1]) ** 0.5
 
 
 # A misaimed release (depth misjudged through the endoscope) puts the ring's hole this far
@@ -152,10 +155,10 @@ def sample_user(
     e_par = jax.random.uniform(kc[0], (), minval=PARALLEL_EXP[0], maxval=PARALLEL_EXP[1])
     e_pre = jax.random.uniform(kc[1], (), minval=ANTICIPATE_EXP[0], maxval=ANTICIPATE_EXP[1])
     return UserParams(
-        speed=u(0, 0.012, 0.024) * speed_scale,
+        speed=u(0, *SPEED_RANGE) * speed_scale,
         offhand=u(1, 0.75, 0.95),
         dominant=(jax.random.uniform(k[2]) < 0.8).astype(jnp.int32),  # most are right-handed
-        reaction=u(3, 0.3, 1.2) / speed_scale,
+        reaction=u(3, *REACTION_RANGE) / speed_scale,
         hesitation_rate=u(4, 0.03, 0.15),
         hesitation_s=u(5, 0.4, 2.0) / speed_scale,
         tremor=u(6, 0.0008, 0.0025),
@@ -231,16 +234,23 @@ def episode_form(user: UserParams, key: jax.Array, spread=1.0, phase_spread=1.0)
     )
 
 
-def at_phase(user: UserParams, phase) -> UserParams:
+def at_phase(user: UserParams, phase, spread=1.0) -> UserParams:
     """``user`` while working towards phase ``phase + 1`` (clipped to 5; ``phase`` the
     current phase, a scalar), as the SPARTAN operator reads them: speed times that phase's
     ``phase_skill``, reaction and hesitations divided by it, ``place_miss`` times its
-    ``phase_miss`` and capped at PLACE_MISS_CAP. Ones leave the user's bits unchanged."""
+    ``phase_miss`` and capped at PLACE_MISS_CAP. A skill above 1 makes the hand no quicker
+    than the population's quickest: speed at most the top of SPEED_RANGE, reaction at least
+    the bottom of REACTION_RANGE (times ``speed_scale``, pulled toward the midpoints by the
+    pace ``spread`` as :func:`compress_pace` does), or the user's own if quicker still. Ones
+    leave the user's bits unchanged."""
     k = jnp.clip(phase + 1, 0, 5)
     skill = user.phase_skill[k]
+    s = user.speed_scale
+    v_top = SPEED_MID * s * (SPEED_RANGE[1] / SPEED_MID) ** spread
+    r_low = REACTION_MID / s * (REACTION_RANGE[0] / REACTION_MID) ** spread
     return user.replace(
-        speed=user.speed * skill,
-        reaction=user.reaction / skill,
+        speed=jnp.minimum(user.speed * skill, jnp.maximum(v_top, user.speed)),
+        reaction=jnp.maximum(user.reaction / skill, jnp.minimum(r_low, user.reaction)),
         hesitation_s=user.hesitation_s / skill,
         place_miss=jnp.minimum(user.place_miss * user.phase_miss[k], PLACE_MISS_CAP),
     )
@@ -257,9 +267,7 @@ def sample_users(
 ) -> UserParams:
     """``n`` users, stacked on a leading axis."""
     return jax.vmap(
-        lambda k: sample_user(
-            k, speed_scale, place_miss_scale, bimanual, pause_scale, phase_spread
-        )
+        lambda k: sample_user(k, speed_scale, place_miss_scale, bimanual, pause_scale, phase_spread)
     )(jax.random.split(key, n))
 
 

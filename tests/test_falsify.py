@@ -163,3 +163,73 @@ def test_cli_random_budget_writes_report(tmp_path, capsys):
     assert (out / "scenarios").is_dir() and not [p for p in os.listdir(out) if p.startswith(".")]
     assert "| closed-loop episode evaluations | 2 | 2 |" in (out / "report.md").read_text()
     assert cli.main(argv) == 2  # the outputs exist now: refused without --overwrite
+
+
+def _model_loop(sha256, weights="shipped"):
+    model = dict(weights=weights, config="saras", image_size=32, seed=0, sha256=sha256)
+    return dict(perception="model", physics="kinematic", episode_s=1.0, adversarial=1.0,
+                yield_alpha=0.0, model=model)  # fmt: skip
+
+
+def test_a_model_scenario_replays_only_with_the_weights_it_was_saved_with(tmp_path, capsys):
+    """A model-mode scenario records its network (weights, config, frame size, the weights
+    file's sha256); replayed against other weights it is refused with exit status 2 and one
+    line naming the problem, before any network is built or output written; a model-mode
+    loop without its network is not a scenario file."""
+    pert = PT.zeros()
+    s = {k: np.zeros(()) for k in SC.EXPECTED_KEYS}
+    path = str(tmp_path / "m.json")
+    SC.write(path, SC.make(0, 0, _model_loop("0" * 64), pert, s, "distance", "test"))
+    out = tmp_path / "o"
+    argv = ["closed-loop", "--scenario", path, "--no-video", "--out", str(out)]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert (
+        "saved with other EdSkResNet weights (shipped" in err and len(err.strip().splitlines()) == 1
+    )
+    assert not out.exists() or not os.listdir(out)
+    d = json.load(open(path))
+    del d["loop"]["model"]
+    SC.write(path, d)
+    assert cli.main(argv) == 2
+    assert "missing 'model'" in capsys.readouterr().err
+
+
+def test_falsify_refuses_a_missing_workdir_before_writing(tmp_path, capsys):
+    out = tmp_path / "f"
+    argv = ["falsify", "--perception", "model", "--workdir", str(tmp_path / "none"),
+            "--out", str(out)]  # fmt: skip
+    assert cli.main(argv) == 2
+    assert "--workdir" in capsys.readouterr().err and not out.exists()
+
+
+@pytest.mark.long  # minutes of compile: the renderer and EdSkResNet under value_and_grad
+def test_model_mode_search_saves_scenarios_that_replay_bit_exactly(tmp_path, capsys):
+    """``--perception model`` with random weights at 32x32, two 1 s episodes, one step of
+    each search: both budgets spend their evaluations, the gradient through the renderer
+    and the network is finite or counted, and a scenario saved from the model-mode replay
+    (its network recorded) replays through ``closed-loop --scenario`` bit for bit."""
+    from jspartan import loop_cli
+
+    out = tmp_path / "f"
+    argv = ["falsify", "--perception", "model", "--random-weights", "--image-size", "32",
+            "--episodes", "2", "--steps", "1", "--episode-s", "1", "--batch", "2",
+            "--out", str(out), "--json"]  # fmt: skip
+    assert cli.main(argv) == 0
+    res = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert res["perception"] == "model" and res["evaluations"] == 4
+    assert res["gradient"]["evaluations"] == res["random"]["evaluations"] == 2
+    assert res["velocity_violations"] == 0
+    loop = _model_loop(None, "random")
+    ns = loop_cli.argparse.Namespace(
+        perception="model", physics="kinematic", adversarial=1.0, yield_alpha=0.0,
+        episode_s=1.0, config="saras", workdir="", random_weights=True, image_size=32, seed=0,
+    )  # fmt: skip
+    cl, variables = loop_cli.build(ns)
+    pert = PT.from_unit(PT.sample_unit(jax.random.PRNGKey(3)))
+    s, _ = F.replayer(cl, variables)(F.episode_key(0, 1), pert)
+    path = str(tmp_path / "m.json")
+    SC.write(path, SC.make(0, 1, loop, pert, s, "distance", "test"))
+    argv = ["closed-loop", "--scenario", path, "--no-video", "--json", "--out", str(tmp_path / "o")]
+    assert cli.main(argv) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["replay_exact"] is True

@@ -951,8 +951,9 @@ def test_episodes_of_one_user_differ_in_form_only_with_episode_spread():
 def test_at_phase_reads_the_phase_being_worked_towards_and_ones_change_no_bit():
     """``sims.users.at_phase``: in phase p the user works at ``phase_skill[p + 1]`` (speed
     times it, reaction and hesitations divided by it) and misaims releases with
-    ``place_miss * phase_miss[p + 1]`` capped at PLACE_MISS_CAP; phase 5 reads entry 5; with
-    ones every field keeps its bits."""
+    ``place_miss * phase_miss[p + 1]`` capped at PLACE_MISS_CAP; a skill above 1 makes no
+    hand quicker than the population's quickest (or the user's own, if quicker); phase 5
+    reads entry 5; with ones every field keeps its bits."""
     from sims import users as U
 
     user = U.sample_user(jax.random.PRNGKey(4))
@@ -965,12 +966,26 @@ def test_at_phase_reads_the_phase_being_worked_towards_and_ones_change_no_bit():
     assert float(at0.hesitation_s) == pytest.approx(2.0 * float(user.hesitation_s))
     assert float(at0.place_miss) == pytest.approx(float(user.place_miss))
     at1 = U.at_phase(u, 1)
-    assert float(at1.speed) == pytest.approx(2.0 * float(user.speed))
+    # Twice the skill, but no quicker than the population's quickest (spread 1: the range's
+    # top speed, its bottom reaction time).
+    v_top, r_low = U.SPEED_RANGE[1] * float(user.speed_scale), U.REACTION_RANGE[0]
+    want_v = min(2.0 * float(user.speed), max(v_top, float(user.speed)))
+    assert float(at1.speed) == pytest.approx(want_v)
+    assert float(at1.reaction) == pytest.approx(max(float(user.reaction) / 2, r_low))
     assert float(at1.place_miss) == pytest.approx(U.PLACE_MISS_CAP)  # 10x, capped
     for p in (4, 5):
-        assert float(U.at_phase(u, p).speed) == pytest.approx(1.25 * float(user.speed))
+        want = min(1.25 * float(user.speed), max(v_top, float(user.speed)))
+        assert float(U.at_phase(u, p).speed) == pytest.approx(want)
+    fast = u.replace(speed=jnp.float32(0.9 * v_top), reaction=jnp.float32(1.1 * r_low))
+    assert float(U.at_phase(fast, 1).speed) == pytest.approx(v_top)  # the ceiling binds
+    assert float(U.at_phase(fast, 1).reaction) == pytest.approx(r_low)
+    quicker = u.replace(speed=jnp.float32(1.2 * v_top))  # quicker than the ceiling already
+    assert float(U.at_phase(quicker, 1).speed) == pytest.approx(1.2 * v_top)
+    assert float(U.at_phase(quicker, 0).speed) == pytest.approx(0.6 * v_top)  # slower: halved
     flat = user.replace(phase_skill=jnp.ones(6), phase_miss=jnp.ones(6))
-    for a, b in zip(jax.tree_util.tree_leaves(U.at_phase(flat, 2)), jax.tree_util.tree_leaves(flat)):
+    for a, b in zip(
+        jax.tree_util.tree_leaves(U.at_phase(flat, 2)), jax.tree_util.tree_leaves(flat)
+    ):
         assert np.array_equal(np.asarray(a), np.asarray(b))
 
 
@@ -985,6 +1000,7 @@ def test_phase_skill_and_misses_are_drawn_in_their_ranges_and_phase_spread_0_tur
     from sims import users as U
 
     users = U.sample_users(jax.random.PRNGKey(1), 400)
+
     def mean_of(lo, hi):
         return (hi - lo) / np.log(hi / lo)
 

@@ -88,5 +88,5 @@ def test_a_task_that_moved_on_within_m_tol_of_the_end_is_not_a_wrong_state(repla
     s, tr = replay(F.episode_key(sc["seed"], sc["episode"]), pert)
     want = SV.STATE_OF_ACTION[tr.true_action]
     astray = ~SV.is_stopped(tr.mode) & (tr.mode != want)
-    assert astray[-1] and not astray[-(cl.sup.m_tol_ticks + 1):].all()
+    assert astray[-1] and not astray[-(cl.sup.m_tol_ticks + 1) :].all()
     assert not bool(s["wrong_final_state"])

@@ -36,6 +36,9 @@ def sim_config() -> ml_collections.ConfigDict:
     # for handovers, 1 every free hand takes work at once (the fully parallel operator).
     c.bimanual = users.BIMANUAL_DEFAULT
     c.pause_scale = 0.8
+    # Slow movers deliberate longer: pauses times slowness ** pause_pace (sims.users.PAUSE_PACE;
+    # 0: independent of pace).
+    c.pause_pace = users.PAUSE_PACE
     # Variation of a user between episodes, the form of the day (sims.users.episode_form:
     # pace, pauses, per-phase pauses; 0: every episode of a user alike).
     c.episode_spread = 1.0
@@ -135,6 +138,7 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
         c.sim.speed_scale = 4.0
         c.sim.bimanual = 1.0
         c.sim.pause_scale = 0.0
+        c.sim.place_miss_scale = 1.0
         c.sim.episode_spread = 0.0
         c.sim.phase_spread = 0.0
         c.sim.chunk = 4

@@ -57,6 +57,7 @@ ZERO_OK = (
     "sim.pause_scale",
     "sim.episode_spread",
     "sim.phase_spread",
+    "sim.pause_pace",
     "model.mhi_threshold",
     "model.num_filters",  # 0: the backbone's own width
     "train.cache_draws",  # 0: frames rendered on the fly

@@ -181,14 +181,18 @@ class PegRingEnv:
         options: dict | None = None,
         solver: str = "loops",
         mj_model: mujoco.MjModel | None = None,
+        guard: bool = True,
     ):
         """``options``: ``mjOption`` fields set before the model goes to MJX, e.g.
         ``{"iterations": 2, "ls_iterations": 4}`` (benchmarks; the dataset uses the asset's).
         ``solver``: ``loops`` (MJX's), or its loops traced as fixed-length masked loops,
         ``unrolled`` or ``scanned`` (:mod:`sims.solver_unroll`; resolve ``auto`` with
         :func:`solver_mode`).
-        ``mj_model``: a variant of the task's model with the same names (benchmarks)."""
+        ``mj_model``: a variant of the task's model with the same names (benchmarks).
+        ``guard``: False steps without the velocity cap and non-finite restart of
+        :func:`_guard` (profiling its cost only: a diverging scene then stays diverged)."""
         self.task = task
+        self.guard = guard
         self.mj_model: mujoco.MjModel = mj_model or scene.load_model(task)
         if options:  # a copy: the model of scene.load_model is shared by every env
             self.mj_model = copy.copy(self.mj_model)
@@ -402,7 +406,8 @@ class PegRingEnv:
             tip, grip, eff = self._move_tools(tip, grip, vel, grip_cmd)
             data = self._place_tools(data, tip, grip)
             data = self._carry(state, data, tip, eff)
-            data = _guard(data, self.physics_step(data))
+            new = self.physics_step(data)
+            data = _guard(data, new) if self.guard else new
             return (data, tip, grip), None
 
         (data, tip, grip), _ = jax.lax.scan(

@@ -194,6 +194,7 @@ __all__ = [
     "TOL_RECV",
     "RECV_STANDOFF",
     "PLACE_MISS_MAX",
+    "arm_update",
     "choose_work",
     "encircles",
     "grasp_point",
@@ -295,7 +296,7 @@ def _commit(t: Tick, nxt, rec: dict) -> OperatorState:
 
 
 # ----------------------------------------------------------------- one arm, both arms
-def _arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, key, ctrl_dt):
+def arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, key, ctrl_dt):
     """Advances arm ``arm``'s state machine one tick; returns (op, velocity (4,), grip)."""
     other = 1 - arm
     ring_loc = B.ring_location(env.ring_pos)
@@ -333,8 +334,8 @@ def operator_step(user: UserParams, op: OperatorState, env: EnvState, phase, key
     user = at_phase(compress_pace(user, PACE_SPREAD), phase, PACE_SPREAD)
     first = user.dominant
     k1, k2 = jax.random.split(key)
-    op, v1, g1 = _arm_update(first, user, op, env, phase, k1, ctrl_dt)
-    op, v2, g2 = _arm_update(1 - first, user, op, env, phase, k2, ctrl_dt)
+    op, v1, g1 = arm_update(first, user, op, env, phase, k1, ctrl_dt)
+    op, v2, g2 = arm_update(1 - first, user, op, env, phase, k2, ctrl_dt)
     op = op.replace(think=jnp.maximum(op.think - 1, 0))
     vel = jnp.where(first == 0, jnp.stack([v1, v2]), jnp.stack([v2, v1]))
     grip = jnp.where(first == 0, jnp.stack([g1, g2]), jnp.stack([g2, g1]))

@@ -32,7 +32,7 @@ from sims.rollout import (
     rollout_segment,
     rollout_start,
 )
-from sims.users import BIMANUAL_DEFAULT, episode_form, sample_users
+from sims.users import BIMANUAL_DEFAULT, PAUSE_PACE, episode_form, sample_users
 
 
 @functools.lru_cache(maxsize=8)
@@ -81,6 +81,7 @@ def users_of(cfg):
         bimanual=cfg.sim.get("bimanual", BIMANUAL_DEFAULT),
         pause_scale=cfg.sim.get("pause_scale", 1.0),
         phase_spread=cfg.sim.get("phase_spread", 1.0),
+        pause_pace=cfg.sim.get("pause_pace", PAUSE_PACE),
     )
 
 

@@ -89,6 +89,11 @@ ANTICIPATE_EXP = (0.15, 1.0)
 # times a per-phase factor log-uniform in PHASE_THINK_RANGE, drawn independently for each
 # phase (a user slow to plan transfers may be quick to plan placements).
 THINK_S_RANGE = (0.05, 4.0)
+# Slow movers deliberate longer: both pause means are also times ``slowness ** pause_pace``,
+# slowness = sqrt((SPEED_MID / speed) * (reaction / REACTION_MID)) of the user as drawn (times
+# ``speed_scale``), in [0.5, 2]: at PAUSE_PACE 2.5 the slowest users plan about 5.7x as long
+# as the quickest (0: pauses independent of pace).
+PAUSE_PACE = 2.5
 PHASE_THINK_RANGE = (0.2, 6.0)
 LOOK_P_RANGE = (0.0, 0.3)
 LOOK_S_RANGE = (2.0, 12.0)
@@ -133,6 +138,7 @@ def sample_user(
     bimanual: float = BIMANUAL_DEFAULT,
     pause_scale: float = 1.0,
     phase_spread: float = 1.0,
+    pause_pace: float = PAUSE_PACE,
 ) -> UserParams:
     """Draws one user from the population.
 
@@ -143,7 +149,8 @@ def sample_user(
     ``place_miss_scale`` multiplies the probability of a misaimed release (0: none);
     ``bimanual`` in [0, 1] is the population's level of two-handed overlap (above);
     ``pause_scale`` multiplies the planning pauses and looks (0: none); ``phase_spread``
-    scales the log-widths of the per-phase skill and misses (from a fourth fold; 0: ones).
+    scales the log-widths of the per-phase skill and misses (from a fourth fold; 0: ones);
+    ``pause_pace`` ties the pauses to the user's pace (PAUSE_PACE above; 0: independent).
     """
     k = jax.random.split(key, 10)
     kp = jax.random.split(jax.random.fold_in(key, 1), 2)
@@ -154,11 +161,14 @@ def sample_user(
     level = jnp.clip(jnp.asarray(bimanual, jnp.float32), 0.0, 1.0)
     e_par = jax.random.uniform(kc[0], (), minval=PARALLEL_EXP[0], maxval=PARALLEL_EXP[1])
     e_pre = jax.random.uniform(kc[1], (), minval=ANTICIPATE_EXP[0], maxval=ANTICIPATE_EXP[1])
+    speed, reaction = u(0, *SPEED_RANGE), u(3, *REACTION_RANGE)
+    slowness = jnp.sqrt((SPEED_MID / speed) * (reaction / REACTION_MID))
+    pauses = pause_scale / speed_scale * slowness**pause_pace
     return UserParams(
-        speed=u(0, *SPEED_RANGE) * speed_scale,
+        speed=speed * speed_scale,
         offhand=u(1, 0.75, 0.95),
         dominant=(jax.random.uniform(k[2]) < 0.8).astype(jnp.int32),  # most are right-handed
-        reaction=u(3, *REACTION_RANGE) / speed_scale,
+        reaction=reaction / speed_scale,
         hesitation_rate=u(4, 0.03, 0.15),
         hesitation_s=u(5, 0.4, 2.0) / speed_scale,
         tremor=u(6, 0.0008, 0.0025),
@@ -179,10 +189,10 @@ def sample_user(
         relay=jax.random.uniform(kr[1], (), minval=RELAY_RANGE[0], maxval=RELAY_RANGE[1]),
         parallel=level**e_par,
         anticipate=level**e_pre,
-        think_s=_log_uniform(kc[2], *THINK_S_RANGE) * pause_scale / speed_scale,
+        think_s=_log_uniform(kc[2], *THINK_S_RANGE) * pauses,
         phase_think=_log_uniform(kc[3], *PHASE_THINK_RANGE, shape=(6,)),
         look_p=jax.random.uniform(kc[4], (), minval=LOOK_P_RANGE[0], maxval=LOOK_P_RANGE[1]),
-        look_s=_log_uniform(kc[5], *LOOK_S_RANGE) * pause_scale / speed_scale,
+        look_s=_log_uniform(kc[5], *LOOK_S_RANGE) * pauses,
         phase_skill=_log_uniform(kl[0], *PHASE_SKILL_RANGE, shape=(6,)) ** phase_spread,
         phase_miss=_mean_one_log_uniform(kl[1], *PHASE_MISS_RANGE, phase_spread, shape=(6,)),
     )
@@ -264,10 +274,13 @@ def sample_users(
     bimanual: float = BIMANUAL_DEFAULT,
     pause_scale: float = 1.0,
     phase_spread: float = 1.0,
+    pause_pace: float = PAUSE_PACE,
 ) -> UserParams:
     """``n`` users, stacked on a leading axis."""
     return jax.vmap(
-        lambda k: sample_user(k, speed_scale, place_miss_scale, bimanual, pause_scale, phase_spread)
+        lambda k: sample_user(
+            k, speed_scale, place_miss_scale, bimanual, pause_scale, phase_spread, pause_pace
+        )
     )(jax.random.split(key, n))
 
 

@@ -196,8 +196,14 @@ def _summary(a) -> list[float]:
 
 # The SPARTAN rollouts run with the settings the digests were recorded with: the per-phase
 # skill and misses off (``sims.users.at_phase`` with ones, which must leave every bit of the
-# recorded operators unchanged) and the misaimed releases and pauses at scale 1.
-_NO_PHASE_SKILL = ("sim.phase_spread=0.0", "sim.place_miss_scale=1.0", "sim.pause_scale=1.0")
+# recorded operators unchanged), the misaimed releases and pauses at scale 1 and the pauses
+# independent of the pace.
+_NO_PHASE_SKILL = (
+    "sim.phase_spread=0.0",
+    "sim.place_miss_scale=1.0",
+    "sim.pause_scale=1.0",
+    "sim.pause_pace=0.0",
+)
 
 
 def spartan_mjc(seconds: float, episodes: int, bimanual: bool = False) -> dict:

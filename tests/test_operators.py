@@ -260,13 +260,13 @@ def test_a_receivers_missed_grasp_is_retried_from_above_and_counted():
         anchor=tip,
     )
     phase, key = jnp.int32(1), jax.random.PRNGKey(1)
-    op1, _, _ = O._arm_update(0, user, op, _handover_env(0.0, tip), phase, key, 0.1)
+    op1, _, _ = O.arm_update(0, user, op, _handover_env(0.0, tip), phase, key, 0.1)
     assert int(op1.mode[0]) == O.MISS and int(op1.misses[0]) == 1
     assert tuple(O.LABEL[O.MISS]) == (V.VERBS.index("release"), 1)  # release <ring>
     # Backed off above the ring, jaws open, the delay over: back in for the ring.
     op2 = op1.replace(wait=jnp.zeros(2, jnp.int32))
     tip2 = tip.at[0].set(op1.anchor[0])
-    op3, _, _ = O._arm_update(0, user, op2, _handover_env(1.0, tip2), phase, key, 0.1)
+    op3, _, _ = O.arm_update(0, user, op2, _handover_env(1.0, tip2), phase, key, 0.1)
     assert int(op3.mode[0]) == O.RECV_IN and int(op3.ring[0]) == 0
 
 
@@ -283,7 +283,7 @@ def test_the_giver_holds_the_ring_still_while_waiting():
         give=jnp.array([False, True]),
         anchor=anchor,
     )
-    _, v, _ = O._arm_update(
+    _, v, _ = O.arm_update(
         1, user, op, _handover_env(1.0, tip), jnp.int32(1), jax.random.PRNGKey(2), 0.1
     )
     back = anchor[1] - tip[1]
@@ -311,7 +311,7 @@ def test_the_receiver_sets_off_when_the_giver_lifts_the_ring():
             give=jnp.array([True, False]),
             dest_loc=jnp.array([L.PEG_OF_COLOUR["red"], 0], jnp.int32),
         )
-        op1, _, _ = O._arm_update(1, user, op, env, jnp.int32(1), jax.random.PRNGKey(3), 0.1)
+        op1, _, _ = O.arm_update(1, user, op, env, jnp.int32(1), jax.random.PRNGKey(3), 0.1)
         assert int(op1.mode[1]) == want, O.MODES[giver_mode]
 
 
@@ -341,7 +341,7 @@ def test_a_free_hand_pre_positions_over_its_next_ring_while_the_other_finishes()
             ring=jnp.array([3, -1], jnp.int32),
             dest_loc=jnp.array([L.PEG_OF_COLOUR["blue"], 0], jnp.int32),
         )
-        op1, _, _ = O._arm_update(1, user, op, env, jnp.int32(1), jax.random.PRNGKey(4), 0.1)
+        op1, _, _ = O.arm_update(1, user, op, env, jnp.int32(1), jax.random.PRNGKey(4), 0.1)
         assert int(op1.mode[1]) == want, O.MODES[other_mode]
         if want == O.PRE:
             assert int(op1.ring[1]) == 1
@@ -386,14 +386,14 @@ def test_a_receiver_waiting_at_the_stand_off_closes_in_after_a_short_pause():
                 give=jnp.array([False, True]),
                 anchor=tip,
             )
-            op1, _, _ = O._arm_update(0, user, op, _handover_env(1.0, tip), phase, key, 0.1)
+            op1, _, _ = O.arm_update(0, user, op, _handover_env(1.0, tip), phase, key, 0.1)
             want = O.RECV_IN if dist == O.RECV_STANDOFF else O.RECV_GO
             assert int(op1.mode[0]) == want, dist
             waits[dist] = int(op1.wait[0])
         # Same key, the giver no longer giving: the receiver stands down after a full delay.
         tip = jnp.stack([rim + O.RECV_STANDOFF * jnp.append(jnp.asarray(out), 0.0), giver_tip])
         op = _ops([O.RECV_GO, O.IDLE], ring=jnp.array([0, -1], jnp.int32), anchor=tip)
-        op1, _, _ = O._arm_update(0, user, op, _handover_env(1.0, tip), phase, key, 0.1)
+        op1, _, _ = O.arm_update(0, user, op, _handover_env(1.0, tip), phase, key, 0.1)
         assert int(op1.mode[0]) == O.IDLE
         full = int(op1.wait[0])
         assert full > 3 and abs(waits[O.RECV_STANDOFF] - O.CHAIN_REACT * full) <= 1, (full, waits)
@@ -464,7 +464,7 @@ def test_the_giver_lets_go_handoff_s_after_its_reaction_to_the_receivers_grasp()
                 give=jnp.array([False, True]),
                 anchor=tip,
             )
-            op1, _, _ = O._arm_update(1, user, op, env, phase, key, 0.1)
+            op1, _, _ = O.arm_update(1, user, op, env, phase, key, 0.1)
             assert int(op1.mode[1]) == want, O.MODES[mode]
             waits[mode] = int(op1.wait[1])
         assert waits[O.GIVE_GO] + O.HANDOFF_S / 0.1 < O.WAIT_MAX_S / 0.1  # not clipped
@@ -494,7 +494,7 @@ def test_no_pre_positioning_while_a_ring_other_than_the_last_one_is_out_of_place
         ring=jnp.array([3, -1], jnp.int32),
         dest_loc=jnp.array([L.PEG_OF_COLOUR["blue"], 0], jnp.int32),
     )
-    op1, _, _ = O._arm_update(1, user, op, env, jnp.int32(1), jax.random.PRNGKey(4), 0.1)
+    op1, _, _ = O.arm_update(1, user, op, env, jnp.int32(1), jax.random.PRNGKey(4), 0.1)
     assert int(op1.mode[1]) == O.IDLE
     # With ring 2 back on the blue peg the same hand pre-positions (as in the test above).
     env2 = SimpleNamespace(
@@ -504,7 +504,7 @@ def test_no_pre_positioning_while_a_ring_other_than_the_last_one_is_out_of_place
             "data": SimpleNamespace(qvel=jnp.zeros(36)),
         }
     )
-    op2, _, _ = O._arm_update(1, user, op, env2, jnp.int32(1), jax.random.PRNGKey(4), 0.1)
+    op2, _, _ = O.arm_update(1, user, op, env2, jnp.int32(1), jax.random.PRNGKey(4), 0.1)
     assert int(op2.mode[1]) == O.PRE
 
 
@@ -581,7 +581,7 @@ def test_a_ring_that_missed_its_peg_is_seen_from_the_board_and_taken_again():
             dest=jnp.array([(g[0], g[1], O.PEG_DROP_Z), (0.0, 0.0, 0.0)], jnp.float32),
             anchor=env.tip[:, :3],
         )
-        op1, _, _ = O._arm_update(0, user, op, env, jnp.int32(0), jax.random.PRNGKey(6), 0.1)
+        op1, _, _ = O.arm_update(0, user, op, env, jnp.int32(0), jax.random.PRNGKey(6), 0.1)
         assert int(op1.mode[0]) == want, (ring0, moving)
         if want == O.REACH:
             verb, target = O.labels_of(op1)
@@ -598,7 +598,7 @@ def test_a_ring_that_missed_its_peg_is_seen_from_the_board_and_taken_again():
             dest_loc=jnp.array([green, 0], jnp.int32),
             anchor=env.tip[:, :3],
         )
-        op1, _, _ = O._arm_update(0, user, op, env, jnp.int32(0), jax.random.PRNGKey(6), 0.1)
+        op1, _, _ = O.arm_update(0, user, op, env, jnp.int32(0), jax.random.PRNGKey(6), 0.1)
         assert int(op1.mode[0]) == O.IDLE, O.MODES[giver_mode]
 
 
@@ -637,7 +637,7 @@ def test_a_ring_beside_a_stack_is_not_covered_by_the_stacks_tilted_top_ring():
         dest=jnp.array([(g[0], g[1], O.PEG_DROP_Z), (0.0, 0.0, 0.0)], jnp.float32),
         anchor=env.tip[:, :3],
     )
-    op1, _, _ = O._arm_update(0, _still_user(), op, env, jnp.int32(0), jax.random.PRNGKey(6), 0.1)
+    op1, _, _ = O.arm_update(0, _still_user(), op, env, jnp.int32(0), jax.random.PRNGKey(6), 0.1)
     assert int(op1.mode[0]) == O.REACH
 
 
@@ -762,15 +762,15 @@ def test_a_waiting_arm_stays_idle_and_still_while_the_other_works():
     key = jax.random.PRNGKey(5)
     for left in (O.REACH, O.CARRY, O.LOWER):
         op = _ops([left, O.IDLE], ring=jnp.array([0, -1], jnp.int32), par_u=jnp.array([0.5, 0.5]))
-        op1, vel, _ = O._arm_update(1, _coordinated_user(0.0), op, env, phase, key, 0.1)
+        op1, vel, _ = O.arm_update(1, _coordinated_user(0.0), op, env, phase, key, 0.1)
         assert int(op1.mode[1]) == O.IDLE, O.MODES[left]
         assert float(jnp.linalg.norm(vel[:3])) < 1e-6
-        op1, _, _ = O._arm_update(1, _coordinated_user(0.6), op, env, phase, key, 0.1)
+        op1, _, _ = O.arm_update(1, _coordinated_user(0.6), op, env, phase, key, 0.1)
         assert int(op1.mode[1]) == O.REACH, O.MODES[left]  # 0.5 < 0.6: this spell overlaps
     op = _ops([O.IDLE, O.IDLE], par_u=jnp.array([0.5, 0.5]))
-    op1, _, _ = O._arm_update(1, _coordinated_user(0.0), op, env, phase, key, 0.1)
+    op1, _, _ = O.arm_update(1, _coordinated_user(0.0), op, env, phase, key, 0.1)
     assert int(op1.mode[1]) == O.REACH
-    op1, _, _ = O._arm_update(
+    op1, _, _ = O.arm_update(
         1, _coordinated_user(0.0), op.replace(think=jnp.int32(3)), env, phase, key, 0.1
     )
     assert int(op1.mode[1]) == O.IDLE
@@ -796,7 +796,7 @@ def test_a_handover_still_overlaps_for_a_one_hand_at_a_time_user():
             dest_loc=jnp.array([L.PEG_OF_COLOUR["red"], 0], jnp.int32),
             par_u=jnp.array([0.9, 0.9]),
         )
-        op1, _, _ = O._arm_update(1, user, op, env, jnp.int32(1), jax.random.PRNGKey(3), 0.1)
+        op1, _, _ = O.arm_update(1, user, op, env, jnp.int32(1), jax.random.PRNGKey(3), 0.1)
         assert int(op1.mode[1]) == O.RECV_GO, O.MODES[giver_mode]
 
 
@@ -817,7 +817,7 @@ def test_becoming_free_starts_a_planning_pause_and_redraws_the_overlap():
     env = SimpleNamespace(
         **{**vars(env), "ring_pos": env.ring_pos.at[0].set(jnp.array([-0.14, 0.0, L.RING_TUBE]))}
     )
-    op1, _, _ = O._arm_update(0, user, op, env, jnp.int32(4), jax.random.PRNGKey(2), 0.1)
+    op1, _, _ = O.arm_update(0, user, op, env, jnp.int32(4), jax.random.PRNGKey(2), 0.1)
     assert int(op1.mode[0]) == O.IDLE
     assert 0 < int(op1.think) < 60
     assert float(op1.par_u[0]) != 0.123
@@ -1040,11 +1040,11 @@ def test_phase_skill_and_misses_are_drawn_in_their_ranges_and_phase_spread_0_tur
 @pytest.mark.slow
 def test_phase_skill_and_misses_move_the_phase_durations_the_way_they_say(monkeypatch):
     """The same two fast episodes (boards, keys, users; MuJoCo C physics, no form of the day)
-    with the users' skill for the work of phase 0 (entry 1) at 0.5 and at 2, and with the
-    misaimed releases there off (``phase_miss`` 0) and at the cap (10x): half the skill
-    reaches the first configuration (all rings on the green peg) later in both episodes than
-    twice the skill, and at the cap more releases are made before it than with none (each
-    misaimed release is released again)."""
+    with the users' skill for the work of phase 0 (entry 1) at 0.5 and at 2 (misaimed
+    releases there off, ``phase_miss`` 0), and at 2 with the misaimed releases at the cap
+    (10x): half the skill reaches the first configuration (all rings on the green peg)
+    later in both episodes than twice the skill, and at the cap more releases are made
+    before it than with none (each misaimed release is released again)."""
     from jspartan.config import load_config
     from sims import spartan_task
 
@@ -1073,9 +1073,29 @@ def test_phase_skill_and_misses_move_the_phase_durations_the_way_they_say(monkey
         before = np.arange(ph.shape[1])[None, :] < first[:, None]
         return first, int((starts & before[..., None]).sum())
 
-    slow, _ = run(0.5, 1.0)
-    quick, _ = run(2.0, 1.0)
+    slow, _ = run(0.5, 0.0)
+    quick, none = run(2.0, 0.0)
     assert (slow > quick).all(), (slow, quick)
-    _, none = run(1.0, 0.0)
-    _, many = run(1.0, 10.0)
+    _, many = run(2.0, 10.0)
     assert many > none, (many, none)
+
+
+def test_slow_movers_pause_longer_by_their_slowness_to_the_pause_pace():
+    """``sample_users(pause_pace=k)``: each user's planning pause and look means are those at
+    ``pause_pace`` 0 times ``slowness ** k``, slowness = sqrt((SPEED_MID / speed) x (reaction /
+    REACTION_MID)) in [0.5, 2]; every other field keeps its bits, so the slowest users plan
+    longer than the quickest."""
+    from sims import users as U
+
+    key = jax.random.PRNGKey(2)
+    flat = U.sample_users(key, 300, pause_pace=0.0)
+    tied = U.sample_users(key, 300, pause_pace=U.PAUSE_PACE)
+    slow = np.sqrt((U.SPEED_MID / np.asarray(flat.speed)) * (np.asarray(flat.reaction) / U.REACTION_MID))
+    assert slow.min() >= 0.5 - 1e-6 and slow.max() <= 2.0 + 1e-6
+    for f in ("think_s", "look_s"):
+        ratio = np.asarray(getattr(tied, f)) / np.asarray(getattr(flat, f))
+        np.testing.assert_allclose(ratio, slow**U.PAUSE_PACE, rtol=1e-5)
+    for f in ("speed", "reaction", "phase_think", "look_p", "place_miss", "phase_skill"):
+        assert np.array_equal(np.asarray(getattr(tied, f)), np.asarray(getattr(flat, f))), f
+    q = slow <= np.percentile(slow, 20)
+    assert np.median(np.asarray(tied.think_s)[~q]) > np.median(np.asarray(tied.think_s)[q])

@@ -6,7 +6,7 @@ GPU, so the costly ones come last and a JSON line is printed after each):
   tick      a rollout tick: operator + ``env.step`` + phase check      per physics step
   physics   one ``mjx.step`` (the env's solver mode)                     per physics step
   step      ``env.step``: 50 substeps with tool placement, carry, guard  (``--step-variants``)
-  noguard   ``env.step`` with ``sims.env._guard`` replaced by the new state  (same)
+  noguard   ``env.step`` of an env built with ``guard=False`` (no velocity cap or restart)  (same)
 then profiles a few ticks (``jax.profiler``, perfetto trace) and sums the GPU kernels per
 physics step: launches, busy time, the largest kernels (trace under /tmp/trace46). The last
 line is everything as one JSON object; with ``--out DIR`` also written to DIR/profile46.json.
@@ -102,11 +102,13 @@ def main():
             lambda d: jax.lax.scan(lambda d, _: (env.physics_step(d), None), d, None, n_phys)[0]
         )(data)
 
-    def steps(k_ticks):
+    bare = E.PegRingEnv("spartan", solver=env.solver, guard=False)
+
+    def steps(k_ticks, e=env):
         @jax.jit
         def f(s, act):
             def body(s, _):
-                return jax.vmap(env.step)(s, act), None
+                return jax.vmap(e.step)(s, act), None
 
             return jax.lax.scan(body, s, None, k_ticks)[0]
 
@@ -127,13 +129,8 @@ def main():
     if a.step_variants:
         t = timed(steps(2), state, action, reps=5).median
         out["env_step_ms_per_phys_step"] = 1e3 * t / (2 * sub)
-        guard = E._guard
-        E._guard = lambda old, new: new
-        try:
-            t = timed(steps(2), state, action, reps=5).median
-            out["env_step_noguard_ms_per_phys_step"] = 1e3 * t / (2 * sub)
-        finally:
-            E._guard = guard
+        t = timed(steps(2, bare), state, action, reps=5).median
+        out["env_step_noguard_ms_per_phys_step"] = 1e3 * t / (2 * sub)
         print(json.dumps(out), flush=True)
 
     if not a.no_trace:

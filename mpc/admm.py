@@ -37,6 +37,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from mpc.geometry import safe_norm
 from mpc.problem import at_trace_time, concrete, project_velocity_axis, scaled_problem
 from mpc.types import MPCConfig, MPCParams
 
@@ -237,7 +238,7 @@ def batched_scaled(config, params, x0, x_w, normals, offsets):
     sp = jax.vmap(
         lambda a, w: scaled_problem(config, params, a, w, None)._replace(halfspaces=None)
     )(x0, x_w)
-    nn = jnp.linalg.norm(normals, axis=-1)
+    nn = safe_norm(normals)  # unused half-spaces have zero normals: no NaN gradient there
     ok = nn > 0
     inv = jnp.where(ok, 1.0 / jnp.where(ok, nn, 1.0), 0.0)
     n_hat = normals * inv[..., None]

@@ -89,3 +89,22 @@ def test_kernel_lowers_to_triton_for_cuda(traced):
     checks = [export.DisabledSafetyCheck.custom_call(triton)]
     exp = export.export(f, platforms=["cuda"], disabled_checks=checks)(*args)
     assert triton in exp.mlir_module()
+
+
+def test_batched_scaling_has_finite_gradients_at_unused_half_spaces():
+    """``mpc.admm.batched_scaled`` with one problem's half-space normals all zero (unused
+    slots): the gradient of the scaled offsets with respect to the normals and offsets is
+    finite everywhere (a plain norm's gradient is NaN at zero) and zero at the unused rows."""
+    from mpc.admm import batched_scaled
+
+    cfg, prm, _, args = _problems("l2", 3, 0)
+    a = dict(zip(KEYS, args))
+    normals = a["normals"].at[0].set(0.0)
+
+    def f(n, off):
+        _, _, n_hat, c = batched_scaled(cfg, prm, a["x0"], a["x_w"], n, off)
+        return jnp.sum(c) + jnp.sum(n_hat)
+
+    gn, go = jax.grad(f, argnums=(0, 1))(normals, a["offsets"])
+    assert np.isfinite(np.asarray(gn)).all() and np.isfinite(np.asarray(go)).all()
+    assert not np.asarray(gn[0]).any() and not np.asarray(go[0]).any()

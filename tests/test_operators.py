@@ -1090,7 +1090,9 @@ def test_slow_movers_pause_longer_by_their_slowness_to_the_pause_pace():
     key = jax.random.PRNGKey(2)
     flat = U.sample_users(key, 300, pause_pace=0.0)
     tied = U.sample_users(key, 300, pause_pace=U.PAUSE_PACE)
-    slow = np.sqrt((U.SPEED_MID / np.asarray(flat.speed)) * (np.asarray(flat.reaction) / U.REACTION_MID))
+    slow = np.sqrt(
+        (U.SPEED_MID / np.asarray(flat.speed)) * (np.asarray(flat.reaction) / U.REACTION_MID)
+    )
     assert slow.min() >= 0.5 - 1e-6 and slow.max() <= 2.0 + 1e-6
     for f in ("think_s", "look_s"):
         ratio = np.asarray(getattr(tied, f)) / np.asarray(getattr(flat, f))

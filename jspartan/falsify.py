@@ -189,9 +189,11 @@ class Searcher:
             jax.value_and_grad(lambda z, k, v: evaluate(cl, k, z, v), has_aux=True),
             in_axes=(0, 0, None),
         )
+        # ``value_and_grad(z, keys, variables) -> ((J, summary), grad)`` per episode: the one
+        # costly program of a gradient search (the Adam update is a small one of its own).
+        self.value_and_grad = jax.jit(vg)
 
-        def grad_step(z, st, k, v):
-            (_, s), g = vg(z, k, v)
+        def update(z, st, g):
             leaves = jax.tree_util.tree_leaves(g)
             ok = jnp.all(jnp.stack([jnp.all(jnp.isfinite(x.reshape(x.shape[0], -1)), 1)
                                     for x in leaves]), 0)  # fmt: skip
@@ -199,9 +201,16 @@ class Searcher:
                 lambda x: jnp.where(ok.reshape((-1,) + (1,) * (x.ndim - 1)), x, 0.0), g
             )
             upd, st = self.opt.update(g, st, z)
-            return PT.project_unit(optax.apply_updates(z, upd)), st, s, jnp.sum(~ok)
+            return PT.project_unit(optax.apply_updates(z, upd)), st, jnp.sum(~ok)
 
-        self.grad_step = jax.jit(grad_step)
+        self._update = jax.jit(update)
+
+    def grad_step(self, z, st, keys, variables=None):
+        """One projected Adam step of a batch: (z, optimiser state, summaries, count of
+        episodes whose gradient was not finite and was replaced by zero)."""
+        (_, s), g = self.value_and_grad(z, keys, variables)
+        z, st, bad = self._update(z, st, g)
+        return z, st, s, bad
 
     def nominal(self, episodes: int, seed: int = 0, batch: int = 64) -> dict:
         """Per-episode numpy summaries of the unperturbed episodes."""

@@ -92,26 +92,39 @@ def test_zero_perturbation_is_nominal_and_offset_bounded(tiny_loop):
     assert np.abs(np.asarray(d1) - np.asarray(d0)).max() > 1e-4
 
 
-def test_gradient_step_lowers_objective(tiny_loop):
-    """The gradient through the loop is finite and not zero, and a small projected step
+@pytest.fixture(scope="module")
+def searcher(tiny_loop):
+    return F.Searcher(tiny_loop)
+
+
+def _batch_keys():
+    return jnp.stack([jax.random.PRNGKey(4), jax.random.PRNGKey(5)])
+
+
+def test_gradient_step_lowers_objective(searcher):
+    """The gradient through the loop (the searcher's vmapped ``value_and_grad``, the
+    program the gradient search runs) is finite and not zero, and a small projected step
     against it lowers the objective J (soft-min distance and the other terms)."""
-    cl = tiny_loop
-    key = jax.random.PRNGKey(4)
-    z = jax.tree_util.tree_map(lambda x: 0.3 * x, PT.sample_unit(jax.random.PRNGKey(2)))
-    vg = jax.jit(jax.value_and_grad(lambda zz: F.evaluate(cl, key, zz)[0]))
-    j0, g = vg(z)
-    gn = float(jnp.sqrt(sum(jnp.sum(x * x) for x in jax.tree_util.tree_leaves(g))))
-    assert np.isfinite(gn) and float(jnp.abs(g.ms_knots).max()) > 0
+    z = jax.tree_util.tree_map(
+        lambda a, b: 0.3 * jnp.stack([a, b]),
+        PT.sample_unit(jax.random.PRNGKey(2)),
+        PT.sample_unit(jax.random.PRNGKey(3)),
+    )
+    (j0, _), g = searcher.value_and_grad(z, _batch_keys(), None)
+    for x in jax.tree_util.tree_leaves(g):
+        assert np.isfinite(np.asarray(x)).all()
+    g0 = jax.tree_util.tree_map(lambda x: x[0], g)
+    gn = float(jnp.sqrt(sum(jnp.sum(x * x) for x in jax.tree_util.tree_leaves(g0))))
+    assert gn > 0 and float(jnp.abs(g0.ms_knots).max()) > 0
     z1 = PT.project_unit(jax.tree_util.tree_map(lambda a, b: a - 0.02 * b / gn, z, g))
-    j1, _ = vg(z1)
-    assert float(j1) < float(j0)
+    (j1, _), _ = searcher.value_and_grad(z1, _batch_keys(), None)
+    assert float(j1[0]) < float(j0[0])
 
 
-def test_searches_spend_equal_budgets(tiny_loop):
+def test_searches_spend_equal_budgets(searcher):
     """Both searches spend episodes x steps evaluations; the tracked lowest distance
     never rises, and every tracked point lies in the search space."""
-    s = F.Searcher(tiny_loop)
-    out = {m: s.search(m, 2, 2, seed=1, batch=2) for m in ("gradient", "random")}
+    out = {m: searcher.search(m, 2, 2, seed=1, batch=2) for m in ("gradient", "random")}
     for r in out.values():
         assert r["evaluations"] == 4 and len(r["history"]) == 2
         assert r["history"][1] <= r["history"][0]
@@ -124,7 +137,8 @@ def test_scenario_replays_bit_exactly(tmp_path, capsys):
     """A scenario saved from falsify's replay function replays through `jspartan
     closed-loop --scenario` with the same summary, bit for bit; an edited expected
     value is reported as a difference with exit status 1."""
-    loop = dict(perception="noisy", physics="kinematic", episode_s=4.0, adversarial=1.0,
+    # The regression scenarios' loop (tests/scenarios): its replay program is compiled once.
+    loop = dict(perception="oracle", physics="kinematic", episode_s=20.0, adversarial=1.0,
                 yield_alpha=0.0)  # fmt: skip
     cl = F.make_loop(loop["perception"], loop["physics"], loop["episode_s"], loop["adversarial"])
     pert = PT.from_unit(PT.sample_unit(jax.random.PRNGKey(3)))

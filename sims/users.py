@@ -248,7 +248,7 @@ def at_phase(user: UserParams, phase, spread=1.0) -> UserParams:
     """``user`` while working towards phase ``phase + 1`` (clipped to 5; ``phase`` the
     current phase, a scalar), as the SPARTAN operator reads them: speed times that phase's
     ``phase_skill``, reaction and hesitations divided by it, ``place_miss`` times its
-    ``phase_miss`` and capped at PLACE_MISS_CAP. A skill above 1 makes the hand no quicker
+    ``phase_miss`` and capped at PLACE_MISS_CAP (or the user's own, if higher). A skill above 1 makes the hand no quicker
     than the population's quickest: speed at most the top of SPEED_RANGE, reaction at least
     the bottom of REACTION_RANGE (times ``speed_scale``, pulled toward the midpoints by the
     pace ``spread`` as :func:`compress_pace` does), or the user's own if quicker still. Ones
@@ -262,7 +262,9 @@ def at_phase(user: UserParams, phase, spread=1.0) -> UserParams:
         speed=jnp.minimum(user.speed * skill, jnp.maximum(v_top, user.speed)),
         reaction=jnp.maximum(user.reaction / skill, jnp.minimum(r_low, user.reaction)),
         hesitation_s=user.hesitation_s / skill,
-        place_miss=jnp.minimum(user.place_miss * user.phase_miss[k], PLACE_MISS_CAP),
+        place_miss=jnp.minimum(
+            user.place_miss * user.phase_miss[k], jnp.maximum(PLACE_MISS_CAP, user.place_miss)
+        ),
     )
 
 

@@ -661,6 +661,8 @@ def test_a_forced_placement_miss_is_recovered_in_mjx(monkeypatch):
     t = L.RING_TUBE + 1e-4
     pos = jnp.array([(-0.05, 0.0, t), (*g, t), (*g, 3.05 * t), (*g, 5.1 * t)], jnp.float32)
     user = sample_user(jax.random.PRNGKey(0)).replace(
+        phase_skill=jnp.ones(6),  # the same user in every phase
+        phase_miss=jnp.ones(6),
         place_miss=jnp.float32(1.0),
         place_err=jnp.float32(0.009),
         tremor=jnp.float32(0.0),
@@ -951,7 +953,8 @@ def test_episodes_of_one_user_differ_in_form_only_with_episode_spread():
 def test_at_phase_reads_the_phase_being_worked_towards_and_ones_change_no_bit():
     """``sims.users.at_phase``: in phase p the user works at ``phase_skill[p + 1]`` (speed
     times it, reaction and hesitations divided by it) and misaims releases with
-    ``place_miss * phase_miss[p + 1]`` capped at PLACE_MISS_CAP; a skill above 1 makes no
+    ``place_miss * phase_miss[p + 1]`` capped at PLACE_MISS_CAP (a user's own probability
+    above it is kept); a skill above 1 makes no
     hand quicker than the population's quickest (or the user's own, if quicker); phase 5
     reads entry 5; with ones every field keeps its bits."""
     from sims import users as U
@@ -973,6 +976,9 @@ def test_at_phase_reads_the_phase_being_worked_towards_and_ones_change_no_bit():
     assert float(at1.speed) == pytest.approx(want_v)
     assert float(at1.reaction) == pytest.approx(max(float(user.reaction) / 2, r_low))
     assert float(at1.place_miss) == pytest.approx(U.PLACE_MISS_CAP)  # 10x, capped
+    careless = u.replace(place_miss=jnp.float32(0.9))  # above the cap already: kept
+    assert float(U.at_phase(careless, 1).place_miss) == pytest.approx(0.9)
+    assert float(U.at_phase(careless, 4).place_miss) == pytest.approx(0.45)  # 0.5x: lowered
     for p in (4, 5):
         want = min(1.25 * float(user.speed), max(v_top, float(user.speed)))
         assert float(U.at_phase(u, p).speed) == pytest.approx(want)
@@ -1050,7 +1056,7 @@ def test_phase_skill_and_misses_move_the_phase_durations_the_way_they_say(monkey
 
     cfg = load_config(
         "spartan:tiny",
-        ["sim.episode_s_max=60.0", "sim.physics=mujoco", "sim.episode_spread=0.0"],
+        ["sim.episode_s_max=30.0", "sim.physics=mujoco", "sim.episode_spread=0.0"],
     )
     real = spartan_task.episode_users
 

@@ -205,10 +205,10 @@ class Searcher:
 
         self._update = jax.jit(update)
 
-    def grad_step(self, z, st, keys, variables=None):
+    def grad_step(self, z, st, keys):
         """One projected Adam step of a batch: (z, optimiser state, summaries, count of
         episodes whose gradient was not finite and was replaced by zero)."""
-        (_, s), g = self.value_and_grad(z, keys, variables)
+        (_, s), g = self.value_and_grad(z, keys, self.variables)
         z, st, bad = self._update(z, st, g)
         return z, st, s, bad
 
@@ -256,8 +256,7 @@ class Searcher:
                 parts, new_z = [], []
                 for c, (a, b) in enumerate(chunks):
                     zc = _rows(z, a, b)
-                    zn, states[c], sc, bad = self.grad_step(zc, states[c], keys[a:b],
-                                                            self.variables)  # fmt: skip
+                    zn, states[c], sc, bad = self.grad_step(zc, states[c], keys[a:b])
                     nonfinite += int(bad)
                     new_z.append(zn)
                     parts.append({k: np.asarray(v) for k, v in sc.items()})

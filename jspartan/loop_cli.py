@@ -172,13 +172,12 @@ def model_source(args, cl) -> dict:
     """What a model-mode scenario records of its network: the weights (``shipped``,
     ``random`` or the absolute --workdir), the config, the frame size, the seed (of random
     weights) and the sha256 of the weights file, so that a replay runs the same network."""
-    src = (
-        "random"
-        if args.random_weights
-        else os.path.abspath(args.workdir)
-        if args.workdir
-        else "shipped"
-    )
+    if args.random_weights:
+        src = "random"
+    elif args.workdir:
+        src = os.path.abspath(args.workdir)
+    else:
+        src = "shipped"
     return {"weights": src, "config": args.config, "image_size": int(cl.size),
             "seed": int(args.seed), "sha256": _weights_sha256(args)}  # fmt: skip
 

@@ -89,14 +89,14 @@ ANTICIPATE_EXP = (0.15, 1.0)
 # times a per-phase factor log-uniform in PHASE_THINK_RANGE, drawn independently for each
 # phase (a user slow to plan transfers may be quick to plan placements).
 THINK_S_RANGE = (0.05, 4.0)
+PHASE_THINK_RANGE = (0.2, 6.0)
+LOOK_P_RANGE = (0.0, 0.3)
+LOOK_S_RANGE = (2.0, 12.0)
 # Slow movers deliberate longer: both pause means are also times ``slowness ** pause_pace``,
 # slowness = sqrt((SPEED_MID / speed) * (reaction / REACTION_MID)) of the user as drawn (times
 # ``speed_scale``), in [0.5, 2]: at PAUSE_PACE 2.5 the slowest users plan about 5.7x as long
 # as the quickest (0: pauses independent of pace).
 PAUSE_PACE = 2.5
-PHASE_THINK_RANGE = (0.2, 6.0)
-LOOK_P_RANGE = (0.0, 0.3)
-LOOK_S_RANGE = (2.0, 12.0)
 # The form of the day: the same user varies between episodes. Each episode draws, at
 # ``episode_spread`` 1, a pace factor log-uniform in EPISODE_PACE_RANGE (speed times it,
 # reaction and hesitations divided by it), a pause factor log-uniform in EPISODE_PAUSE_RANGE
@@ -248,11 +248,11 @@ def at_phase(user: UserParams, phase, spread=1.0) -> UserParams:
     """``user`` while working towards phase ``phase + 1`` (clipped to 5; ``phase`` the
     current phase, a scalar), as the SPARTAN operator reads them: speed times that phase's
     ``phase_skill``, reaction and hesitations divided by it, ``place_miss`` times its
-    ``phase_miss`` and capped at PLACE_MISS_CAP (or the user's own, if higher). A skill above 1 makes the hand no quicker
-    than the population's quickest: speed at most the top of SPEED_RANGE, reaction at least
-    the bottom of REACTION_RANGE (times ``speed_scale``, pulled toward the midpoints by the
-    pace ``spread`` as :func:`compress_pace` does), or the user's own if quicker still. Ones
-    leave the user's bits unchanged."""
+    ``phase_miss`` and capped at PLACE_MISS_CAP (or the user's own, if higher). A skill
+    above 1 makes the hand no quicker than the population's quickest: speed at most the top
+    of SPEED_RANGE, reaction at least the bottom of REACTION_RANGE (times ``speed_scale``,
+    pulled toward the midpoints by the pace ``spread`` as :func:`compress_pace` does), or
+    the user's own if quicker still. Ones leave the user's bits unchanged."""
     k = jnp.clip(phase + 1, 0, 5)
     skill = user.phase_skill[k]
     s = user.speed_scale

@@ -198,7 +198,7 @@ def _summary(a) -> list[float]:
 # skill and misses off (``sims.users.at_phase`` with ones, which must leave every bit of the
 # recorded operators unchanged), the misaimed releases and pauses at scale 1 and the pauses
 # independent of the pace.
-_NO_PHASE_SKILL = (
+_RECORDED_SETTINGS = (
     "sim.phase_spread=0.0",
     "sim.place_miss_scale=1.0",
     "sim.pause_scale=1.0",
@@ -209,7 +209,7 @@ _NO_PHASE_SKILL = (
 def spartan_mjc(seconds: float, episodes: int, bimanual: bool = False) -> dict:
     from sims import spartan_task
 
-    sets = ["sim.physics=mujoco", f"sim.episode_s_max={seconds}", *_NO_PHASE_SKILL]
+    sets = ["sim.physics=mujoco", f"sim.episode_s_max={seconds}", *_RECORDED_SETTINGS]
     if bimanual:
         sets.append("sim.bimanual=1.0")
     cfg = load_config("spartan:tiny", sets)
@@ -219,7 +219,7 @@ def spartan_mjc(seconds: float, episodes: int, bimanual: bool = False) -> dict:
 def spartan_mjx() -> dict:
     from sims import rollout, spartan_task
 
-    cfg = load_config("spartan:tiny", ["sim.physics=mjx", *_NO_PHASE_SKILL])
+    cfg = load_config("spartan:tiny", ["sim.physics=mjx", *_RECORDED_SETTINGS])
     env = spartan_task.env_of(cfg)
     users = spartan_task.episode_users(cfg, spartan_task.users_of(cfg), np.arange(1))
     user = jax.tree_util.tree_map(lambda a: a[0], users)

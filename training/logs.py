@@ -9,9 +9,12 @@ from __future__ import annotations
 import csv
 import os
 
+from training.tfevents import EventWriter
+
 
 class MetricLogger:
-    """Appends ``{name: float}`` rows per step to CSV and TensorBoard (tensorboardX)."""
+    """Appends ``{name: float}`` rows per step to CSV and to a TensorBoard event file in
+    ``workdir/tb`` (:mod:`training.tfevents`; no TensorFlow or PyTorch import)."""
 
     def __init__(self, workdir: str, resume_step: int = 0, tensorboard: bool = True):
         self.path = os.path.join(workdir, "metrics.csv")
@@ -25,12 +28,8 @@ class MetricLogger:
             self._rewrite(keep)
         self.tb = None
         if tensorboard:
-            try:
-                from tensorboardX import SummaryWriter  # optional: TensorBoard
-
-                self.tb = SummaryWriter(os.path.join(workdir, "tb"), purge_step=resume_step + 1)
-            except ImportError:  # logs still go to CSV
-                self.tb = None
+            purge = resume_step + 1 if resume_step > 0 else None
+            self.tb = EventWriter(os.path.join(workdir, "tb"), purge_step=purge)
 
     def _rewrite(self, rows):
         tmp = self.path + ".tmp"
@@ -49,9 +48,7 @@ class MetricLogger:
         with open(self.path, "a", newline="") as f:
             csv.DictWriter(f, self.fields, extrasaction="ignore").writerow(row)
         if self.tb is not None:
-            for k, v in row.items():
-                if k != "step":
-                    self.tb.add_scalar(k, v, step)
+            self.tb.add_scalars(row["step"], {k: v for k, v in row.items() if k != "step"})
 
     def close(self) -> None:
         if self.tb is not None:

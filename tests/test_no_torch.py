@@ -4,9 +4,9 @@ Why: torch imported into a process that already runs a CUDA JAX backend can end 
 no traceback (a oneMKL load failure of ``libtorch_cpu.so``), and PyTorch is installed
 beside JAX on most machines of this field. The test puts a ``torch`` package first on the
 path whose import ends the process with status 3, then, in that process, imports every
-module of the library and runs a tiny train, eval, closed loop (model
-perception, kinematic arms) and a bench target (whose subprocess inherits the path). Compared against: exit
-status 0 and each command's own result; status 3 names torch.
+module of the library and runs a tiny train, eval, closed loop (model perception,
+kinematic arms) and a bench target (whose subprocess inherits the path). Compared
+against: exit status 0 and each command's own result; status 3 names torch.
 """
 
 import os

@@ -38,7 +38,7 @@ import time
 
 import numpy as np
 
-from jspartan import files, weights
+from jspartan import files, platforms, weights
 from jspartan.errors import UserError
 from jspartan.options import add_overwrite, float_in, int_at_least, nonneg_int, positive_float
 
@@ -403,8 +403,7 @@ def run(args) -> int:
         return run_scenario(args, dest)
     check_inputs(args)
     cl, variables = build(args)
-    gpu = jax.default_backend() != "cpu"
-    batch = args.batch or (min(args.episodes, 4096 if gpu else 8))
+    batch = platforms.loop_batch(args.episodes, platforms.current_platform(), args.batch or 0)
     t0 = time.time()
     log = None if args.json else print
     s, traj0 = evaluate(cl, variables, args.episodes, batch, args.seed, log)

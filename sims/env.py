@@ -37,6 +37,7 @@ import numpy as np
 from flax import struct
 from mujoco import mjx
 
+from jspartan import platforms
 from jspartan.errors import UserError
 from jspartan.shapes import check_finite, check_shape
 from sims import layout as L
@@ -69,20 +70,16 @@ def full_precision(fn):
     return wrapped
 
 
-SOLVER_MODES = ("loops", "unrolled", "scanned", "auto")
+SOLVER_MODES = platforms.SOLVER_MODES
 
 
 def solver_mode(mode: str, what: str = "sim.solver") -> str:
-    """The solver mode that config ``sim.solver`` names: ``loops`` (MJX's own), ``unrolled``
-    or ``scanned`` (fixed-length masked loops, :mod:`sims.solver_unroll`), or ``auto``:
-    unrolled on an accelerator (on one H100 1.30x the scanned step at the dataset's 46
-    scenes and 1.13x at 4096 envs, docs/bench/sim.md), loops on CPU. ``what`` names the
-    setting in the error for a bad ``mode``."""
-    if mode not in SOLVER_MODES:
-        raise UserError(f"{what}={mode!r}: use one of {', '.join(SOLVER_MODES)}")
-    if mode == "auto":
-        return "loops" if jax.devices()[0].platform == "cpu" else "unrolled"
-    return mode
+    """The solver mode that config ``sim.solver`` names on this process's platform:
+    ``loops`` (MJX's own), ``unrolled`` or ``scanned`` (fixed-length masked loops,
+    :mod:`sims.solver_unroll`), or ``auto`` (:func:`jspartan.platforms.solver`: unrolled
+    on an accelerator, loops on CPU). ``what`` names the setting in the error for a bad
+    ``mode``."""
+    return platforms.solver(mode, platforms.current_platform(), what)
 
 
 N_RINGS = len(L.RING_COLOURS)

@@ -17,40 +17,40 @@ that the operator and the phase rule read. MuJoCo C integrates in float64 where 
 float32, so trajectories agree closely over a few ticks and then diverge as any two
 contact-rich simulations do (compared in ``tests/test_sims_mjc.py``).
 
-Scenes are split over ``threads`` host threads (``mj_step`` releases the GIL); a scene whose
-episode has ended is no longer stepped.
+Scenes are split over worker processes (:mod:`sims.mjc_worker`), one per host core by
+default; a scene whose episode has ended is no longer stepped.
 """
 
 from __future__ import annotations
 
-import concurrent.futures
-import math
+import os
+import subprocess
+import sys
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 from flax import struct
 
+from jspartan import platforms
 from jspartan.errors import UserError
 from sims import layout as L
+from sims import mjc_worker as W
 from sims import rotations as R
 from sims.env import MAX_ANG, MAX_LIN, PegRingEnv
 
-PHYSICS_MODES = ("mjx", "mujoco", "auto")
+PHYSICS_MODES = platforms.PHYSICS_MODES
 # A velocity can exceed its cap only if one of its components exceeds cap / sqrt(3); the
 # smaller (linear) bound is applied to every component, so the exact cap runs whenever it
 # could bind (and, harmlessly, when a ring spins faster than 0.46 rad/s).
 _LIN_BOUND = MAX_LIN / 3.0**0.5
 
 
-def physics_mode(mode: str, what: str = "sim.physics") -> str:
-    """``mjx`` or ``mujoco`` (C); ``auto``: MuJoCo C on a CPU, MJX on an accelerator."""
-    if mode not in PHYSICS_MODES:
-        raise UserError(f"{what}={mode!r}: use one of {', '.join(PHYSICS_MODES)}")
-    if mode == "auto":
-        return "mujoco" if jax.devices()[0].platform == "cpu" else "mjx"
-    return mode
+def physics_mode(mode: str, what: str = "sim.physics", scenes: int | None = None) -> str:
+    """``mjx`` or ``mujoco`` (C) on this process's platform; ``auto``: MuJoCo C on a CPU and,
+    on an accelerator, for a batch of ``scenes`` small for the host's cores
+    (:func:`jspartan.platforms.physics`)."""
+    return platforms.physics(mode, platforms.current_platform(), scenes, what=what)
 
 
 @struct.dataclass
@@ -100,84 +100,121 @@ def home_tip() -> np.ndarray:
 
 
 class MjcScenes:
-    """``n`` scenes of ``env``'s model, one ``MjData`` each, stepped on the host."""
+    """``n`` scenes of ``env``'s model, one ``MjData`` each, stepped on the host by
+    ``workers`` processes (:mod:`sims.mjc_worker`; 1: in this process). Worker ``w`` owns
+    scenes ``w, w + workers, ...``; every call sends each worker its scenes' writes first
+    and then collects the answers, so the workers step in parallel."""
 
-    def __init__(self, env: PegRingEnv, n: int, threads: int = 2):
-        self.m = env.mj_model
+    def __init__(self, env: PegRingEnv, n: int, workers: int = 1):
         if not env.tools_are_all_mocaps:
             raise UserError("the MuJoCo C path needs the instruments to be every mocap body")
-        self.data = [mujoco.MjData(self.m) for _ in range(n)]
-        self.qp = np.asarray(env.ids.ring_qpos)[:, None] + np.arange(7)[None]  # (4, 7)
-        self.qv = np.asarray(env.ids.ring_qvel)[:, None] + np.arange(6)[None]  # (4, 6)
-        self.body = np.asarray(env.ids.ring_body)
-        self.threads = max(1, min(int(threads), n))
-        self.pool = concurrent.futures.ThreadPoolExecutor(self.threads)
+        self.n = n
+        self.workers = max(1, min(int(workers), n))
+        qp = np.asarray(env.ids.ring_qpos)[:, None] + np.arange(7)[None]  # (4, 7)
+        qv = np.asarray(env.ids.ring_qvel)[:, None] + np.arange(6)[None]  # (4, 6)
+        spec = dict(
+            model=env.mj_model,
+            qp=qp,
+            qv=qv,
+            body=np.asarray(env.ids.ring_body),
+            caps=(_LIN_BOUND, MAX_LIN, MAX_ANG),
+        )
+        self.owned = [np.arange(w, n, self.workers) for w in range(self.workers)]
+        self.local = None
+        self.procs = []
+        if self.workers == 1:
+            self.local = W.Scenes(dict(spec, n=n))
+            return
+        script = os.path.join(os.path.dirname(os.path.abspath(__file__)), "mjc_worker.py")
+        try:
+            for own in self.owned:
+                p = subprocess.Popen(
+                    [sys.executable, script], stdin=subprocess.PIPE, stdout=subprocess.PIPE
+                )
+                self.procs.append(p)
+                W.send(p.stdin, ("init", dict(spec, n=len(own))))
+            self._answers()
+        except BaseException:
+            self.close()
+            raise
+
+    def _answers(self) -> list:
+        out = []
+        for p in self.procs:
+            try:
+                status, result = W.receive(p.stdout)
+            except EOFError:
+                raise RuntimeError(
+                    f"a MuJoCo C worker process ended (exit status {p.poll()}): see its stderr"
+                ) from None
+            if status != "ok":
+                raise RuntimeError(f"a MuJoCo C worker failed: {result}")
+            out.append(result)
+        return out
+
+    def _gather(self, parts) -> tuple:
+        """Per-worker (pos, quat, qvel) back in scene order."""
+        full = [np.empty((self.n, *a.shape[1:]), a.dtype) for a in parts[0]]
+        for own, part in zip(self.owned, parts):
+            for f, a in zip(full, part):
+                f[own] = a
+        return tuple(full)
 
     def reset(self, ring_qpos, mocap_pos, mocap_quat) -> None:
         """Rings at ``ring_qpos`` (n, 4, 7), at rest; instruments at the mocap poses."""
-        for i, d in enumerate(self.data):
-            mujoco.mj_resetData(self.m, d)
-            d.qpos[self.qp] = ring_qpos[i]
-            d.mocap_pos[:] = mocap_pos[i]
-            d.mocap_quat[:] = mocap_quat[i]
-            mujoco.mj_forward(self.m, d)
+        args = [np.asarray(a, np.float64) for a in (ring_qpos, mocap_pos, mocap_quat)]
+        if self.local is not None:
+            self._last = self.local.reset(*args)
+            return
+        for p, own in zip(self.procs, self.owned):
+            W.send(p.stdin, ("reset", [a[own] for a in args]))
+        self._last = self._gather(self._answers())
 
     def read(self):
         """(ring_pos (n, 4, 3), ring_quat (n, 4, 4), qvel (n, nv)) as float32."""
-        pos = np.stack([d.xpos[self.body] for d in self.data]).astype(np.float32)
-        quat = np.stack([d.xquat[self.body] for d in self.data]).astype(np.float32)
-        qvel = np.stack([d.qvel for d in self.data]).astype(np.float32)
-        return pos, quat, qvel
-
-    def _step(self, d, mocap_pos, mocap_quat, held, ring_qpos, ring_qvel):
-        """One substep of one scene, as ``PegRingEnv.step`` does it in MJX; ``held``: a
-        boolean mask of the held rings, or None when no ring is held."""
-        d.mocap_pos[:] = mocap_pos
-        d.mocap_quat[:] = mocap_quat
-        if held is not None:
-            d.qpos[self.qp[held]] = ring_qpos[held]
-            d.qvel[self.qv[held]] = ring_qvel[held]
-        old = (d.qpos.copy(), d.xpos.copy(), d.xquat.copy(), d.time)
-        mujoco.mj_step(self.m, d)
-        # This runs every physics step: small-array checks in plain Python (numpy's
-        # reductions cost several microseconds each at this size), norms only when a
-        # component could be over its cap.
-        qv = d.qvel.tolist()
-        if max(qv) > _LIN_BOUND or min(qv) < -_LIN_BOUND:
-            v = d.qvel.reshape(-1, 6)
-            for part, cap in ((v[:, :3], MAX_LIN), (v[:, 3:], MAX_ANG)):
-                norm = np.sqrt(np.einsum("ij,ij->i", part, part))[:, None]
-                part *= np.minimum(1.0, cap / np.maximum(norm, 1e-12))
-        if not math.isfinite(sum(qv) + sum(d.qpos.tolist())):
-            d.qpos[:], d.xpos[:], d.xquat[:], d.time = old
-            d.qvel[:] = 0.0
-            d.qacc_warmstart[:] = 0.0
+        return self._last
 
     def step(self, writes: dict, active: np.ndarray) -> None:
         """Runs one tick's substeps on every ``active`` scene; ``writes`` holds the numpy
         arrays of :meth:`sims.env.PegRingEnv.tick_writes` with a leading scene axis."""
-        idx = np.flatnonzero(active)
-        if len(idx) == 0:
+        if not np.any(active):
             return
         mp = np.asarray(writes["mocap_pos"], np.float64)
         mq = np.asarray(writes["mocap_quat"], np.float64)
         rq = np.asarray(writes["ring_qpos"], np.float64)
         rv = np.asarray(writes["ring_qvel"], np.float64)
         held = np.asarray(writes["held"], bool)
-        n_sub = mp.shape[1]
 
-        def run(group):
-            for i in group:
-                d, h = self.data[i], (held[i] if held[i].any() else None)
-                for s in range(n_sub):
-                    self._step(d, mp[i, s], mq[i, s], h, rq[i, s], rv[i, s])
+        def jobs(own):
+            out = []
+            for j, i in enumerate(own):
+                if active[i]:
+                    h = held[i] if held[i].any() else None
+                    out.append((j, mp[i], mq[i], h, rq[i], rv[i]))
+            return out
 
-        groups = [g for g in np.array_split(idx, self.threads) if len(g)]
-        for f in [self.pool.submit(run, g) for g in groups]:
-            f.result()
+        if self.local is not None:
+            self._last = self.local.step(jobs(range(self.n)))
+            return
+        for p, own in zip(self.procs, self.owned):
+            W.send(p.stdin, ("step", jobs(own)))
+        self._last = self._gather(self._answers())
 
     def close(self) -> None:
-        self.pool.shutdown(wait=True)
+        for p in self.procs:
+            try:
+                W.send(p.stdin, ("close", None))
+                p.stdin.close()
+            except OSError:  # the worker already ended
+                pass
+        for p in self.procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+            p.stdout.close()
+        self.procs = []
 
 
 def ring_qpos0(ring_pos, ring_yaw) -> jax.Array:

@@ -12,13 +12,13 @@ from __future__ import annotations
 
 import concurrent.futures
 import functools
-import os
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
+from jspartan import platforms
 from jspartan.errors import UserError
 from sims import vocab
 from sims.env import PegRingEnv, solver_mode
@@ -132,8 +132,9 @@ def chunk_ended(phase, n_ticks: int, hold_ticks: int) -> bool:
 
 def make_chunk_runner(cfg):
     """Returns ``run(indices (C,), progress=None) -> dict of numpy arrays (C, T, ...)``,
-    with the physics that ``sim.physics`` names (:func:`sims.mjc_physics.physics_mode`):
-    MJX (below) or MuJoCo C (:func:`make_mjc_chunk_runner`).
+    with the physics that ``sim.physics`` names for the platform's chunk of episodes
+    (:func:`sims.mjc_physics.physics_mode`): MJX (below) or MuJoCo C
+    (:func:`make_mjc_chunk_runner`).
 
     A chunk runs in device calls of ``SEGMENT_S`` simulated seconds (two compiles: the
     initial board and one segment; both shared by configs of any episode length and
@@ -143,7 +144,8 @@ def make_chunk_runner(cfg):
     ``rollout`` of ``n_ticks`` (same keys, same tick function); ``T`` is the ticks run, at
     most ``n_ticks``. ``progress(ticks_done)`` is called after each segment.
     """
-    if physics_mode(cfg.sim.get("physics", "mjx")) == "mujoco":
+    chunk = platforms.dataset_chunk(cfg, platforms.current_platform(), jax.device_count())
+    if physics_mode(cfg.sim.get("physics", "mjx"), scenes=chunk) == "mujoco":
         return make_mjc_chunk_runner(cfg)
     env = env_of(cfg)
     users = users_of(cfg)
@@ -214,13 +216,25 @@ def make_chunk_runner(cfg):
     return run
 
 
-def make_mjc_chunk_runner(cfg, threads: int | None = None):
+def make_mjc_chunk_runner(cfg, workers: int | None = None):
     """The chunk runner of :func:`make_chunk_runner` with MuJoCo C physics
     (:mod:`sims.mjc_physics`): the same episode keys, initial boards, operator, arms and
-    labels; the rings stepped by ``mj_step`` on ``threads`` host threads (default: every
-    core, at most one per scene). A scene is no longer stepped once its episode has ended,
-    and the chunk stops when every episode has (frames past an episode's end are not
-    stored), so a chunk costs the sum of its episodes' lengths."""
+    labels; the rings stepped by ``mj_step`` in ``workers`` host processes (default: every
+    core, at most one per scene; the same bytes with any number). A scene is no longer
+    stepped once its episode has ended, and the chunk stops when every episode has (frames
+    past an episode's end are not stored), so a chunk costs the sum of its episodes'
+    lengths.
+
+    The operator, the arms and the labels run on the host's CPU device whatever JAX's
+    default device is: each tick exchanges a few arrays with the physics, and on an
+    accelerator the round trips of a per-tick device call cost more than the operator
+    (docs/SIMULATOR.md, "Physics")."""
+    host = jax.devices("cpu")[0]
+    with jax.default_device(host):
+        return _mjc_chunk_runner(cfg, workers, host)
+
+
+def _mjc_chunk_runner(cfg, workers, host):
 
     env = env_of(cfg)
     users = users_of(cfg)
@@ -253,12 +267,16 @@ def make_mjc_chunk_runner(cfg, threads: int | None = None):
         return hs, next_phase(hs, phase)
 
     def run(indices, progress=None):
+        with jax.default_device(host):
+            return run_on_host(indices, progress)
+
+    def run_on_host(indices, progress):
         idx = np.asarray(indices, np.int32)
         c = len(idx)
         user = jax.tree_util.tree_map(jnp.asarray, episode_users(cfg, users, idx))
         qpos0, mpos, mquat, op, k_run = start(jnp.asarray(idx))
         keys = np.asarray(split_b(k_run))  # (C, n, 2): rollout_init's per-tick keys
-        scenes = MjcScenes(env, c, threads or min(os.cpu_count() or 1, c))
+        scenes = MjcScenes(env, c, workers or min(platforms.host_cores(), c))
         try:
             scenes.reset(np.asarray(qpos0), np.asarray(mpos), np.asarray(mquat))
             rp, rq, qv = scenes.read()

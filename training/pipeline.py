@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import ml_collections
 
+from jspartan import platforms
 from jspartan.errors import UserError
 from jspartan.models import DTYPES, SpartanNet
 from sims import render as sim_render
@@ -26,10 +27,9 @@ Frame = sim_render.Frame  # the renderer's input type, re-exported under its old
 
 
 def compute_dtype(name: str) -> str:
-    """``auto`` -> bfloat16 on GPU/TPU (tensor cores), float32 on CPU."""
-    if name != "auto":
-        return name
-    return "float32" if jax.default_backend() == "cpu" else "bfloat16"
+    """``auto`` -> bfloat16 on GPU/TPU (tensor cores), float32 on CPU
+    (:func:`jspartan.platforms.compute_dtype`)."""
+    return platforms.compute_dtype(name, platforms.current_platform())
 
 
 def build_model(cfg: ml_collections.ConfigDict) -> nn.Module:

@@ -43,6 +43,7 @@ import shutil
 import subprocess
 from dataclasses import dataclass, field
 
+from jspartan import platforms
 from jspartan.errors import UserError
 
 # A command module: `jspartan` imports it to build the parser, so jax and the computing
@@ -299,7 +300,6 @@ def _stage_saras(cfg, workdir, variants, lookahead, log):
 
 
 def _stage_closed_loop(scale: Scale, saras_spec: str, edsk_workdir: str, perception, dest):
-    import jax
 
     from jspartan import loop_cli as LC
 
@@ -316,8 +316,9 @@ def _stage_closed_loop(scale: Scale, saras_spec: str, edsk_workdir: str, percept
         seed=0,
     )
     cl, variables = LC.build(args)
-    gpu = jax.default_backend() != "cpu"
-    batch = scale.loop_batch or min(scale.loop_episodes, 4096 if gpu else 8)
+    batch = platforms.loop_batch(
+        scale.loop_episodes, platforms.current_platform(), scale.loop_batch
+    )
     s, traj0 = LC.evaluate(cl, variables, scale.loop_episodes, batch, seed=0)
     agg = LC.aggregate(s)
     agg["distance_violations_feasible"] = agg["distance_violations"]

@@ -24,7 +24,7 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
-from jspartan import files
+from jspartan import files, platforms
 from jspartan.config import load_config
 from jspartan.data import dataset as D
 from jspartan.errors import UserError
@@ -74,18 +74,10 @@ def _task_module(task):
 
 
 def chunk_size(cfg, platform: str, n_devices: int) -> int:
-    """Episodes per vmapped call: a function of the config and the machine only.
-
-    CPU: ``sim.chunk`` (small: XLA deadlock with large MJX batches, docs/bench/sim.md);
-    accelerators: ``sim.chunk_gpu``; never more than the dataset's episodes (a
-    4-episode CPU run does not pad to 16 scenes). It does not depend on how many
-    episodes are left, so a resumed run compiles the same batch shape and writes
-    the same bytes as an uninterrupted one. Rounded up to a multiple of the
-    device count, so that episodes shard evenly.
-    """
-    chunk = int(cfg.sim.chunk) if platform == "cpu" else int(cfg.sim.chunk_gpu)
-    chunk = min(chunk, int(cfg.episodes))
-    return -(-chunk // n_devices) * n_devices
+    """Episodes per vmapped call: a function of the config and the machine only
+    (:func:`jspartan.platforms.dataset_chunk`; a 4-episode CPU run does not pad to 16
+    scenes, and it does not depend on how many episodes are left)."""
+    return platforms.dataset_chunk(cfg, platform, n_devices)
 
 
 def scene_checksum(task: str) -> str:
@@ -156,7 +148,7 @@ def generate(cfg, out: str, progress: bool = True) -> dict:
     for folder in (out, os.path.join(out, "episodes")):
         files.remove_stale_temporaries(folder)
     if todo:
-        chunk = chunk_size(cfg, jax.devices()[0].platform, jax.device_count())
+        chunk = chunk_size(cfg, platforms.current_platform(), jax.device_count())
         bar = tqdm(total=len(todo), desc=f"generate {cfg.task}", unit="ep", disable=not progress)
         for s in range(0, len(todo), chunk):
             idx = todo[s : s + chunk]

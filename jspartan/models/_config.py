@@ -7,6 +7,7 @@ import dataclasses
 import jax.numpy as jnp
 import ml_collections
 
+from jspartan import platforms
 from jspartan.errors import UserError
 
 DTYPES = {"float32": jnp.float32, "bfloat16": jnp.bfloat16, "float16": jnp.float16}
@@ -26,6 +27,8 @@ def module_kwargs(cls, cfg: ml_collections.ConfigDict, overrides: dict) -> dict:
             f"unknown {cls.__name__} config keys {unknown}: remove them or fix the typo"
         )
     for k in ("dtype", "param_dtype"):
+        if kw.get(k) == "auto":  # the platform's: jspartan.platforms.compute_dtype
+            kw[k] = platforms.compute_dtype("auto", platforms.current_platform())
         if isinstance(kw.get(k), str):
             if kw[k] not in DTYPES:
                 raise UserError(f"model.{k} must be one of {sorted(DTYPES)}, got {kw[k]!r}")

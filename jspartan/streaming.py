@@ -7,8 +7,9 @@ Each predictor is a pair of pure functions over an immutable state::
     state, out = jax.jit(streamer.step)(state, frame)            # (B, H, W, 3)
     state, out = jax.jit(saras.step)(state, frame, kinematics)   # + (B, kin_dim)
 
-Use ``streamer.jit_step()`` (jit with the state donated) in a control loop: the
-state carries the variables, and without donation every step would copy them.
+Use ``streamer.jit_step()`` in a control loop: jitted with the state's buffers
+donated (updated in place, not copied every frame) and the variables it carries
+passed read-only apart from them (fewer arrays through every call).
 
 A new frame costs one backbone pass: the state keeps a buffer of per-frame
 embeddings (SpartanNet: the last T projected embeddings; EdSkResNet: the last
@@ -82,9 +83,30 @@ def _check_frame(frame: jax.Array, image_size, batch: int) -> None:
 
 class _Streamer:
     def jit_step(self):
-        """``jax.jit(self.step)`` donating the state: the buffers and the variables the
-        state carries are updated in place instead of copied on every frame."""
-        return jax.jit(self.step, donate_argnums=0)
+        """``step`` jitted for a control loop: the same ``(state, frame[, kinematics]) ->
+        (state, out)``, with the state's buffers donated (updated in place) and its
+        ``variables`` passed apart, read-only and not returned.
+
+        Why apart: a call's host cost grows with the arrays it takes and gives back, and the
+        variables are most of them (a ResNet-18 SpartanNet state holds 225 arrays, all but
+        two of them weights). Donating and returning them costs a new array object per
+        weight per frame for values that never change; passed apart, the returned state
+        holds the caller's own ``variables`` object. On a 2-core CPU with the tiny network
+        this cut the per-frame host time by ~35 % (docs/BENCHMARKS.md, "Models")."""
+        step = self.step
+
+        def body(variables, rest, *inputs):
+            new, out = step(rest.replace(variables=variables), *inputs)
+            return new.replace(variables=None), out
+
+        inner = jax.jit(body, donate_argnums=1)
+
+        def call(state, *inputs):
+            new, out = inner(state.variables, state.replace(variables=None), *inputs)
+            return new.replace(variables=state.variables), out
+
+        call._cache_size = inner._cache_size  # compiles so far (tests: no recompilation)
+        return call
 
 
 @struct.dataclass

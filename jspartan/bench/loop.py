@@ -8,10 +8,11 @@ Measures the whole loop (``ClosedLoop.run``, jitted, vmapped over
 wall second, then each stage's jitted batch alone on the same batch of
 episode states: ``sim`` (``substeps`` MJX steps of both arms), ``render``
 (the ray caster with the episode's cached static background), ``perception``
-(one streaming EdSkResNet step) and ``mpc`` (one ``mpc.solve``). A stage's
-time per episode batch is its median tick time x ticks; ``other`` is the full
-loop minus the four (supervisor, surgeon, labels, bookkeeping, fusion gains
-count negative here). Model weights are random (the speed does not depend on
+(one streaming EdSkResNet step), ``mpc`` (one ``mpc.solve``), ``surgeon`` (the
+scripted surgeon's step) and ``supervisor`` (the supervisor with the true stage,
+goals and delivery test it reads). A stage's time per episode batch is its median
+tick time x ticks; ``other`` is the full loop minus the six (the scan's carry and
+bookkeeping; gains from fusing stages in one program count negative here). Model weights are random (the speed does not depend on
 them).
 """
 
@@ -46,11 +47,13 @@ def bench(args) -> dict:
 
     import mpc
     from jspartan import loop as LP
+    from jspartan import supervisor as SV
     from jspartan.config import load_config
     from jspartan.loop_cli import load_variables
     from sims import layout as L
     from sims import render as sim_render
     from sims import saras_layout as S
+    from sims import saras_operators as O
     from sims import saras_scene
 
     cfg = LP.default_config()
@@ -104,6 +107,23 @@ def bench(args) -> dict:
                       env.tip[:, S.MS_ARM, :3]], 1)  # fmt: skip
     split["mpc"] = timed(jax.jit(jax.vmap(solve)), carry.mpc, env.tip[:, S.AS_ARM], obst,
                          reps=args.reps).median  # fmt: skip
+    # The tick's remaining parts: the scripted surgeon, and the supervisor with the true
+    # stage and goals it reads (the rest of "other": the scan, the carry, the bookkeeping).
+    k_ms = jax.random.split(jax.random.PRNGKey(1), b)
+
+    def surgeon(t, ms, e, k):
+        return O.surgeon_step(t.user, ms, e, t.spec, k, cl.ctrl_dt)
+
+    split["surgeon"] = timed(jax.jit(jax.vmap(surgeon)), task, carry.ms, env, k_ms,
+                             reps=args.reps).median  # fmt: skip
+
+    def supervise(c, t):
+        g = O.goals(t.spec, c.env)
+        stage, true_action = LP.true_stage(c.stage, c.ms.mode, c.env, t.spec, g)
+        sup = SV.step(cl.sup, c.sup, true_action, jnp.ones(()), true_action)
+        return sup, stage, LP.delivered(c.env, t.spec, g)
+
+    split["supervisor"] = timed(jax.jit(jax.vmap(supervise)), carry, task, reps=args.reps).median
     split = {k: v * n for k, v in split.items()}
     split["other"] = full - sum(split.values())
     sim_s = b * n * cl.ctrl_dt

@@ -3,8 +3,10 @@
 Three figures, all on the default JAX device:
 
 * ``streaming``: per-frame latency of :class:`jspartan.streaming.SpartanStreamer`
-  (jitted ``step``, batch 1, BatchNorm folded, ``--dtype`` compute), median and
-  90th percentile of ``--iters`` calls, each blocked until its outputs are ready.
+  (``jit_step``, batch 1, BatchNorm folded, ``--dtype`` compute), median and
+  90th percentile of ``--iters`` calls, each blocked until its outputs are ready, and
+  its split into ``host_ms`` (until the call returns) and ``wait_ms`` (until the
+  outputs are ready: the device's work), :func:`latency`.
 * ``saras_streaming``: the same for :class:`jspartan.streaming.SarasStreamer`
   (EdSkResNet: ResNet-34 on RGB + MHI, kinematics, 100-step ED-TCN).
 * ``backbone``: inference throughput of the ResNet (pooled features) at
@@ -23,6 +25,7 @@ from __future__ import annotations
 import argparse
 import functools
 import json
+import time
 
 import jax
 import jax.numpy as jnp
@@ -75,7 +78,7 @@ def bench_streaming(args, key) -> dict:
     streamer = SpartanStreamer(model)
     state = streamer.init(variables, 1)
     step = streamer.jit_step()
-    frames = jax.random.randint(key, (8, 1, h, w, 3), 0, 256).astype(jnp.uint8)
+    frames = list(jax.random.randint(key, (8, 1, h, w, 3), 0, 256).astype(jnp.uint8))
     box = {"state": state, "i": 0}
 
     def call():
@@ -83,15 +86,39 @@ def bench_streaming(args, key) -> dict:
         box["i"] += 1
         return out
 
-    ts = timed(call, reps=args.iters, warmup=2).times * 1e3
     return {
         "backbone": cfg.backbone,
         "image_size": h,
         "batch": 1,
+        **latency(call, args.iters),
+        "target_ms": 1.5,
+    }
+
+
+def latency(call, iters: int) -> dict:
+    """Per-frame latency of ``call`` (a streaming step on frames already on the device),
+    each call blocked until its outputs are ready, and its split: ``host_ms`` until the
+    call returns (Python, argument handling, dispatch; JAX runs the step asynchronously)
+    and ``wait_ms`` from there until the outputs are ready (the device's work, plus any
+    host work the runtime does while waiting). Medians over ``iters`` calls."""
+    for _ in range(2):
+        jax.block_until_ready(call())
+    total, host = [], []
+    for _ in range(iters):
+        t0 = time.perf_counter()
+        out = call()
+        t1 = time.perf_counter()
+        jax.block_until_ready(out)
+        t2 = time.perf_counter()
+        total.append(t2 - t0)
+        host.append(t1 - t0)
+    ts, hs = np.asarray(total) * 1e3, np.asarray(host) * 1e3
+    return {
         "median_ms": float(np.median(ts)),
         "p90_ms": float(np.percentile(ts, 90)),
         "min_ms": float(np.min(ts)),
-        "target_ms": 1.5,
+        "host_ms": float(np.median(hs)),
+        "wait_ms": float(np.median(ts - hs)),
     }
 
 
@@ -109,8 +136,8 @@ def bench_saras(args, key) -> dict:
     variables = random_variables(model, f0, k0)
     streamer = SarasStreamer(model)
     step = streamer.jit_step()
-    frames = jax.random.randint(key, (8, 1, h, w, 3), 0, 256).astype(jnp.uint8)
-    kin = jax.random.normal(key, (8, 1, cfg.kin_dim))
+    frames = list(jax.random.randint(key, (8, 1, h, w, 3), 0, 256).astype(jnp.uint8))
+    kin = list(jax.random.normal(key, (8, 1, cfg.kin_dim)))
     box = {"state": streamer.init(variables, 1), "i": 0}
 
     def call():
@@ -119,15 +146,13 @@ def bench_saras(args, key) -> dict:
         box["i"] += 1
         return out
 
-    ts = timed(call, reps=args.iters, warmup=2).times * 1e3
     return {
         "model": cfg.variant,
         "backbone": cfg.backbone,
         "image_size": h,
         "seq_len": cfg.seq_len,
         "batch": 1,
-        "median_ms": float(np.median(ts)),
-        "p90_ms": float(np.percentile(ts, 90)),
+        **latency(call, args.iters),
     }
 
 

@@ -132,11 +132,23 @@ class MjcScenes:
                     [sys.executable, script], stdin=subprocess.PIPE, stdout=subprocess.PIPE
                 )
                 self.procs.append(p)
-                W.send(p.stdin, ("init", dict(spec, n=len(own))))
+                self._send(p, ("init", dict(spec, n=len(own))))
             self._answers()
         except BaseException:
             self.close()
             raise
+
+    @staticmethod
+    def _ended(p) -> RuntimeError:
+        return RuntimeError(
+            f"a MuJoCo C worker process ended (exit status {p.poll()}): see its stderr"
+        )
+
+    def _send(self, p, message) -> None:
+        try:
+            W.send(p.stdin, message)
+        except OSError:  # a broken pipe: the worker is gone
+            raise self._ended(p) from None
 
     def _answers(self) -> list:
         out = []
@@ -144,9 +156,7 @@ class MjcScenes:
             try:
                 status, result = W.receive(p.stdout)
             except EOFError:
-                raise RuntimeError(
-                    f"a MuJoCo C worker process ended (exit status {p.poll()}): see its stderr"
-                ) from None
+                raise self._ended(p) from None
             if status != "ok":
                 raise RuntimeError(f"a MuJoCo C worker failed: {result}")
             out.append(result)
@@ -167,7 +177,7 @@ class MjcScenes:
             self._last = self.local.reset(*args)
             return
         for p, own in zip(self.procs, self.owned):
-            W.send(p.stdin, ("reset", [a[own] for a in args]))
+            self._send(p, ("reset", [a[own] for a in args]))
         self._last = self._gather(self._answers())
 
     def read(self):
@@ -190,14 +200,15 @@ class MjcScenes:
             for j, i in enumerate(own):
                 if active[i]:
                     h = held[i] if held[i].any() else None
-                    out.append((j, mp[i], mq[i], h, rq[i], rv[i]))
+                    ring = (rq[i], rv[i]) if h is not None else (None, None)  # held rings only
+                    out.append((j, mp[i], mq[i], h, *ring))
             return out
 
         if self.local is not None:
             self._last = self.local.step(jobs(range(self.n)))
             return
         for p, own in zip(self.procs, self.owned):
-            W.send(p.stdin, ("step", jobs(own)))
+            self._send(p, ("step", jobs(own)))
         self._last = self._gather(self._answers())
 
     def close(self) -> None:

@@ -57,11 +57,13 @@ class Scenes:
 
     def step(self, jobs):
         """``jobs``: (scene, mocap_pos (S, 2, 3), mocap_quat (S, 2, 4), held (4,) bool or
-        None, ring_qpos (S, 4, 7), ring_qvel (S, 4, 6)) per scene to step S substeps."""
+        None, ring_qpos (S, 4, 7), ring_qvel (S, 4, 6); both None when nothing is held) per
+        scene to step S substeps."""
         for i, mp, mq, held, rq, rv in jobs:
             d = self.data[i]
             for s in range(mp.shape[0]):
-                step_scene(self, d, mp[s], mq[s], held, rq[s], rv[s])
+                ring = (rq[s], rv[s]) if rq is not None else (None, None)
+                step_scene(self, d, mp[s], mq[s], held, *ring)
         return self.read()
 
 

@@ -139,3 +139,21 @@ def test_wrong_depth_and_bad_file_raise_user_error(state_dict, tmp_path):
     (tmp_path / "w.pth").write_bytes(b"x")
     with pytest.raises(UserError, match="npz"):
         load_state_dict(str(tmp_path / "w.pth"))
+
+
+def test_the_converter_imports_torch_only_for_a_torch_checkpoint(tmp_path, capsys, monkeypatch):
+    """A file that is not .pth/.pt is refused before any torch import (a stand-in torch
+    module that raises on use would be reached otherwise)."""
+    import sys
+
+    from jspartan.models import convert
+
+    class Poison:
+        def __getattr__(self, name):
+            raise AssertionError("torch was used")
+
+    monkeypatch.setitem(sys.modules, "torch", Poison())
+    src = tmp_path / "w.npz"
+    src.write_bytes(b"")
+    assert convert.main([str(src), str(tmp_path / "out.npz")]) == 2
+    assert "not a .pth/.pt checkpoint" in capsys.readouterr().err

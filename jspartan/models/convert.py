@@ -162,6 +162,13 @@ def main(argv: list[str] | None = None) -> int:
         print(main.__doc__, file=sys.stderr)
         return 2
     src, dst = argv
+    if not src.endswith((".pth", ".pt")):
+        print(
+            f"convert: {src!r} is not a .pth/.pt checkpoint; .npz and .safetensors weights "
+            "need no conversion (load_torchvision_weights reads them)",
+            file=sys.stderr,
+        )
+        return 2
     try:
         import torch  # optional: PyTorch, only for .pth checkpoints
     except ImportError:

@@ -229,7 +229,10 @@ def make_mjc_chunk_runner(cfg, workers: int | None = None):
     default device is: each tick exchanges a few arrays with the physics, and on an
     accelerator the round trips of a per-tick device call cost more than the operator
     (docs/SIMULATOR.md, "Physics")."""
-    host = jax.devices("cpu")[0]
+    try:
+        host = jax.devices("cpu")[0]
+    except RuntimeError:  # JAX_PLATFORMS without cpu: the default device it is
+        host = jax.devices()[0]
     with jax.default_device(host):
         return _mjc_chunk_runner(cfg, workers, host)
 

@@ -117,3 +117,14 @@ def test_bad_arguments_and_a_running_driver_are_refused(tool, tmp_path, capsys):
     (res / "status.json").write_text(json.dumps({"phase": "full", "driver_pid": os.getpid()}))
     assert tool.main(["start", "--res", str(res), "--skip-install"]) == 2
     assert "still going" in capsys.readouterr().err
+
+
+def test_status_repeats_until_the_run_ends_or_the_time_is_up(tool, tmp_path, capsys):
+    res = tmp_path / "res"
+    res.mkdir()
+    (res / "status.json").write_text(json.dumps({"phase": "full", "driver_pid": None}))
+    assert tool.main(["status", "--res", str(res), "--every", "0.01", "--for", "0.1"]) == 0
+    assert capsys.readouterr().out.count("phase full") >= 2
+    (res / "status.json").write_text(json.dumps({"phase": "done", "driver_pid": None}))
+    assert tool.main(["status", "--res", str(res), "--every", "5", "--for", "60"]) == 0
+    assert capsys.readouterr().out.count("phase done") == 1

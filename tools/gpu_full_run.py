@@ -4,6 +4,7 @@ Run from the repository root of a bare machine (Python 3.12, a CUDA JAX, no inte
 
     python3 tools/gpu_full_run.py start            # installs .whl/*.whl, starts in background
     python3 tools/gpu_full_run.py status           # progress: phase, stages done, log tails
+    python3 tools/gpu_full_run.py status --every 60 --for 540   # the same each minute
     python3 tools/gpu_full_run.py pack --dest DIR  # results, tables, plots, bench, logs
 
 ``start`` installs the wheels carried in ``--wheels`` (default ``.whl/``) into ``--site``
@@ -190,6 +191,18 @@ def _tail(path: str, lines: int) -> list[str]:
 
 
 def status(args) -> int:
+    """Prints the run's progress; with ``--every S``, again every S seconds until the driver
+    has finished or ``--for`` seconds have passed."""
+    t_end = time.time() + args.for_s
+    while True:
+        show(args)
+        st = read_status(args.res)
+        if args.every <= 0 or st.get("phase") in ("done", "failed") or time.time() >= t_end:
+            return 0
+        time.sleep(min(args.every, max(0.0, t_end - time.time())))
+
+
+def show(args) -> None:
     st = read_status(args.res)
     if not st:
         raise RunError(f"no run in {args.res}: `{sys.argv[0]} start` first")
@@ -220,7 +233,7 @@ def status(args) -> int:
         if tail:
             print(f"--- {phase}.log (last {len(tail)} lines)")
             print("\n".join(tail))
-    return 0
+    sys.stdout.flush()
 
 
 def _tar(members: list[tuple[str, str]]) -> bytes:
@@ -305,6 +318,10 @@ def parser() -> argparse.ArgumentParser:
             q.add_argument("--allow-cpu", action="store_true", help="go on without a GPU")
         if name == "status":
             q.add_argument("--lines", type=int, default=8, help="log lines to show per phase")
+            q.add_argument(
+                "--every", type=float, default=0, help="seconds between reports (0: once)"
+            )
+            q.add_argument("--for", dest="for_s", type=float, default=540, help="stop after (s)")
         if name == "pack":
             q.add_argument("--dest", required=True, help="folder for the packed files ($OUT)")
     return p

@@ -126,10 +126,15 @@ class MjcScenes:
             self.local = W.Scenes(dict(spec, n=n))
             return
         script = os.path.join(os.path.dirname(os.path.abspath(__file__)), "mjc_worker.py")
+        # Run as a file, without the script's folder (or the working directory) on the path:
+        # a module of sims/ named like one numpy or mujoco imports cannot shadow it.
+        boot = (
+            f"import sys, runpy; sys.path.pop(0); runpy.run_path({script!r}, run_name='__main__')"
+        )
         try:
             for own in self.owned:
                 p = subprocess.Popen(
-                    [sys.executable, script], stdin=subprocess.PIPE, stdout=subprocess.PIPE
+                    [sys.executable, "-c", boot], stdin=subprocess.PIPE, stdout=subprocess.PIPE
                 )
                 self.procs.append(p)
                 self._send(p, ("init", dict(spec, n=len(own))))

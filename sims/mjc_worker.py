@@ -7,9 +7,9 @@ the scenes of a chunk run on as many cores as there are workers. Processes, not 
 velocity cap, the finiteness guard: about a fifth of a substep) does not, and holds 16
 threads to about a third of 16 cores.
 
-A worker is this file run as a script (``python sims/mjc_worker.py``): it imports numpy
-and mujoco only (no JAX, nothing of the project's packages), reads length-prefixed
-pickles on stdin and answers on stdout. A scene's arithmetic is the same in either place
+A worker is this file run as a script (by path, without its folder on ``sys.path``): it
+imports numpy and mujoco only (no JAX, nothing of the project's packages), reads
+length-prefixed pickles on stdin and answers on stdout. A scene's arithmetic is the same in either place
 (:func:`step_scene`), so the datasets are the same bytes with any number of workers.
 """
 

@@ -88,16 +88,24 @@ def test_drive_runs_the_phases_in_order_and_records_their_status(
     res = tmp_path / "res"
     res.mkdir()
     order = res / "order.txt"
+    py = [sys.executable, "-c"]
+    mem = "import os; os.environ['XLA_PYTHON_CLIENT_MEM_FRACTION']"
     fake = {
-        "bench": [sys.executable, "-c", f"open({str(order)!r}, 'a').write('bench ')"],
-        "full": [sys.executable, "-c", "import sys; print('boom'); sys.exit(3)"],
-    }
+        "bench": [[py + [f"open({str(order)!r}, 'a').write('bench ')"]]],
+        "full": [
+            # a step's commands run at once, each with a share of the card's memory
+            [py + [f"{mem}; import time; time.sleep(0.5); open({str(order)!r}, 'a').write('a ')"],
+             py + [f"{mem}; open({str(order)!r}, 'a').write('b ')"]],
+            [py + ["import sys; print('boom'); sys.exit(3)"]],
+            [py + [f"open({str(order)!r}, 'a').write('never ')"]],
+        ],
+    }  # fmt: skip
     monkeypatch.setattr(tool, "commands", lambda r: fake)
     assert tool.main(["drive", "--res", str(res), "--site", str(tmp_path / "site")]) == 1
     st = json.loads((res / "status.json").read_text())
     assert st["phase"] == "failed"
     assert st["phases"]["bench"]["rc"] == 0 and st["phases"]["full"]["rc"] == 3
-    assert order.read_text() == "bench "
+    assert order.read_text() == "bench b a "  # the pair at once, nothing after a failed step
     assert "boom" in (res / "full.log").read_text()
     stages = res / "full" / "stages"
     stages.mkdir(parents=True)

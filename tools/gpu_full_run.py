@@ -14,7 +14,9 @@ so it outlives the shell) that runs, one after the other, with
 ``PYTHONPATH=SITE:REPO``:
 
 1. ``python3 -m jspartan.cli bench all --out RES/bench``, alone on the card;
-2. ``python3 -m jspartan.cli results --scale full --out RES/full`` (all tasks).
+2. ``python3 -m jspartan.cli results --scale full --out RES/full``: ``--tasks spartan``
+   beside ``--tasks saras,closed_loop`` (two processes on the card), then every task, which
+   only adds the weights and the report over both.
 
 Logs and the driver's ``status.json`` go to ``--res`` (default ``/tmp/res``). Both commands
 resume, so ``start`` after a killed run carries on where it stopped; ``start`` refuses
@@ -51,13 +53,27 @@ class RunError(Exception):
     """A problem the user fixes: printed as one line, exit status 2."""
 
 
-def commands(res: str) -> dict[str, list[str]]:
-    """The driver's commands, in order."""
+def commands(res: str) -> dict[str, list[list[list[str]]]]:
+    """The driver's phases in order: each a list of steps run one after the other, each step
+    a list of commands run at once (sharing the card).
+
+    ``full`` runs the SPARTAN task beside the SARAS and closed-loop tasks (two processes,
+    ``MEM_FRACTION`` of the card's memory each), then a run of every task into the same
+    folder, which skips their finished stages and writes the weights and the report over
+    all of them (``training.results_cli.final_stage``).
+    """
     cli = [sys.executable, "-m", "jspartan.cli"]
+    results = cli + ["results", "--scale", "full", "--out", os.path.join(res, "full")]
     return {
-        "bench": cli + ["bench", "all", "--out", os.path.join(res, "bench")],
-        "full": cli + ["results", "--scale", "full", "--out", os.path.join(res, "full")],
+        "bench": [[cli + ["bench", "all", "--out", os.path.join(res, "bench")]]],
+        "full": [
+            [results + ["--tasks", "spartan"], results + ["--tasks", "saras,closed_loop"]],
+            [results],
+        ],
     }
+
+
+MEM_FRACTION = "0.45"  # of the card, per process, when a step runs several at once
 
 
 def run_env(site: str) -> dict:
@@ -169,8 +185,19 @@ def drive(args) -> int:
         st["phase"] = phase
         write_status(args.res, st)
         t0 = time.time()
+        rc = 0
         with open(os.path.join(args.res, f"{phase}.log"), "ab") as log:
-            rc = subprocess.run(cmds[phase], cwd=REPO, env=env, stdout=log, stderr=log).returncode
+            for step in cmds[phase]:
+                step_env = dict(env)
+                if len(step) > 1:
+                    step_env["XLA_PYTHON_CLIENT_MEM_FRACTION"] = MEM_FRACTION
+                procs = [
+                    subprocess.Popen(c, cwd=REPO, env=step_env, stdout=log, stderr=log)
+                    for c in step
+                ]
+                rc = max(p.wait() for p in procs)
+                if rc != 0:
+                    break
         st["phases"][phase] = {"rc": rc, "wall_s": round(time.time() - t0, 1)}
         write_status(args.res, st)
     failed = [p for p, r in st["phases"].items() if r["rc"] != 0]

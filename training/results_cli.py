@@ -514,7 +514,7 @@ def _report(out, runner, records, scale_name, tasks) -> dict:
             if os.path.exists(src):
                 shutil.copy(src, os.path.join(plots_dir, f"closed_loop_{p}_fig8.png"))
     results["stages_s"] = runner.seconds()
-    results["stages_s"]["report"] = round(time.time() - t0, 2)  # up to writing this file
+    results["stages_s"][final_stage("report", tasks)] = round(time.time() - t0, 2)  # to here
     md = tables(results, spartan_md)
     atomic_write_bytes(os.path.join(out, "tables.md"), md.encode())
     atomic_write_bytes(
@@ -524,6 +524,18 @@ def _report(out, runner, records, scale_name, tasks) -> dict:
 
 
 # ----------------------------------------------------------------------------- driver
+def final_stage(name: str, tasks) -> str:
+    """``weights`` and ``report`` of a run of every task; ``<name>-<tasks>`` of a subset.
+
+    Subsets of the tasks can run at once into one --out (their other stages have distinct
+    names); a run of every task afterwards then skips their finished stages and writes the
+    weights and the report over all of them, since a subset's markers bear other names.
+    """
+    if set(tasks) == set(TASKS):
+        return name
+    return f"{name}-{'+'.join(t for t in TASKS if t in tasks)}"
+
+
 def plan(scale: Scale, sp_cfg, tasks) -> dict[str, float]:
     """Stage names in run order with their predicted seconds (ETA)."""
     names = []
@@ -542,11 +554,11 @@ def plan(scale: Scale, sp_cfg, tasks) -> dict[str, float]:
         names += [f"closed_loop_{p}" for p in PERCEPTIONS]
     if "spartan" in tasks:
         names += [f"spartan_{r}_s{s}" for s in scale.extra_seeds for r in SPARTAN_ROWS]
-    names += ["weights", "report"]
+    names += [final_stage(n, tasks) for n in ("weights", "report")]
     pred = scale.predicted_s
     out = {}
     for n in names:
-        row_s0 = n.rsplit("_s", 1)[0] + "_s0" if n.startswith("spartan_") else n
+        row_s0 = n.rsplit("_s", 1)[0] + "_s0" if n.startswith("spartan_") else n.split("-")[0]
         out[n] = float(pred.get(n, pred.get(row_s0, 60.0)))
     return out
 
@@ -634,7 +646,7 @@ def run_all(
                 need = runner.plan[name]
                 s0 = runner.record(f"spartan_{row}_s0")
                 need = s0["seconds"] if s0 else need
-                reserve = runner.plan["weights"] + runner.plan["report"]
+                reserve = sum(runner.plan[final_stage(n, tasks)] for n in ("weights", "report"))
                 late = budget > 0 and runner.elapsed() + need + reserve > 60.0 * budget
                 if late and runner.record(name) is None:
                     runner.skip(name, f"time budget {budget:g} min")
@@ -644,8 +656,12 @@ def run_all(
                     records["spartan"][row][seed] = res
     sp_wd = os.path.join(runs, "spartan_s0") if "spartan" in tasks else ""
     ed = edsk_wd if ("saras" in tasks or "closed_loop" in tasks) else ""
-    runner.run("weights", lambda: _stage_weights(sp_cfg, sa_cfg, out, sp_wd, ed))
-    runner.run("report", lambda: _report(out, runner, records, scale_name, tasks))
+    runner.run(
+        final_stage("weights", tasks), lambda: _stage_weights(sp_cfg, sa_cfg, out, sp_wd, ed)
+    )
+    runner.run(
+        final_stage("report", tasks), lambda: _report(out, runner, records, scale_name, tasks)
+    )
     with open(os.path.join(out, "results.json")) as f:
         return json.load(f)
 

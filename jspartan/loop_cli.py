@@ -346,17 +346,17 @@ def write_video(traj, orient: int, ctrl_dt: float, path: str) -> str:
             return "mujoco"
         except Exception:  # no OpenGL backend here: fall back to the jittable renderer
             pass
-    import imageio.v2 as imageio
     import jax
 
     from sims import render as R
     from sims import saras_scene
+    from sims.export_video import write_mp4
 
     scene = saras_scene.render_scene(int(orient))
     params = R.nominal_render_params(scene)
     fn = jax.jit(jax.vmap(lambda f, p: R.render(f, p, 240, 320, scene=scene), in_axes=(0, None)))
     imgs = np.asarray(fn(fr, params)) * 255.0
-    imageio.mimwrite(path, imgs.astype(np.uint8), fps=int(round(1 / ctrl_dt)), macro_block_size=1)
+    write_mp4(path, imgs.astype(np.uint8), fps=round(1 / ctrl_dt))
     return "raycast"
 
 

@@ -20,7 +20,13 @@ import numpy as np
 from sims import scene as scene_lib
 from sims.tool_geometry import tool_poses
 
-__all__ = ["mj_data_from_frame", "interpolate_frames", "render_video_mujoco"]
+__all__ = [
+    "Mp4Writer",
+    "mj_data_from_frame",
+    "interpolate_frames",
+    "render_video_mujoco",
+    "write_mp4",
+]
 
 
 def mj_data_from_frame(m: mujoco.MjModel, d: mujoco.MjData, ring_pos, ring_quat, tip, grip) -> None:
@@ -65,6 +71,70 @@ def interpolate_frames(frames, src_dt: float, fps: float):
     return lerp(rp), q, lerp(tp), grip
 
 
+class Mp4Writer:
+    """An H.264 MP4 writer fed RGB uint8 frames (``with Mp4Writer(path, fps) as w: w.append(img)``).
+
+    It pipes the frames to the ffmpeg binary that imageio-ffmpeg installs. imageio's own
+    writer starts ffmpeg with a Python ``preexec_fn``, which forks the interpreter: after JAX
+    has started its threads that fork is unsafe (JAX warns "os.fork() was called ... will
+    likely lead to a deadlock"). Here the child is started with ``start_new_session`` (the
+    same protection against the terminal's Ctrl-C as imageio's ``setpgrp``), which
+    ``subprocess`` does without running Python code in the child.
+    """
+
+    def __init__(self, path: str, fps: float, crf: int = 20):
+        self.path, self.fps, self.crf = path, fps, crf
+        self._proc = None
+        self._shape = None
+
+    def _start(self, h: int, w: int) -> None:
+        import subprocess
+
+        import imageio_ffmpeg  # the ffmpeg binary (a dependency of imageio's ffmpeg plugin)
+
+        cmd = [imageio_ffmpeg.get_ffmpeg_exe(), "-y", "-loglevel", "error"]
+        cmd += ["-f", "rawvideo", "-pix_fmt", "rgb24", "-s", f"{w}x{h}", "-r", f"{self.fps:g}"]
+        cmd += ["-i", "-", "-an", "-c:v", "libx264", "-pix_fmt", "yuv420p", "-crf", str(self.crf)]
+        # yuv420p needs even sizes: pad odd ones by one pixel.
+        cmd += ["-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", self.path]
+        self._proc = subprocess.Popen(
+            cmd, stdin=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True
+        )
+        self._shape = (h, w, 3)
+
+    def append(self, img) -> None:
+        img = np.asarray(img)
+        if img.dtype != np.uint8 or img.ndim != 3 or img.shape[-1] != 3:
+            raise ValueError(f"frames must be (H, W, 3) uint8, got {img.shape} {img.dtype}")
+        if self._proc is None:
+            self._start(*img.shape[:2])
+        elif img.shape != self._shape:
+            raise ValueError(f"frame of shape {img.shape} after frames of {self._shape}")
+        self._proc.stdin.write(np.ascontiguousarray(img).tobytes())
+
+    def close(self) -> None:
+        if self._proc is None:
+            return
+        proc, self._proc = self._proc, None
+        proc.stdin.close()
+        err = proc.stderr.read().decode(errors="replace").strip()
+        if proc.wait() != 0:
+            raise RuntimeError(f"ffmpeg could not write '{self.path}': {err[-300:]}")
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def write_mp4(path: str, frames, fps: float) -> None:
+    """Writes RGB uint8 ``frames`` (N, H, W, 3) to an MP4 at ``fps`` (see :class:`Mp4Writer`)."""
+    with Mp4Writer(path, fps) as w:
+        for img in frames:
+            w.append(img)
+
+
 def render_video_mujoco(
     frames,
     path: str,
@@ -76,8 +146,6 @@ def render_video_mujoco(
     camera: str = "endoscope",
 ) -> int:
     """Renders ``frames`` (10 Hz ticks by default) to an MP4 at ``fps``; returns the frame count."""
-    import imageio.v2 as imageio  # heavy (ffmpeg plugin), only when writing a video
-
     m = scene_lib.load_model(task)
     if width > m.vis.global_.offwidth or height > m.vis.global_.offheight:
         m = mujoco.MjModel.from_xml_path(scene_lib.asset_path(task))
@@ -86,10 +154,10 @@ def render_video_mujoco(
     rp, rq, tp, gr = interpolate_frames(frames, src_dt, fps)
     with (
         mujoco.Renderer(m, height, width) as r,
-        imageio.get_writer(path, fps=fps, codec="libx264", quality=8, macro_block_size=1) as out,
+        Mp4Writer(path, fps) as out,
     ):
         for t in range(len(rp)):
             mj_data_from_frame(m, d, rp[t], rq[t], tp[t], gr[t])
             r.update_scene(d, camera)
-            out.append_data(r.render())
+            out.append(r.render())
     return len(rp)

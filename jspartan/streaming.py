@@ -24,6 +24,13 @@ before it. Hence ``step`` output at step t equals the full-window forward on
 every t including the warm-up steps before the buffer is full. The full
 forward of a SpartanNet window ending at t is ``model(causal_window(frames, t, T))``.
 
+**Causal phase smoothing**: ``SpartanStreamer(model, phase_filter=f)`` with a
+:class:`jspartan.models.phase_filter.PhaseFilter` (the shipped weights carry one) also
+returns ``phase_filtered`` (B, P), the HMM forward filter's posterior over the phases
+given every frame so far (feed frames at the label rate it was calibrated at, 1 Hz); the
+state keeps its log belief. One 6x6 matrix-vector product per frame: the step's latency
+is the network's.
+
 By default BatchNorm is folded into the backbone convolutions at ``init``
 (inference only; same outputs to rounding, fewer memory passes), and the
 weights are cast once to the model's compute ``dtype``. ``count`` is
@@ -90,19 +97,27 @@ class _Streamer:
 @struct.dataclass
 class SpartanStreamState:
     """Fields: ``variables`` (model variables, BN folded); ``emb`` (B, T, d)
-    embedding buffer, oldest first; ``count`` (B,) int32 frames seen."""
+    embedding buffer, oldest first; ``count`` (B,) int32 frames seen; ``belief`` (B, P)
+    the phase filter's log belief (unused without a filter)."""
 
     variables: Any
     emb: jax.Array
     count: jax.Array
+    belief: jax.Array | None = None
 
 
 class SpartanStreamer(_Streamer):
     """Per-frame SpartanNet predictor (see the module docstring)."""
 
-    def __init__(self, model: SpartanNet, fold_bn: bool = True):
+    def __init__(self, model: SpartanNet, fold_bn: bool = True, phase_filter=None):
         self.model = model
         self.fold_bn = fold_bn
+        self.phase_filter = phase_filter
+        if phase_filter is not None and phase_filter.num_phases != model.num_phases:
+            raise UserError(
+                f"phase filter of {phase_filter.num_phases} phases for a network of "
+                f"{model.num_phases}: refit it on this network's labels"
+            )
         self._run = model.clone(fused_backbone=True) if fold_bn else model
 
     def init(self, variables: Any, batch_size: int) -> SpartanStreamState:
@@ -113,21 +128,30 @@ class SpartanStreamer(_Streamer):
             variables=variables,
             emb=jnp.zeros((batch_size, m.long_len, m.d_model), jnp.float32),
             count=jnp.zeros((batch_size,), jnp.int32),
+            belief=jnp.zeros((batch_size, m.num_phases), jnp.float32),
         )
 
     def step(
         self, state: SpartanStreamState, frame: jax.Array, kinematics: jax.Array | None = None
     ) -> tuple[SpartanStreamState, dict[str, jax.Array]]:
         """Consumes one frame (B, H, W, 3); returns the new state and last-step outputs
-        (``phase``, ``anticipation``, ``verb_left``, ... as in ``SpartanNet.temporal``).
+        (``phase``, ``anticipation``, ``verb_left``, ... as in ``SpartanNet.temporal``;
+        with a phase filter also ``phase_filtered``, see the module docstring).
         ``kinematics`` is ignored (SpartanNet is vision only)."""
         del kinematics
         _check_frame(frame, self.model.image_size, state.emb.shape[0])
         m, v = self._run, state.variables
+        first = state.count == 0
         e = m.apply(v, frame, method=SpartanNet.embed)
-        emb = _push(state.emb, e, state.count == 0)
+        emb = _push(state.emb, e, first)
         out = m.apply(v, emb, method=SpartanNet.temporal)
-        return state.replace(emb=emb, count=state.count + 1), out
+        new = state.replace(emb=emb, count=state.count + 1)
+        if self.phase_filter is not None:
+            probs = jax.nn.softmax(out["phase"].astype(jnp.float32), axis=-1)
+            belief = self.phase_filter.step(state.belief, probs, first)
+            out = dict(out, phase_filtered=jnp.exp(belief))
+            new = new.replace(belief=belief)
+        return new, out
 
 
 @struct.dataclass

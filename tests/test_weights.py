@@ -108,14 +108,15 @@ def test_closed_loop_model_falls_back_to_shipped_weights(tmp_path, monkeypatch):
         np.testing.assert_array_equal(np.asarray(u), np.asarray(v))
 
 
-def test_eval_without_workdir_needs_data_and_shipped_weights(tmp_path, monkeypatch):
+def test_eval_without_workdir_needs_shipped_weights(tmp_path, monkeypatch):
     from training import evaluate as E
 
     monkeypatch.setattr(JW, "shipped_path", lambda kind: str(tmp_path / f"{kind}.safetensors"))
-    with pytest.raises(UserError, match="pass --data"):
-        E.evaluate_shipped(None)
-    with pytest.raises(UserError, match="no shipped spartan weights"):
-        E.evaluate_shipped(str(tmp_path))
+    for data in (None, str(tmp_path)):  # None: the shipped evaluation set
+        with pytest.raises(UserError, match="no shipped spartan weights"):
+            E.evaluate_shipped(data)
+    with pytest.raises(UserError, match="--split needs --data"):
+        E.evaluate_shipped(None, "users")
 
 
 def test_eval_without_workdir_scores_the_shipped_network(tmp_path, monkeypatch):
@@ -141,8 +142,9 @@ def test_eval_without_workdir_scores_the_shipped_network(tmp_path, monkeypatch):
 
 
 def test_the_shipped_cpu_scale_weights_load_and_run():
-    """The files shipped in ``jspartan/weights`` (trained by ``jspartan results --scale
-    cpu``): both present, together <= 10 MB; each one's variables have exactly the names,
+    """The files shipped in ``jspartan/weights`` (``jspartan results --scale ship``): both
+    networks and the evaluation set present, together within the package limit of 25 MB;
+    the unified network carries its phase filter; each one's variables have exactly the names,
     shapes and dtypes of the network its stored config builds, freshly initialised (so the
     parameter count is the architecture's); the stored configs are the cpu scale's
     architectures (ResNet-18 at 16 filters, d = 128, 64x64 for SPARTAN; ResNet-34 at 8
@@ -151,9 +153,10 @@ def test_the_shipped_cpu_scale_weights_load_and_run():
     import os
 
     paths = {k: JW.shipped_path(k) for k in JW.KINDS}
-    for p in paths.values():
+    for p in list(paths.values()) + [JW.shipped_eval_path()]:
         assert os.path.exists(p), f"{p} is not shipped"
-    assert sum(os.path.getsize(p) for p in paths.values()) <= 10 * 2**20
+    sizes = [os.path.getsize(p) for p in list(paths.values()) + [JW.shipped_eval_path()]]
+    assert sum(sizes) <= JW.PACKAGE_LIMIT_BYTES == 25 * 2**20
 
     def same_tree(a, b):
         fa = {jax.tree_util.keystr(k): v for k, v in jax.tree_util.tree_leaves_with_path(a)}
@@ -164,6 +167,9 @@ def test_the_shipped_cpu_scale_weights_load_and_run():
             assert np.dtype(fa[name].dtype) == np.dtype(fb[name].dtype), name
 
     sp = JW.load(paths["spartan"])
+    from jspartan.models.phase_filter import PhaseFilter
+
+    assert PhaseFilter.from_dict(sp.info["phase_filter"]).num_phases == sp.config.model.num_phases
     m = sp.config.model
     assert (m.backbone, m.num_filters, m.d_model, tuple(m.image_size)) == (
         "resnet18",

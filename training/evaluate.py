@@ -8,7 +8,9 @@ prediction at frame t uses frames <= t only, exactly as the streaming
 predictor would. Metrics (all through :mod:`jspartan.metrics`):
 
 * phase: accuracy (video mean and pooled), precision, recall, Jaccard, and
-  the segmentation row (edit, F1@10/25/50);
+  the segmentation row (edit, F1@10/25/50); with a phase filter
+  (:class:`jspartan.models.phase_filter.PhaseFilter`, fitted on the training split's
+  labels) the same of the causally smoothed output as ``phase_<metric>_smoothed``;
 * anticipation (horizon ``model.horizon`` minutes, targets from the 1 Hz
   labels): inMAE, oMAE, wMAE, eMAE, pMAE, dMAE, mMAE, MAE;
 * triplets: mAP_i, mAP_v, mAP_t, mAP_iv, mAP_it, mAP_ivt, mAP_vt, video-wise
@@ -36,6 +38,7 @@ from jspartan.data import splits as S
 from jspartan.data import windows as W
 from jspartan.data.labels import label_stride
 from jspartan.errors import UserError
+from jspartan.models.phase_filter import PhaseFilter
 from jspartan.options import add_overwrite
 from sims import vocab
 from training import checkpoint as ckpt
@@ -50,9 +53,14 @@ def add_arguments(p) -> None:
     p.add_argument(
         "--workdir",
         default=None,
-        help="a `jspartan train` workdir (default: the shipped unified network; needs --data)",
+        help="a `jspartan train` workdir (default: the shipped unified network)",
     )
-    p.add_argument("--data", default=None, help="dataset directory (default: the one trained on)")
+    p.add_argument(
+        "--data",
+        default=None,
+        help="dataset directory (default: the one trained on; without --workdir: the shipped "
+        "evaluation set, held-out default episodes)",
+    )
     p.add_argument("--split", default=None, choices=S.KINDS, help="test split (default: config's)")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     p.add_argument("--predictions", default=None, help="also write per-frame predictions (npz)")
@@ -112,17 +120,37 @@ def make_predictor(cfg, model, batch: int):
     return predict
 
 
-def compute_metrics(labels: list, preds: list, n_phases: int, horizon: float) -> dict:
-    """All SPARTAN metrics from per-episode label and prediction dicts (1 Hz frames)."""
+SMOOTHED_KEYS = ("accuracy", "jaccard", "edit", "F1@10", "F1@25", "F1@50")
+
+
+def _phase_scores(y, p, vid, n_phases, suffix=""):
+    out = {}
+    ph = M.phase_metrics(y, p, n_phases, vid, mode="video")
+    out.update({f"phase_{k}{suffix}": v for k, v in ph.items()})
+    seg = M.segmentation_scores(y, p, vid)
+    out.update({f"phase_{k}{suffix}": v for k, v in seg.items() if k != "accuracy"})
+    return out
+
+
+def compute_metrics(
+    labels: list, preds: list, n_phases: int, horizon: float, phase_filter=None
+) -> dict:
+    """All SPARTAN metrics from per-episode label and prediction dicts (1 Hz frames).
+
+    ``phase_filter``: a :class:`PhaseFilter`; adds ``phase_filtered`` (its causal posterior)
+    to each prediction dict and the ``phase_<k>_smoothed`` metrics (k in SMOOTHED_KEYS).
+    """
     cat = lambda xs, k: np.concatenate([x[k] for x in xs])
     vid = np.concatenate([np.full(len(x["phase"]), i) for i, x in enumerate(labels)])
     y, p = cat(labels, "phase"), np.argmax(cat(preds, "phase_probs"), -1)
-    out = {}
-    ph = M.phase_metrics(y, p, n_phases, vid, mode="video")
-    out.update({f"phase_{k}": v for k, v in ph.items()})
+    out = _phase_scores(y, p, vid, n_phases)
     out["phase_accuracy_pooled"] = M.phase_accuracy(y, p, vid, mode="pooled")
-    seg = M.segmentation_scores(y, p, vid)
-    out.update({f"phase_{k}": v for k, v in seg.items() if k != "accuracy"})
+    if phase_filter is not None:
+        for pr in preds:
+            pr["phase_filtered"] = phase_filter.filter(pr["phase_probs"])
+        ps = np.argmax(cat(preds, "phase_filtered"), -1)
+        sm = _phase_scores(y, ps, vid, n_phases, "_smoothed")
+        out.update({f"phase_{k}_smoothed": sm[f"phase_{k}_smoothed"] for k in SMOOTHED_KEYS})
     ant = M.anticipation_mae(cat(labels, "ant"), cat(preds, "anticipation"), horizon)
     out.update({f"ant_{k}": v for k, v in ant.items() if k != "per_phase"})
     out["ant_per_phase"] = ant["per_phase"]
@@ -163,15 +191,40 @@ def _episodes(cfg, data, manifest, indices):
     return eps, labels, label_hz
 
 
-def evaluate_model(cfg, model, variables, data: str, test: list[int]) -> dict:
-    """Metrics of a network on episodes ``test``; ``predictions`` holds the raw outputs."""
-    manifest = D.open_dataset(data)
-    eps, labels, _ = _episodes(cfg, data, manifest, test)
+def fit_phase_filter(cfg, data: str, manifest: dict, train: list[int]) -> PhaseFilter:
+    """The phase filter calibrated on the 1 Hz phase labels of episodes ``train``."""
+    stride = label_stride(float(manifest["fps"]), float(manifest["label_hz"]))
+    seqs = []
+    for i in train:
+        ph = D.read_episode(data, int(i))["phase"]
+        seqs.append(ph[W.label_frames(len(ph), stride)])
+    return PhaseFilter.fit(seqs, cfg.model.num_phases)
+
+
+def evaluate_episodes(cfg, model, variables, eps: list, labels: list, phase_filter=None) -> dict:
+    """Metrics of a network on loaded episodes and their 1 Hz labels (:func:`label_episode`)."""
     predict = make_predictor(cfg, model, int(cfg.train.eval_batch))
     preds = [predict(variables, e, lab["frames"]) for e, lab in zip(eps, labels)]
-    result = compute_metrics(labels, preds, cfg.model.num_phases, cfg.model.horizon)
-    result["predictions"] = {"episodes": test, "labels": labels, "preds": preds}
+    result = compute_metrics(labels, preds, cfg.model.num_phases, cfg.model.horizon, phase_filter)
+    if phase_filter is not None:
+        result["phase_filter"] = phase_filter.to_dict()
+    result["predictions"] = {
+        "episodes": [int(e["index"]) for e in eps],
+        "labels": labels,
+        "preds": preds,
+    }
     return result
+
+
+def evaluate_model(
+    cfg, model, variables, data: str, test: list[int], train: list[int] | None = None
+) -> dict:
+    """Metrics of a network on episodes ``test``; ``predictions`` holds the raw outputs.
+    ``train``: the training episodes, to calibrate the phase filter (smoothed metrics)."""
+    manifest = D.open_dataset(data)
+    eps, labels, _ = _episodes(cfg, data, manifest, test)
+    pf = fit_phase_filter(cfg, data, manifest, train) if train else None
+    return evaluate_episodes(cfg, model, variables, eps, labels, pf)
 
 
 def evaluate_prior(cfg, data: str, manifest: dict, split: dict | None = None) -> dict:
@@ -184,7 +237,8 @@ def evaluate_prior(cfg, data: str, manifest: dict, split: dict | None = None) ->
         train_labels, label_hz, tc.prior_bin_s, mc.num_phases, mc.num_verbs, mc.num_targets
     )
     preds = [prior.predict(len(lab["phase"]), label_hz) for lab in labels]
-    result = compute_metrics(labels, preds, mc.num_phases, mc.horizon)
+    pf = PhaseFilter.fit([lab["phase"] for lab in train_labels], mc.num_phases)
+    result = compute_metrics(labels, preds, mc.num_phases, mc.horizon, pf)
     result["predictions"] = {"episodes": split["test"], "labels": labels, "preds": preds}
     return result
 
@@ -224,7 +278,7 @@ def evaluate_workdir(workdir: str, data: str | None = None, split: str | None = 
                 f"workdir '{workdir}' has no checkpoint yet: run `jspartan train` on it"
             )
         variables = {"params": state.params, "batch_stats": state.batch_stats}
-        result = evaluate_model(cfg, model, variables, data, sp["test"])
+        result = evaluate_model(cfg, model, variables, data, sp["test"], sp["train"])
         result["step"] = int(state.step)
     result["split"] = split or tc.split
     result["data"] = os.path.abspath(data)
@@ -232,23 +286,53 @@ def evaluate_workdir(workdir: str, data: str | None = None, split: str | None = 
     return result
 
 
-def evaluate_shipped(data: str | None, split: str | None = None) -> dict:
-    """The shipped unified network (:mod:`jspartan.weights`) on the test split of ``data``."""
-    if data is None:
-        raise UserError(
-            "`jspartan eval` without --workdir evaluates the shipped network: pass --data DIR "
-            "(a dataset from `jspartan generate --task spartan`)"
-        )
+def _shipped_network():
     w = weights.load_shipped("spartan", "pass --workdir of a `jspartan train` run")
-    cfg = w.config
+    variables = jax.tree_util.tree_map(jnp.asarray, w.variables)
+    pf = w.info.get("phase_filter")
+    return w.config, PL.build_model(w.config), variables, PhaseFilter.from_dict(pf) if pf else None
+
+
+def evaluate_shipped(data: str | None, split: str | None = None) -> dict:
+    """The shipped unified network (:mod:`jspartan.weights`) on the test split of ``data``,
+    or, with ``data=None``, on the shipped evaluation set (:func:`evaluate_eval_set`)."""
+    if data is None:
+        if split is not None:
+            raise UserError("--split needs --data: the shipped evaluation set has no split")
+        return evaluate_eval_set(weights.shipped_eval_path())
+    cfg, model, variables, pf = _shipped_network()
     manifest = D.open_dataset(data)
     tc = cfg.train
     sp = S.make_split(manifest, split or tc.split, tc.split_seed, n_users_out=tc.n_users_out)
-    model = PL.build_model(cfg)
-    variables = jax.tree_util.tree_map(jnp.asarray, w.variables)
-    result = evaluate_model(cfg, model, variables, data, sp["test"])
+    eps, labels, _ = _episodes(cfg, data, manifest, sp["test"])
+    pf = pf or fit_phase_filter(cfg, data, manifest, sp["train"])
+    result = evaluate_episodes(cfg, model, variables, eps, labels, pf)
     result["split"] = split or tc.split
     result["data"] = os.path.abspath(data)
+    result["weights"] = weights.shipped_path("spartan")
+    return result
+
+
+def evaluate_eval_set(path: str) -> dict:
+    """The shipped unified network on an evaluation set file (:mod:`jspartan.data.evalset`:
+    1 Hz states and labels of held-out episodes), rendered here with the nominal camera."""
+    from jspartan.data import evalset
+
+    cfg, model, variables, pf = _shipped_network()
+    es = evalset.read(path)
+    if pf is None:
+        raise UserError(
+            f"the shipped weights hold no phase filter for '{path}': pass --data of a dataset "
+            "to calibrate one on its training split"
+        )
+    label_hz = float(es["meta"]["label_hz"])
+    labels = [
+        label_episode(e, 1, cfg.model.num_phases, cfg.model.horizon, label_hz)
+        for e in es["episodes"]
+    ]
+    result = evaluate_episodes(cfg, model, variables, es["episodes"], labels, pf)
+    result["eval_set"] = {k: es["meta"][k] for k in ("source", "episodes", "users")}
+    result["data"] = os.path.abspath(path)
     result["weights"] = weights.shipped_path("spartan")
     return result
 
@@ -269,6 +353,11 @@ def run(args) -> int:
         keys = (
             "phase_accuracy",
             "phase_jaccard",
+            "phase_edit",
+            "phase_F1@10",
+            "phase_accuracy_smoothed",
+            "phase_edit_smoothed",
+            "phase_F1@10_smoothed",
             "ant_wMAE",
             "ant_inMAE",
             "ant_oMAE",

@@ -102,19 +102,23 @@ def plots(out: str, runs: dict) -> list[str]:
             continue
         eps = _load_predictions(path)
         ids = sorted(eps)
-        fig, axes = plt.subplots(len(ids), 1, figsize=(10, 0.9 * len(ids) + 0.6), squeeze=False)
+        fig, axes = plt.subplots(len(ids), 1, figsize=(10, 1.1 * len(ids) + 0.6), squeeze=False)
         for ax, i in zip(axes[:, 0], ids):
-            y = eps[i]["label"]["phase"]
-            p = eps[i]["pred"]["phase_probs"].argmax(-1)
+            pr = eps[i]["pred"]
+            rows = [eps[i]["label"]["phase"], pr["phase_probs"].argmax(-1)]
+            names = ["true", "pred"]
+            if "phase_filtered" in pr:  # the causal phase filter's output
+                rows.append(pr["phase_filtered"].argmax(-1))
+                names = ["true", "raw", "smoothed"]
             ax.imshow(
-                np.stack([y, p]),
+                np.stack(rows),
                 aspect="auto",
                 cmap="tab10",
                 vmin=0,
                 vmax=9,
                 interpolation="nearest",
             )
-            ax.set_yticks([0, 1], ["true", "pred"])
+            ax.set_yticks(range(len(rows)), names)
             ax.set_xticks([])
             ax.set_title(f"episode {i}", fontsize=8, loc="left")
         axes[-1, 0].set_xlabel("time (s)")

@@ -274,7 +274,8 @@ def train_and_evaluate(cfg, workdir: str, data: str | None = None, progress: boo
     else:
         out = train(cfg, workdir, data, progress)
         variables = {"params": out["state"].params, "batch_stats": out["state"].batch_stats}
-        result = E.evaluate_model(cfg, out["model"], variables, data, out["split"]["test"])
+        sp = out["split"]
+        result = E.evaluate_model(cfg, out["model"], variables, data, sp["test"], sp["train"])
         info = out["info"]
     result["train"] = info
     E.save_predictions(os.path.join(workdir, "predictions.npz"), result.pop("predictions"))

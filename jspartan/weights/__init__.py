@@ -9,7 +9,11 @@ rename); :func:`load` returns exactly the arrays that were saved.
 
 Shipped weights live next to this module (``jspartan/weights/<kind>.safetensors``,
 package data): ``spartan`` (the unified SPARTAN network) and ``edskresnet``
-(the EdSkResNet kept as the median LOSO model). ``jspartan eval`` and
+(the EdSkResNet kept as the median LOSO model), and ``spartan_eval.npz``, the evaluation
+set they are scored on (:mod:`jspartan.data.evalset`: the held-out test episodes of the
+dataset the unified network was trained on, 1 Hz states and labels; the ``spartan``
+file's ``info`` holds the causal phase filter calibrated on its training episodes,
+:mod:`jspartan.models.phase_filter`). ``jspartan eval`` and
 ``jspartan closed-loop --perception model`` fall back to them when no
 workdir is given; :func:`load_shipped` names the fix when they are absent.
 """
@@ -29,6 +33,8 @@ from jspartan.errors import UserError
 
 FORMAT = "jspartan-weights/1"
 KINDS = ("spartan", "edskresnet")
+# What the shipped files (both networks and the evaluation set) may weigh together.
+PACKAGE_LIMIT_BYTES = 25 * 2**20
 _SEP = "/"
 
 
@@ -132,6 +138,11 @@ def shipped_path(kind: str) -> str:
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
     return os.path.join(os.path.dirname(os.path.abspath(__file__)), f"{kind}.safetensors")
+
+
+def shipped_eval_path() -> str:
+    """Where the package keeps the shipped evaluation set (:mod:`jspartan.data.evalset`)."""
+    return os.path.join(os.path.dirname(os.path.abspath(__file__)), "spartan_eval.npz")
 
 
 def load_shipped(kind: str, hint: str = "") -> Weights:

@@ -24,19 +24,24 @@ def _random_probs(rng, t, p):
 
 
 def test_fit_counts_transitions_with_pseudo_counts():
-    f = PhaseFilter.fit([np.array([0, 0, 0, 1, 1, 2]), np.array([0, 1])], 3, pseudo=1.0)
+    f = PhaseFilter.fit(
+        [np.array([0, 0, 0, 1, 1, 2]), np.array([0, 1])], 3, pseudo=1.0, divide_prior=True
+    )
     # Row 0: pairs 0->0 twice, 0->1 twice; + 1 each: (3, 3, 1) / 7.
     np.testing.assert_allclose(np.exp(f.log_trans[0]), [3 / 7, 3 / 7, 1 / 7])
     np.testing.assert_allclose(np.exp(f.log_init), [3 / 5, 1 / 5, 1 / 5])
     np.testing.assert_allclose(np.exp(f.log_prior), [5 / 11, 4 / 11, 2 / 11])
     with pytest.raises(UserError, match="outside 0..2"):
         PhaseFilter.fit([np.array([0, 3])], 3)
+    fwd = PhaseFilter.fit([np.array([0, 1, 0, 1, 2])], 3, backward=False)
+    assert np.exp(fwd.log_trans[1, 0]) < 1e-20 and np.exp(fwd.log_trans[1, 1]) > 0.0
+    np.testing.assert_allclose(PhaseFilter.fit([np.arange(3)], 3).log_prior, -np.log(3))
 
 
 def test_forward_filter_equals_enumeration():
     rng = np.random.default_rng(0)
     p, t = 3, 5
-    f = PhaseFilter.fit([rng.integers(0, p, 30) for _ in range(3)], p, beta=0.7)
+    f = PhaseFilter.fit([rng.integers(0, p, 30) for _ in range(3)], p, beta=0.7, divide_prior=True)
     probs = _random_probs(rng, t, p)
     got = f.filter(probs)
     a, pi0 = np.exp(f.log_trans), np.exp(f.log_init)
@@ -74,7 +79,7 @@ def test_filter_removes_flicker_of_ordered_phases():
 
     rng = np.random.default_rng(2)
     y = np.repeat(np.arange(6), 20)
-    f = PhaseFilter.fit([np.repeat(np.arange(6), n) for n in (15, 20, 25)], 6)
+    f = PhaseFilter.fit([np.repeat(np.arange(6), n) for n in (15, 20, 25)], 6, beta=0.5)
     raw = y.copy()
     flip = rng.random(len(y)) < 0.15
     raw[flip] = rng.integers(0, 6, flip.sum())

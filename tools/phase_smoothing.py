@@ -33,7 +33,7 @@ def load_predictions(path):
 
 
 def train_labels(data, exclude, train=None):
-    m = D.open_dataset(data)
+    m = D.read_manifest(data)  # the listed episodes (a partial dataset will do)
     stride = label_stride(float(m["fps"]), float(m["label_hz"]))
     idx = train if train is not None else [e["index"] for e in m["episodes"]]
     out = []
@@ -75,23 +75,36 @@ def main(argv=None):
     eps = load_predictions(a.predictions)
     ids = sorted(eps)
     train = [int(x) for x in a.train.split(",")] if a.train else None
-    labels = train_labels(a.data, set(ids), train)
-    pf = PhaseFilter.fit(labels, 6)
+    # --train names the calibration episodes as given (the scored ones may be among them:
+    # the selection on training episodes); without it, every unscored episode of --data.
+    labels = train_labels(a.data, set() if train else set(ids), train)
     probs = [eps[i]["pred"]["phase_probs"] for i in ids]
     ys = [eps[i]["label"]["phase"] for i in ids]
+
+    def hmm(**kw):
+        f = PhaseFilter.fit(labels, 6, **kw)
+        return lambda p: f.filter(p).argmax(-1)
+
     methods = {
         "raw argmax": lambda p: p.argmax(-1),
         "moving average 5 s": lambda p: moving_average(p, 5).argmax(-1),
         "moving average 15 s": lambda p: moving_average(p, 15).argmax(-1),
         "hysteresis 3 frames": lambda p: hysteresis(p.argmax(-1), 3),
         "hysteresis 8 frames": lambda p: hysteresis(p.argmax(-1), 8),
-        "HMM filter, beta 0.5": lambda p: pf.replace(beta=0.5).filter(p).argmax(-1),
-        "**HMM filter, beta 1 (default)**": lambda p: pf.filter(p).argmax(-1),
-        "HMM filter, beta 2": lambda p: pf.replace(beta=2.0).filter(p).argmax(-1),
-        "HMM filter, forward-only transitions": lambda p: monotone(pf).filter(p).argmax(-1),
+        "HMM, hybrid emission (p / prior), beta 1, pseudo 1": hmm(
+            beta=1.0, pseudo=1.0, divide_prior=True
+        ),
+        "HMM, hybrid emission, beta 0.3, forward only": hmm(
+            beta=0.3, pseudo=0.01, divide_prior=True, backward=False
+        ),
+        "HMM, emission p, beta 1": hmm(beta=1.0),
+        "HMM, emission p, beta 0.3": hmm(beta=0.3),
+        "**HMM, emission p, beta 0.1 (default)**": hmm(),
+        "HMM, emission p, beta 0.1, forward only": hmm(backward=False),
+        "HMM, emission p, beta 0.05": hmm(beta=0.05),
     }
     print(f"{len(ids)} test episodes {ids}, {sum(map(len, ys))} frames; filter fitted on "
-          f"{len(labels)} training episodes\n")  # fmt: skip
+          f"{len(labels)} episodes\n")  # fmt: skip
     print("| output | Acc | Edit | F1@10 | F1@50 | change delay (s) |")
     print("|---|---|---|---|---|---|")
     y = np.concatenate(ys)

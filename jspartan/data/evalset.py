@@ -38,7 +38,9 @@ FORMAT = "jspartan-evalset/1"
 def write(path: str, root: str, indices) -> dict:
     """Writes the 1 Hz frames of dataset ``root``'s episodes ``indices`` to ``path``;
     returns the metadata stored with them."""
-    manifest = D.open_dataset(root)
+    manifest = D.read_manifest(root)  # any listed episodes: the dataset may be partial
+    if manifest is None:
+        raise UserError(f"'{root}' is not a jspartan dataset (no manifest.json): check the path")
     by_index = {int(e["index"]): e for e in manifest["episodes"]}
     missing = [int(i) for i in indices if int(i) not in by_index]
     if missing or not len(indices):
@@ -60,10 +62,26 @@ def write(path: str, root: str, indices) -> dict:
         "label_hz": label_hz,
         "config_sha256": hashlib.sha256(config.encode()).hexdigest(),
     }
+    _save(path, meta, arrays)
+    return meta
+
+
+def _save(path: str, meta: dict, arrays: dict) -> None:
     buf = io.BytesIO()
     np.savez_compressed(buf, meta=np.array(json.dumps(meta, sort_keys=True)), **arrays)
     files.atomic_write_bytes(path, buf.getvalue())
-    return meta
+
+
+def write_subset(path: str, es: dict, n_episodes: int, n_frames: int) -> None:
+    """Writes the first ``n_frames`` frames of the first ``n_episodes`` episodes of a
+    :func:`read` result ``es`` as an evaluation set (a quick check of the scoring path)."""
+    eps = es["episodes"][:n_episodes]
+    arrays = {}
+    for k, ep in enumerate(eps):
+        arrays.update({f"ep{k}_{f}": ep[f][:n_frames] for f in STATE_FIELDS + LABEL_FIELDS})
+    meta = dict(es["meta"], episodes=[e["index"] for e in eps])
+    meta["users"] = es["meta"]["users"][:n_episodes]
+    _save(path, meta, arrays)
 
 
 def read(path: str) -> dict:

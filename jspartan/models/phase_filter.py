@@ -7,15 +7,19 @@ the belief ``b_t(z) = p(z_t = z | x_1..x_t)`` (the forward filter, causal: frame
 frames <= t only)::
 
     b_t  ∝  e_t ⊙ (Aᵀ b_{t-1}),     b_0 ∝ e_0 ⊙ π_0,
-    e_t(z) = (p_t(z) / π(z)) ** beta   (the network's posterior over the training
-                                         prior: a scaled likelihood, as in hybrid HMMs)
+    e_t(z) = p_t(z) ** beta            (the network's posterior, tempered)
 
-Calibration (:meth:`PhaseFilter.fit`) is counting on the training episodes' 1 Hz labels:
-``A`` from consecutive label pairs, ``π_0`` from each episode's first label, ``π`` from all
-labels, each with one pseudo-count per cell (so a backward or skipped transition is rare,
-never impossible). At 1 Hz a phase of ~70 s has a self-transition of ~0.986: leaving it
-costs ~4.3 nats of evidence, so a one-frame flicker does not switch the output, a
-sustained change does within a few frames; a backward step costs ~8 nats.
+(``divide_prior=True`` uses ``(p_t / π) ** beta``, the hybrid-HMM scaled likelihood; it
+boosts the rare 5-second final phase a hundredfold and scored worse.) Calibration
+(:meth:`PhaseFilter.fit`) is counting on the training episodes' 1 Hz labels: ``A`` from
+consecutive label pairs, ``π_0`` from each episode's first label, ``π`` from all labels,
+each with ``pseudo`` counts per cell (a backward or skipped transition is rare, never
+impossible). At 1 Hz a phase of ~70 s has a self-transition of ~0.986: leaving it costs
+~4.3 nats of (tempered) evidence; with ``beta = 0.1`` a network that is sure of a new
+phase (p 0.95 against 0.02) adds ~0.4 nats a frame, so the output follows a sustained
+change within a few seconds and ignores flicker. The defaults (``beta`` 0.1, ``pseudo``
+0.01, no prior division) were chosen on training episodes' predictions of the shipped
+network; the comparison with the alternatives is in docs/RESULTS.md ("Causal phase output").
 
 The filter is a 6x6 matrix-vector product per frame, in numpy (:meth:`filter`, whole
 episodes) and in JAX (:meth:`step`, inside :class:`jspartan.streaming.SpartanStreamer`):
@@ -33,7 +37,14 @@ from jspartan.errors import UserError
 
 __all__ = ["PhaseFilter", "hysteresis", "moving_average"]
 
-_FLOOR = 1e-6  # probabilities below this count as this (log of 0 is -inf)
+_FLOOR = 1e-6  # network probabilities below this count as this (log of 0 is -inf)
+_ZERO = 1e-30  # a removed transition (finite logs: JSON, float32)
+# Defaults of PhaseFilter.fit (the comparison that chose them: docs/RESULTS.md, "Causal phase
+# output").
+BETA = 0.1
+PSEUDO = 0.01
+BACKWARD = True
+DIVIDE_PRIOR = False
 
 
 def _log_normalize(x: np.ndarray, axis: int = -1) -> np.ndarray:
@@ -57,10 +68,20 @@ class PhaseFilter:
 
     @classmethod
     def fit(
-        cls, phase_labels, num_phases: int, beta: float = 1.0, pseudo: float = 1.0
+        cls,
+        phase_labels,
+        num_phases: int,
+        beta: float = BETA,
+        pseudo: float = PSEUDO,
+        backward: bool = BACKWARD,
+        divide_prior: bool = DIVIDE_PRIOR,
     ) -> PhaseFilter:
         """Counts transitions, first labels and label frequencies of ``phase_labels`` (a list
-        of per-episode 1 Hz phase arrays) with ``pseudo`` counts per cell."""
+        of per-episode 1 Hz phase arrays) with ``pseudo`` counts per cell.
+
+        ``backward=False`` removes the transitions to an earlier phase (the phases only move
+        forward: a wrong advance is then kept); ``divide_prior=False`` uses the network's
+        posterior itself as the emission (no division by the label frequencies)."""
         seqs = [np.asarray(p, np.int64).ravel() for p in phase_labels]
         if not seqs or not all(len(s) for s in seqs):
             raise UserError("PhaseFilter.fit needs at least one non-empty labelled episode")
@@ -74,12 +95,11 @@ class PhaseFilter:
             np.add.at(trans, (s[:-1], s[1:]), 1.0)
             init[s[0]] += 1.0
             prior += np.bincount(s, minlength=num_phases)
-        return cls(
-            np.log(trans / trans.sum(1, keepdims=True)),
-            np.log(init / init.sum()),
-            np.log(prior / prior.sum()),
-            float(beta),
-        )
+        if not backward:
+            trans = np.triu(trans)
+        logs = lambda x: np.log(np.maximum(x / x.sum(-1, keepdims=True), _ZERO))
+        log_prior = logs(prior) if divide_prior else np.full(num_phases, -np.log(num_phases))
+        return cls(logs(trans), logs(init), log_prior, float(beta))
 
     def replace(self, **kw) -> PhaseFilter:
         d = dict(

@@ -11,6 +11,10 @@ pytestmark = pytest.mark.xdist_group("sim-data")
 
 
 def test_demo_quick(tmp_path):
+    """The report has its three sections in order (shipped network on the shipped evaluation
+    set, shipped closed loop with the safety-distance verdict, train-your-own) with their
+    figures, and the run prints no RuntimeWarning (JAX's warning of a fork after its threads
+    started, from a subprocess launched with a Python-level fork, was one)."""
     out = tmp_path / "demo"
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     r = subprocess.run(
@@ -21,9 +25,22 @@ def test_demo_quick(tmp_path):
         timeout=1500,
     )
     assert r.returncode == 0, r.stderr[-3000:]
+    assert "RuntimeWarning" not in r.stderr + r.stdout, r.stderr[-3000:]
     report = (out / "report.md").read_text()
-    assert "SPARTAN dataset" in report
-    for name in ("contact_sheet.png", "episode0.mp4"):
+    heads = [
+        "## 1. Shipped models on default-distribution episodes",
+        "## 2. Shipped closed loop",
+        "## 3. Train your own (a small example, not the shipped models)",
+    ]
+    pos = [report.find(h) for h in heads]
+    assert -1 not in pos and pos == sorted(pos), pos
+    shipped = report[pos[0] : pos[1]]
+    for k in ("| phase_accuracy |", "| phase_edit_smoothed |", "| mAP_ivt |", "paper"):
+        assert k in shipped, k
+    loop = report[pos[1] : pos[2]]
+    assert "| min_distance (mm) |" in loop and "Safety distance:" in loop
+    assert "| phase_accuracy |" in report[pos[2] :]
+    for name in ("contact_sheet.png", "episode0.mp4", "closed-loop/fig8.png"):
         assert (out / name).stat().st_size > 1000, name
 
 

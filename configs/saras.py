@@ -9,6 +9,8 @@ Variants:
   ``cpu``: ``default``'s dataset and LOSO protocol at the size of a 2-core CPU
     (64x64 frames, a narrower ResNet-34, shorter schedules; ``jspartan results
     --scale cpu``, budget in docs/RESULTS.md).
+  ``ship``: the shipped EdSkResNet: ``cpu``'s network size (fast in the CPU closed
+    loop) with ``default``'s schedules (``jspartan results --scale ship`` on a GPU).
   ``demo``: 6 recordings, 64x64 frames, the tiny backbone: a CPU demo.
   ``tiny``: tests (2 short recordings, 32x32, a couple of steps).
 """
@@ -105,6 +107,13 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
         c.train.eval_every = 75
         c.train.tcn_steps = 200
         c.train.tcn_eval_every = 50
+    elif variant == "ship":
+        c.render = render_config(64)
+        c.model.image_size = (64, 64)
+        c.model.num_filters = 8
+        c.model.dtype = "float32"  # the stored config is the CPU closed loop's too
+        c.model.kin_features = 128
+        c.model.tcn_channels = 64
     elif variant == "demo":
         c.episodes = 6
         c.users = 3
@@ -140,6 +149,7 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
         c.train.augment_shift = 1
     else:
         raise UserError(
-            f"unknown saras config variant '{variant}': use default, results, cpu, demo or tiny"
+            f"unknown saras config variant '{variant}': use default, results, cpu, ship, demo "
+            "or tiny"
         )
     return c

@@ -3,8 +3,10 @@
 Variants: ``default`` (46 six-minute episodes of 15 users, 128x128 frames),
 ``cpu`` (the same dataset and protocol at the size of a 2-core CPU: 64x64 cached
 frames, a narrower ResNet-18, a shorter schedule; ``jspartan results --scale
-cpu``, budget in docs/RESULTS.md), ``demo`` (short episodes and small images for
-a CPU demo), ``tiny`` (tests).
+cpu``, budget in docs/RESULTS.md), ``ship`` (the shipped unified network: the
+``cpu`` network size on 64x64 frames with the full 10 + 10 epoch schedule, frames
+rendered in the step; ``jspartan results --scale ship`` on a GPU), ``demo`` (short
+episodes and small images for a CPU demo), ``tiny`` (tests).
 ``model`` and ``train`` hold the SPARTAN network and its two-stage schedule
 (``jspartan train``); ``model.name`` picks the Table 4 row.
 """
@@ -129,6 +131,17 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
         c.train.lr1, c.train.lr2 = 1e-3, 5e-4
         c.train.checkpoint_every = 100
         c.train.log_every = 20
+    elif variant == "ship":
+        # The default dataset and protocol; the network of the cpu scale (fast on a 2-core
+        # CPU: the demo and the closed loop run it) with the full schedule of `default`
+        # (10 + 10 epochs, batch 16 x 32, 5-epoch warm-ups) at a learning rate between the
+        # paper's 1e-4 (full width) and the cpu scale's 1e-3 (366 steps) for the narrower net.
+        c.render.height = c.render.width = 64
+        c.model.image_size = (64, 64)
+        c.model.num_filters = 16
+        c.model.d_model = 128
+        c.model.arm_hidden = c.model.head_hidden = 128
+        c.train.lr1, c.train.lr2 = 5e-4, 2.5e-4
     elif variant == "demo":
         c.episodes = 8
         c.users = 4
@@ -179,6 +192,6 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
         c.train.eval_batch = 16
     else:
         raise UserError(
-            f"unknown spartan config variant '{variant}': use default, cpu, demo or tiny"
+            f"unknown spartan config variant '{variant}': use default, cpu, ship, demo or tiny"
         )
     return c

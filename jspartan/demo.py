@@ -211,7 +211,7 @@ def stage_closed_loop(args, out, report, **_):
     from jspartan import loop as L
 
     on_cpu = jax.devices()[0].platform == "cpu"
-    n = 4 if args.quick else 32
+    n = 4 if args.quick else 16
     lo = os.path.join(out, "closed-loop")
     argv = ["--episodes", str(n), "--perception", "model", "--out", lo, "--json", "--overwrite"]
     if on_cpu:  # MJX ticks of many scenes are slow on CPU: the kinematic stand-in physics

@@ -144,3 +144,56 @@ def test_bad_out_is_one_line_exit_2_and_nothing_written(tmp_path, capsys):
     assert cli.main(args) == 2
     assert "no dataset at" in capsys.readouterr().err
     assert not os.path.exists(tmp_path / "d")
+
+
+@pytest.mark.slow
+def test_ship_scale_trains_both_shipped_models_and_writes_loadable_files(tmp_path, monkeypatch):
+    """``--scale ship`` with the tiny configs in place of its own (the same stages and
+    code): it runs only the stages of the two shipped networks, and ``OUT/weights`` holds
+    float16-stored files that load and rebuild their networks, the unified network's phase
+    filter (fitted on its training split) and the evaluation set of its test split, which
+    ``jspartan eval`` without a workdir scores."""
+    import dataclasses
+
+    import numpy as np
+
+    from jspartan import weights as JW
+    from jspartan.data import evalset
+    from jspartan.models.phase_filter import PhaseFilter
+    from training import evaluate as E
+
+    tiny = RC.SCALES["tiny"]
+    ship = dataclasses.replace(
+        RC.SCALES["ship"], spartan=tiny.spartan, saras=tiny.saras, spartan_set=tiny.spartan_set
+    )
+    monkeypatch.setitem(RC.SCALES, "ship", ship)
+    monkeypatch.setenv("JAX_PLATFORMS", "cpu")
+    out = str(tmp_path / "ship")
+    res = RC.run_all("ship", out, quiet=True)
+    assert set(res["stages_s"]) == {
+        "data_spartan", "data_saras", "frame_cache", "spartan_spartan_s0", "saras_edsk",
+        "weights", "report",
+    }  # fmt: skip
+    assert set(res["saras"]) == {"skResNet", "EdSkResNet"}
+    assert 0.0 <= res["ship"]["spartan_test"]["phase_accuracy"] <= 1.0
+    assert "phase_edit_smoothed" in res["spartan"]["unified"]
+    dest = os.path.join(out, "weights")
+    sp = JW.load(os.path.join(dest, "spartan.safetensors"))
+    ed = JW.load(os.path.join(dest, "edskresnet.safetensors"))
+    assert sp.kind == "spartan" and ed.kind == "edskresnet"
+    assert sp.config.variant == "tiny" and sp.info["step"] > 0
+    pf = PhaseFilter.from_dict(sp.info["phase_filter"])
+    assert pf.num_phases == sp.config.model.num_phases
+    es = evalset.read(os.path.join(dest, "spartan_eval.npz"))
+    assert es["meta"]["episodes"] == sp.info["eval_set"]["episodes"] and es["episodes"]
+    with open(os.path.join(out, "spartan", "runs", "spartan_s0", "eval.json")) as f:
+        assert json.load(f)["phase_filter"] == sp.info["phase_filter"]
+    from safetensors import safe_open
+
+    with safe_open(os.path.join(dest, "spartan.safetensors"), framework="numpy") as f:
+        dtypes = {f.get_tensor(k).dtype for k in f.keys()}
+    assert np.dtype(np.float16) in dtypes and np.dtype(np.float32) not in dtypes
+    monkeypatch.setattr(JW, "shipped_path", lambda kind: os.path.join(dest, f"{kind}.safetensors"))
+    monkeypatch.setattr(JW, "shipped_eval_path", lambda: os.path.join(dest, "spartan_eval.npz"))
+    got = E.evaluate_shipped(None)
+    assert got["phase_accuracy"] == res["ship"]["spartan_test"]["phase_accuracy"]

@@ -1,4 +1,11 @@
-"""``jspartan results --scale cpu|tiny|full --out DIR``: every result of both papers, resumably.
+"""``jspartan results --scale cpu|tiny|full|ship --out DIR``: every result of both papers, resumably.
+
+``--scale ship`` trains only the shipped models (:mod:`jspartan.weights`): the unified
+network at the cpu scale's size with the full schedule (``configs/spartan.py:ship``) and
+the EdSkResNet likewise (``configs/saras.py:ship``), on a GPU in minutes, and writes
+``OUT/weights/`` (both networks in float16 storage, the unified network's phase filter in
+its info, and ``spartan_eval.npz``, the evaluation set of its test episodes): the files to
+copy into ``jspartan/weights/``.
 
 Stages (:class:`training.stages.StageRunner`; a finished stage is skipped on a
 rerun, a killed one starts again and resumes from its own checkpoints):
@@ -64,6 +71,12 @@ SPARTAN_KEYS = {  # results.json name -> eval.json name
     "mAP_t": "mAP_t",
     "mAP_vt": "mAP_vt",
     "mAP_ivt": "mAP_ivt",
+    # The online phase output, raw and causally smoothed (jspartan.models.phase_filter).
+    "phase_edit": "phase_edit",
+    "phase_F1@10": "phase_F1@10",
+    "phase_accuracy_smoothed": "phase_accuracy_smoothed",
+    "phase_edit_smoothed": "phase_edit_smoothed",
+    "phase_F1@10_smoothed": "phase_F1@10_smoothed",
 }
 SARAS_FRAME_ROWS = ("kClass", "ResNet", "sResNet")
 SARAS_ROWS = ("kClass", "ResNet", "sResNet", "skResNet", "EdSkResNet")
@@ -88,6 +101,11 @@ class Scale:
     loop_episode_s: float = 0.0  # 0: the closed loop's default
     budget_min: float = 0.0  # 0: no budget (every seed runs)
     predicted_s: dict = field(default_factory=dict)  # stage -> predicted seconds (ETA)
+    tasks: tuple[str, ...] = TASKS  # the default of --tasks
+    spartan_rows: tuple[str, ...] = SPARTAN_ROWS  # Table 4 rows trained (seed 0)
+    users_split: bool = True  # also the unified network on the leave-users-out split
+    lookahead_s: tuple[float, ...] = LOOKAHEAD_S  # Table II rows
+    ship: bool = False  # weights stage: float16 storage and the evaluation set (shipping)
 
 
 SCALES = {
@@ -117,6 +135,17 @@ SCALES = {
             "report": 30,
         },
     ),
+    # The shipped models: the cpu scale's network sizes, full schedules, on a GPU.
+    "ship": Scale(
+        "spartan:ship",
+        "saras:ship",
+        extra_seeds=(),
+        tasks=("spartan", "saras"),
+        spartan_rows=("spartan",),
+        users_split=False,
+        lookahead_s=(),
+        ship=True,
+    ),
     # Tests: everything end to end in a couple of CPU minutes.
     "tiny": Scale(
         "spartan:tiny",
@@ -136,8 +165,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, help="results directory (created; reruns resume)")
     p.add_argument(
         "--tasks",
-        default=",".join(TASKS),
-        help=f"comma-separated subset of {','.join(TASKS)} (default: all)",
+        default=None,
+        help=f"comma-separated subset of {','.join(TASKS)} (default: all; --scale ship: "
+        "spartan,saras)",
     )
     p.add_argument(
         "--budget-min",
@@ -329,7 +359,9 @@ def _stage_closed_loop(scale: Scale, saras_spec: str, edsk_workdir: str, percept
     return agg
 
 
-def _stage_weights(sp_cfg, sa_cfg, out, spartan_wd, edsk_wd):
+def _stage_weights(sp_cfg, sa_cfg, out, spartan_wd, edsk_wd, ship=False, data=None):
+    """Safetensors of the unified network (seed 0) and the kept EdSkResNet in OUT/weights;
+    ``ship``: float16 storage, the phase filter and test-split evaluation set as well."""
     import flax
     import jax
     import numpy as np
@@ -352,7 +384,13 @@ def _stage_weights(sp_cfg, sa_cfg, out, spartan_wd, edsk_wd):
         mgr.close()
         variables = {"params": state.params, "batch_stats": state.batch_stats}
         path = os.path.join(dest, "spartan.safetensors")
-        JW.save(path, variables, cfg, "spartan", {"step": int(state.step), "workdir": spartan_wd})
+        info = {"step": int(state.step), "workdir": spartan_wd}
+        storage = "exact"
+        if ship:
+            info.update(_ship_extras(cfg, data, spartan_wd, os.path.join(dest, "spartan_eval.npz")))
+            written["spartan_eval"] = os.path.join(dest, "spartan_eval.npz")
+            storage = "float16"
+        JW.save(path, variables, cfg, "spartan", info, storage=storage)
         written["spartan"] = path
     if edsk_wd:
         from jspartan.loop_cli import load_variables
@@ -360,9 +398,49 @@ def _stage_weights(sp_cfg, sa_cfg, out, spartan_wd, edsk_wd):
         variables = load_variables(sa_cfg.model, edsk_wd, False)
         variables = jax.tree_util.tree_map(np.asarray, flax.core.unfreeze(variables))
         path = os.path.join(dest, "edskresnet.safetensors")
-        JW.save(path, variables, sa_cfg, "edskresnet", {"workdir": edsk_wd})
+        storage = "float16" if ship else "exact"
+        JW.save(path, variables, sa_cfg, "edskresnet", {"workdir": edsk_wd}, storage=storage)
         written["edskresnet"] = path
-    return {"files": written, "bytes": {k: os.path.getsize(v) for k, v in written.items()}}
+    sizes = {k: os.path.getsize(v) for k, v in written.items()}
+    if ship and sum(sizes.values()) > JW.PACKAGE_LIMIT_BYTES:
+        raise UserError(
+            f"the shipped files weigh {sum(sizes.values()) / 2**20:.1f} MB, over the package "
+            f"limit of {JW.PACKAGE_LIMIT_BYTES / 2**20:.0f} MB: ship smaller networks"
+        )
+    out = {"files": written, "bytes": sizes}
+    if ship and spartan_wd:
+        with open(os.path.join(spartan_wd, "eval.json")) as f:
+            ev = json.load(f)
+        out["spartan_test"] = {k: ev.get(k) for k in SHIP_KEYS}
+    return out
+
+
+SHIP_KEYS = (
+    "phase_accuracy",
+    "phase_edit",
+    "phase_F1@10",
+    "phase_accuracy_smoothed",
+    "phase_edit_smoothed",
+    "phase_F1@10_smoothed",
+    "ant_wMAE",
+    "mAP_ivt",
+)
+
+
+def _ship_extras(cfg, data, workdir, eval_path) -> dict:
+    """The shipped network's phase filter (its training split's labels) and the evaluation
+    set of its test split (written to ``eval_path``)."""
+    from jspartan.data import dataset as D
+    from jspartan.data import evalset
+    from jspartan.data import splits as S
+    from training import evaluate as E
+
+    manifest = D.open_dataset(data)
+    tc = cfg.train
+    sp = S.make_split(manifest, tc.split, tc.split_seed, n_users_out=tc.n_users_out)
+    pf = E.fit_phase_filter(cfg, data, manifest, sp["train"])
+    meta = evalset.write(eval_path, data, sp["test"])
+    return {"phase_filter": pf.to_dict(), "eval_set": meta}
 
 
 # ----------------------------------------------------------------------------- report
@@ -423,6 +501,7 @@ def tables(results: dict, spartan_md: str) -> str:
     ]
     if spartan_md:
         lines += ["## SPARTAN Table 4 (test split, mean ± std over seeds)", "", spartan_md]
+        lines += _phase_output_table(results.get("spartan", {}))
     sar = results.get("saras", {})
     if sar:
         lines += [
@@ -471,6 +550,30 @@ def tables(results: dict, spartan_md: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _phase_output_table(spartan: dict) -> list[str]:
+    """The online phase output of each row, raw and causally smoothed (markdown lines)."""
+    cols = ("phase_accuracy", "phase_edit", "phase_F1@10")
+    rows = [n for n in ROW_NAMES.values() if spartan.get(n, {}).get("phase_edit") is not None]
+    if not rows:
+        return []
+    lines = [
+        "## SPARTAN online phase output: raw and causally smoothed (HMM filter)",
+        "",
+        "| Row | Acc raw | Acc smoothed | Edit raw | Edit smoothed | F1@10 raw | F1@10 smoothed |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for n in rows:
+        r = spartan[n]
+        cells = []
+        for c in cols:
+            for key in (c, f"{c}_smoothed"):
+                v = r.get(key)
+                fmt = "{:.3f}" if c == "phase_accuracy" else "{:.1f}"  # a fraction; 0-100
+                cells.append("n/a" if v is None else fmt.format(v))
+        lines.append(f"| {n} | " + " | ".join(cells) + " |")
+    return lines + [""]
+
+
 def _report(out, runner, records, scale_name, tasks) -> dict:
     import datetime
     import time
@@ -512,6 +615,8 @@ def _report(out, runner, records, scale_name, tasks) -> dict:
             src = os.path.join(out, "closed_loop", p, "fig8.png")
             if os.path.exists(src):
                 shutil.copy(src, os.path.join(plots_dir, f"closed_loop_{p}_fig8.png"))
+    if (records.get("weights") or {}).get("spartan_test"):  # --scale ship
+        results["ship"] = records["weights"]
     results["stages_s"] = runner.seconds()
     results["stages_s"]["report"] = round(time.time() - t0, 2)  # up to writing this file
     md = tables(results, spartan_md)
@@ -533,14 +638,15 @@ def plan(scale: Scale, sp_cfg, tasks) -> dict[str, float]:
     if "spartan" in tasks:
         if int(sp_cfg.train.cache_draws) > 0:
             names += ["frame_cache"]
-        names += [f"spartan_{r}_s0" for r in SPARTAN_ROWS] + ["spartan_users_s0"]
+        names += [f"spartan_{r}_s0" for r in scale.spartan_rows]
+        names += ["spartan_users_s0"] if scale.users_split else []
     if "saras" in tasks or "closed_loop" in tasks:
-        names += ["saras_frame_rows"] if "saras" in tasks else []
+        names += ["saras_frame_rows"] if "saras" in tasks and not scale.ship else []
         names += ["saras_edsk"]
     if "closed_loop" in tasks:
         names += [f"closed_loop_{p}" for p in PERCEPTIONS]
     if "spartan" in tasks:
-        names += [f"spartan_{r}_s{s}" for s in scale.extra_seeds for r in SPARTAN_ROWS]
+        names += [f"spartan_{r}_s{s}" for s in scale.extra_seeds for r in scale.spartan_rows]
     names += ["weights", "report"]
     pred = scale.predicted_s
     out = {}
@@ -561,17 +667,18 @@ def _check_data(data: str) -> str:
 
 
 def run_all(
-    scale_name: str, out: str, tasks=TASKS, budget_min=None, log=None, quiet=False, data=None
+    scale_name: str, out: str, tasks=None, budget_min=None, log=None, quiet=False, data=None
 ):
     """Runs (or resumes) every stage of the scale; returns the results.json dict.
 
+    ``tasks``: a subset of TASKS (default: the scale's).
     ``data``: an existing SPARTAN dataset to train on instead of generating one.
     """
     from training.stages import StageRunner, log_line
 
     log = log or log_line
     scale = SCALES[scale_name]
-    tasks = tuple(tasks)
+    tasks = scale.tasks if tasks is None else tuple(tasks)
     bad = [t for t in tasks if t not in TASKS]
     if bad or not tasks:
         raise UserError(f"unknown --tasks {bad or tasks}: use a comma-separated subset of {TASKS}")
@@ -597,15 +704,16 @@ def run_all(
     if "spartan" in tasks:
         if int(sp_cfg.train.cache_draws) > 0:
             runner.run("frame_cache", lambda: _stage_frame_cache(sp_cfg, data))
-        for row in SPARTAN_ROWS:
+        for row in scale.spartan_rows:
             records["spartan"].setdefault(row, {})[0] = spartan_row(row, 0)
-        ucfg = _spartan_cfg(sp_cfg, "spartan", 0, split="users")
-        uwd = os.path.join(out, "spartan", "users", "spartan_s0")
-        records["spartan_users"] = runner.run(
-            "spartan_users_s0", lambda: _stage_spartan(ucfg, uwd, data)
-        )
+        if scale.users_split:
+            ucfg = _spartan_cfg(sp_cfg, "spartan", 0, split="users")
+            uwd = os.path.join(out, "spartan", "users", "spartan_s0")
+            records["spartan_users"] = runner.run(
+                "spartan_users_s0", lambda: _stage_spartan(ucfg, uwd, data)
+            )
     edsk_wd = os.path.join(out, "saras", "edsk")
-    if "saras" in tasks:
+    if "saras" in tasks and not scale.ship:
         records["saras_frame_rows"] = runner.run(
             "saras_frame_rows",
             lambda: _stage_saras(
@@ -616,7 +724,7 @@ def run_all(
         records["saras_edsk"] = runner.run(
             "saras_edsk",
             lambda: _stage_saras(
-                sa_cfg, edsk_wd, ("skResNet", "EdSkResNet"), (0.0,) + LOOKAHEAD_S, inner
+                sa_cfg, edsk_wd, ("skResNet", "EdSkResNet"), (0.0,) + scale.lookahead_s, inner
             ),
         )
     if "closed_loop" in tasks:
@@ -628,7 +736,7 @@ def run_all(
             )
     if "spartan" in tasks:
         for seed in scale.extra_seeds:
-            for row in SPARTAN_ROWS:
+            for row in scale.spartan_rows:
                 name = f"spartan_{row}_s{seed}"
                 need = runner.plan[name]
                 s0 = runner.record(f"spartan_{row}_s0")
@@ -643,14 +751,19 @@ def run_all(
                     records["spartan"][row][seed] = res
     sp_wd = os.path.join(runs, "spartan_s0") if "spartan" in tasks else ""
     ed = edsk_wd if ("saras" in tasks or "closed_loop" in tasks) else ""
-    runner.run("weights", lambda: _stage_weights(sp_cfg, sa_cfg, out, sp_wd, ed))
+    records["weights"] = runner.run(
+        "weights", lambda: _stage_weights(sp_cfg, sa_cfg, out, sp_wd, ed, scale.ship, data)
+    )
     runner.run("report", lambda: _report(out, runner, records, scale_name, tasks))
     with open(os.path.join(out, "results.json")) as f:
         return json.load(f)
 
 
 def run(args) -> int:
-    tasks = tuple(t.strip() for t in args.tasks.split(",") if t.strip())
+    if args.tasks is None:
+        tasks = SCALES[args.scale].tasks
+    else:
+        tasks = tuple(t.strip() for t in args.tasks.split(",") if t.strip())
     res = run_all(args.scale, args.out, tasks, args.budget_min, quiet=args.quiet, data=args.data)
     print(
         f"results: {os.path.join(args.out, 'results.json')} ({sum(res['stages_s'].values()):.0f} s)"

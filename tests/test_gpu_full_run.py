@@ -38,6 +38,10 @@ def _fake_results(res):
     (full / "weights" / "net.safetensors").write_bytes(bytes(1000))
     (bench / "bench.json").write_text("{}")
     (bench / "bench.md").write_text("# bench\n")
+    ship = res / "ship"
+    (ship / "weights").mkdir(parents=True)
+    (ship / "results.json").write_text(json.dumps({"ship": {"spartan_test": {"acc": 0.9}}}))
+    (ship / "weights" / "spartan.safetensors").write_bytes(bytes(1000))
     (bench / "parts" / "mpc.json").write_text("{}")
     (res / "bench.log").write_text("bench line\n")
     (res / "full.log").write_text("stage data_spartan done\n")
@@ -53,6 +57,7 @@ def test_pack_keeps_to_the_limits_and_says_what_it_left_out(tool, tmp_path, caps
             "results.json",
             "tables.md",
             "full.tar.gz",
+            "ship.tar.gz",
             "bench.json",
             "bench.md",
             "logs.tar.gz",
@@ -64,6 +69,8 @@ def test_pack_keeps_to_the_limits_and_says_what_it_left_out(tool, tmp_path, caps
         got = set(t.getnames())
     assert {"plots/fig.png", "stages/data_spartan.json", "run.json"} <= got
     assert not any(n.startswith("weights") for n in got)
+    with tarfile.open(dest / "ship.tar.gz") as t:  # the shipped networks come back whole
+        assert set(t.getnames()) == {"results.json", "weights/spartan.safetensors"}
     with tarfile.open(dest / "logs.tar.gz") as t:
         assert set(t.getnames()) == {"bench.log", "full.log"}
     manifest = json.loads((dest / "pack.json").read_text())

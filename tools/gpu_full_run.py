@@ -15,8 +15,9 @@ so it outlives the shell) that runs, one after the other, with
 
 1. ``python3 -m jspartan.cli bench all --out RES/bench``, alone on the card;
 2. ``python3 -m jspartan.cli results --scale full --out RES/full``: ``--tasks spartan``
-   beside ``--tasks saras,closed_loop`` (two processes on the card), then every task, which
-   only adds the weights and the report over both.
+   then ``results --scale ship --out RES/ship`` on its dataset, beside ``--tasks
+   saras,closed_loop`` (two processes on the card), then every task, which only adds the
+   weights and the report over both.
 
 Logs and the driver's ``status.json`` go to ``--res`` (default ``/tmp/res``). Both commands
 resume, so ``start`` after a killed run carries on where it stopped; ``start`` refuses
@@ -24,7 +25,8 @@ while a driver is still running.
 
 ``pack`` writes at most 8 files, each at most 16 MiB, into ``--dest``: ``results.json``,
 ``tables.md``, ``full.tar.gz`` (``plots/``, ``stages/``, the run's small files),
-``bench.json``, ``bench.md``, ``logs.tar.gz`` and ``pack.json`` (what was packed and what
+``ship.tar.gz`` (the shipped networks' run: results, tables, weights), ``bench.json``,
+``bench.md``, ``logs.tar.gz`` and ``pack.json`` (what was packed and what
 was left out: a file past the size cap, the weights, the datasets and checkpoints).
 """
 
@@ -35,6 +37,7 @@ import glob
 import io
 import json
 import os
+import shlex
 import subprocess
 import sys
 import tarfile
@@ -57,17 +60,23 @@ def commands(res: str) -> dict[str, list[list[list[str]]]]:
     """The driver's phases in order: each a list of steps run one after the other, each step
     a list of commands run at once (sharing the card).
 
-    ``full`` runs the SPARTAN task beside the SARAS and closed-loop tasks (two processes,
-    ``MEM_FRACTION`` of the card's memory each), then a run of every task into the same
-    folder, which skips their finished stages and writes the weights and the report over
+    ``full`` runs the SPARTAN task, then the shipped networks (``--scale ship`` on its
+    dataset), beside the SARAS and closed-loop tasks (two processes, ``MEM_FRACTION`` of the
+    card's memory each), then a run of every task into the full run's folder, which skips their finished stages and writes the weights and the report over
     all of them (``training.results_cli.final_stage``).
     """
     cli = [sys.executable, "-m", "jspartan.cli"]
-    results = cli + ["results", "--scale", "full", "--out", os.path.join(res, "full")]
+    full = os.path.join(res, "full")
+    results = cli + ["results", "--scale", "full", "--out", full]
+    # The shipped networks train on the full run's SPARTAN dataset once it exists.
+    ship = cli + ["results", "--scale", "ship", "--out", os.path.join(res, "ship")]
+    ship += ["--data", os.path.join(full, "spartan", "data")]
+    spartan_then_ship = ["sh", "-c", f"{shlex.join(results + ['--tasks', 'spartan'])} && "
+                         f"{shlex.join(ship)}"]  # fmt: skip
     return {
         "bench": [[cli + ["bench", "all", "--out", os.path.join(res, "bench")]]],
         "full": [
-            [results + ["--tasks", "spartan"], results + ["--tasks", "saras,closed_loop"]],
+            [spartan_then_ship, results + ["--tasks", "saras,closed_loop"]],
             [results],
         ],
     }
@@ -303,6 +312,20 @@ def pack(args) -> int:
             left_out.append(f"full/{sub} (weights, datasets and checkpoints: too large)")
     if members:
         outputs["full.tar.gz"] = _tar(members)
+    ship = os.path.join(res, "ship")
+    ship_files = [
+        (os.path.join(ship, n), n)
+        for n in ("results.json", "tables.md")
+        if os.path.isfile(os.path.join(ship, n))
+    ]
+    ship_files += [
+        (p, os.path.join("weights", os.path.basename(p)))
+        for p in sorted(glob.glob(os.path.join(ship, "weights", "*")))
+    ]
+    if ship_files:
+        outputs["ship.tar.gz"] = _tar(ship_files)
+    else:
+        missing.append("ship")
     take("bench.json", os.path.join(bench, "bench.json"))
     take("bench.md", os.path.join(bench, "bench.md"))
     logs = [(p, os.path.basename(p)) for p in sorted(glob.glob(os.path.join(res, "*.log")))]

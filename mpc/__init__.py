@@ -29,15 +29,19 @@ from mpc.qp import (
 )
 from mpc.solver import (
     FLAG_CONSTRAINT,
+    FLAG_EVADING,
     FLAG_INVALID_INPUT,
     FLAG_NONFINITE,
     FLAG_SAFETY_SCALED,
+    FLAG_UNCERTIFIED,
     FLAG_UNSAFE_START,
     FLAG_WAYPOINT,
     MPCInfo,
     init,
     own_distance,
     solve,
+    start_slack,
+    swept_score,
 )
 from mpc.types import MPCConfig, MPCParams, MPCState, config_from_dict, default_config
 from mpc.waypoints import circle_samples, path_clearance, waypoint
@@ -72,4 +76,8 @@ __all__ = [
     "FLAG_SAFETY_SCALED",
     "FLAG_WAYPOINT",
     "FLAG_CONSTRAINT",
+    "FLAG_EVADING",
+    "FLAG_UNCERTIFIED",
+    "swept_score",
+    "start_slack",
 ]

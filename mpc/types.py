@@ -50,6 +50,18 @@ class MPCConfig:
       waypoints: replace the goal by the paper's waypoint when the path is blocked.
       n_circle, n_path: waypoint circle and path sample counts.
       waypoint_margin: circle radius = margin * (radii + d_s).
+      v_obstacle: v_bar [m/s], the stated bound on the speed of every point of the
+        obstacles (the surgeon's instrument). The collision filter keeps the distance
+        to every obstacle pose reachable within the step >= d_s along the whole
+        step (``mpc.solver``); 0: static obstacles.
+      v_evade: speed bound [m/s] of an evasive command, independent of alpha: when
+        no shortened plan step keeps d_s against the reachable obstacles the filter
+        moves the tip away from them at up to this speed (0: no evasion).
+      n_sweep: sub-samples per step of the swept-path check (the bound between
+        samples is exact, see ``mpc.solver``).
+      plan_margin: extra distance [m] the horizon plan keeps beyond
+        d_s + v_obstacle * dt (the filter's own allowance), so that the plan's first
+        step passes the filter unshortened.
       unroll: solver iterations per step of the compiled loop (``fori_loop``
         ``unroll``). The same iteration (plans equal to float rounding) at a
         larger compile. Each loop step costs a fixed overhead (on a GPU a host
@@ -83,6 +95,10 @@ class MPCConfig:
     n_circle: int = struct.field(pytree_node=False, default=16)
     n_path: int = struct.field(pytree_node=False, default=8)
     waypoint_margin: float = struct.field(pytree_node=False, default=1.25)
+    v_obstacle: float = struct.field(pytree_node=False, default=0.0)
+    v_evade: float = struct.field(pytree_node=False, default=0.0)
+    n_sweep: int = struct.field(pytree_node=False, default=4)
+    plan_margin: float = struct.field(pytree_node=False, default=0.0)
     unroll: int = struct.field(pytree_node=False, default=1)
 
     def __post_init__(self):
@@ -96,6 +112,10 @@ class MPCConfig:
             raise ValueError("horizon, iterations, dual_every and unroll must be >= 1")
         if not self.dt > 0:
             raise ValueError("dt must be > 0")
+        if self.n_sweep < 1:
+            raise ValueError("n_sweep must be >= 1")
+        if not (self.v_obstacle >= 0 and self.v_evade >= 0 and self.plan_margin >= 0):
+            raise ValueError("v_obstacle, v_evade and plan_margin must be >= 0")
 
     def params(self, dtype=jnp.float32) -> MPCParams:
         """The default differentiable parameters of this config."""

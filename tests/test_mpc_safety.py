@@ -127,47 +127,95 @@ def test_closed_loop_keeps_safety_distance():
     assert float(jnp.linalg.norm(xf[:3] - goal[:3])) < 1e-3
 
 
-def test_holding_arm_yields_to_an_approaching_obstacle():
-    """The loop's ``yield_alpha`` (a stopped arm that yields): goal = the current tip.
+def _pursuit(cfg, alpha, x0, goal, trocar, otroc, otip0, v_bar, ticks=120, n_sub=32):
+    """A surgeon whose tip moves straight at the arm's tip at exactly ``v_bar`` (direction
+    fixed within each step), against the MPC. Returns per tick the command, the stated
+    bound, the certification and the distance along the path (both instruments
+    sub-sampled ``n_sub`` times within the step, analytic segment distance)."""
+    s_grid = jnp.linspace(0.0, cfg.dt, n_sub + 1)
 
-    An obstacle instrument sweeps across a holding arm's tip at 8 mm/s. Compared:
-    with alpha = 0 the command is exactly zero every tick (the paper's stop) and
-    the distance falls below d_s; with alpha = 0.5 the arm moves only while the
-    obstacle is near, keeps d_s against the independent grid distance, and
-    every command respects |u| <= alpha * u_max.
-    """
-    cfg = mpc.MPCConfig(horizon=8, iterations=40)
+    def tick(carry, _):
+        st_, x, otip = carry
+        obst = jnp.stack([otroc, otip])
+        st_, u, info = mpc.solve(cfg, st_, x, goal, alpha, obst, trocar)
+        to_arm = x[:3] - otip
+        v_o = v_bar * to_arm / jnp.linalg.norm(to_arm)
+        path = jax.vmap(
+            lambda s: mpc.own_distance(cfg, trocar, x[:3] + s * u[:3],
+                                       jnp.stack([otroc, otip + s * v_o])[None])
+        )(s_grid)  # fmt: skip
+        return (st_, x + cfg.dt * u, otip + cfg.dt * v_o), (u, info.bound, info.feasible, path)
+
+    init = (mpc.init(cfg, x0), x0, otip0)
+    return jax.jit(lambda: jax.lax.scan(tick, init, None, length=ticks)[1])()
+
+
+def test_surgeon_at_v_bar_never_breaks_d_s():
+    """The reachable-set filter: a surgeon tip that runs at the arm at v_bar (20 mm/s),
+    against a stopped arm (alpha 0, evasion at 60 mm/s) and a moving one (alpha 1, its
+    goal past the surgeon). Compared against the distance along the path, sub-sampled 32
+    times per step with both instruments moving: never below d_s, every step certified,
+    and |u| within the stated bound of each step. Without the surgeon model (v_obstacle
+    0, no evasion: the filter of a static obstacle) the same surgeon breaks d_s."""
+    v_bar = 0.02
     trocar = jnp.array([0.0, 0.0, 0.12])
-    x0 = jnp.array([0.0, 0.0, 0.0, 0.0])
     otroc = jnp.array([0.0, 0.12, 0.1])
-    v_obst = 0.008  # slower than alpha * u_max = 0.015 m/s: yielding is feasible
-
-    def run(alpha):
-        def tick(carry, k):
-            s, x = carry
-            otip = jnp.array([-0.03 + v_obst * cfg.dt * k, 0.0, 0.0])
-            otip_next = otip + jnp.array([v_obst * cfg.dt, 0.0, 0.0])  # predicted
-            obst = jnp.stack([jnp.stack([otroc, otip]), jnp.stack([otroc, otip_next])])
-            s, u, _ = mpc.solve(cfg, s, x, x, alpha, obst, trocar)
-            x_next = x + cfg.dt * u
-            return (s, x_next), (u, x_next, otip_next)
-
-        ticks = jnp.arange(120.0)
-        return jax.jit(lambda: jax.lax.scan(tick, (mpc.init(cfg, x0), x0), ticks)[1])()
-
-    radii = cfg.radius_own + cfg.radius_obstacle
-    for alpha in (0.0, 0.5):
-        u, xs, otips = (np.asarray(a, np.float64) for a in run(jnp.float32(alpha)))
-        d = np.array([
-            _grid_seg_dist(np.asarray(trocar), x[:3], np.asarray(otroc), o) - radii
-            for x, o in zip(xs, otips)
-        ])  # fmt: skip
+    x0 = jnp.array([0.0, 0.0, 0.0, 0.0])
+    otip0 = jnp.array([-0.03, 0.01, 0.0])
+    safe = mpc.MPCConfig(horizon=8, iterations=40, dt=0.02, v_obstacle=v_bar, v_evade=0.06)
+    for alpha, goal in ((0.0, x0), (1.0, jnp.array([-0.04, 0.0, 0.0, 0.0]))):
+        u, bound, cert, path = (np.asarray(a) for a in _pursuit(
+            safe, jnp.float32(alpha), x0, goal, trocar, otroc, otip0, v_bar))  # fmt: skip
         speed = np.linalg.norm(u[:, :3], axis=1)
-        assert np.all(speed <= alpha * cfg.u_max * (1 + 1e-6) + 1e-12)
-        if alpha == 0.0:
-            np.testing.assert_array_equal(u, 0.0)
-            assert d.min() < cfg.d_s  # the obstacle runs into the stopped arm
-        else:
-            assert d.min() >= cfg.d_s - 1e-4  # grid resolution
-            assert speed[:5].max() < 1e-6  # the obstacle is still far: the arm holds
-            assert speed.max() > 0.1 * alpha * cfg.u_max  # it yielded
+        assert cert.all()
+        assert path.min() >= safe.d_s - 1e-6, (alpha, path.min())
+        assert np.all(speed <= bound + 1e-7)
+        assert speed.max() > 0.5 * v_bar  # it moved away (alpha 0: it retreated)
+    static = mpc.MPCConfig(horizon=8, iterations=40, dt=0.02)
+    path = np.asarray(_pursuit(static, jnp.float32(0.0), x0, x0, trocar, otroc, otip0, v_bar)[3])
+    assert path.min() < static.d_s
+
+
+def test_stopped_arm_retreats_at_its_own_bound():
+    """alpha = 0 (Error/UserInput): the arm holds its goal (the current tip) while the
+    surgeon is far (zero command), then retreats at no more than v_evade, whatever the
+    confidence; with v_evade = 0 the command stays exactly zero (the paper's stop)."""
+    v_bar = 0.01
+    trocar = jnp.array([0.0, 0.0, 0.12])
+    otroc = jnp.array([0.0, 0.12, 0.1])
+    x0 = jnp.zeros(4)
+    otip0 = jnp.array([-0.04, 0.0, 0.0])
+    cfg = mpc.MPCConfig(horizon=8, iterations=40, dt=0.02, v_obstacle=v_bar, v_evade=0.02)
+    u, bound, cert, path = (np.asarray(a) for a in _pursuit(
+        cfg, jnp.float32(0.0), x0, x0, trocar, otroc, otip0, v_bar, ticks=250))  # fmt: skip
+    speed = np.linalg.norm(u[:, :3], axis=1)
+    assert speed[:5].max() == 0.0  # far: it holds
+    assert speed.max() > 0.5 * v_bar  # near: it retreats
+    assert np.all(speed <= cfg.v_evade + 1e-9) and cert.all()
+    assert path.min() >= cfg.d_s - 1e-6
+    stop = mpc.MPCConfig(horizon=8, iterations=40, dt=0.02, v_obstacle=v_bar)
+    u = np.asarray(_pursuit(stop, jnp.float32(0.0), x0, x0, trocar, otroc, otip0, v_bar)[0])
+    np.testing.assert_array_equal(u, 0.0)
+
+
+@settings(max_examples=30, deadline=None)
+@given(tip=vec3, otip=vec3, u=vec3, v_bar=st.floats(0.0, 0.1))
+def test_swept_score_bounds_the_distance_along_the_step(tip, otip, u, v_bar):
+    """swept_score against the numpy grid distance at 11 instants of the step, the
+    surgeon's tip moving at v_bar in 8 directions: the score never exceeds any of them."""
+    cfg = mpc.MPCConfig(dt=0.02, v_obstacle=v_bar, n_sweep=4)
+    trocar, otroc = jnp.array([0.0, 0.0, 0.12]), jnp.array([0.0, 0.12, 0.1])
+    tip, otip, u = (jnp.asarray(a, jnp.float32) for a in (tip, otip, u))
+    u = u * 3.0  # up to 0.09 m/s per axis
+    score = float(mpc.swept_score(cfg, trocar, tip, u, jnp.stack([otroc, otip])[None]))
+    s = np.linspace(0.0, cfg.dt, 11)
+    dirs = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1],
+                     [1, 1, 1], [-1, -1, 0]], np.float64)  # fmt: skip
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    radii = cfg.radius_own + cfg.radius_obstacle
+    tr, ot = np.asarray(trocar, np.float64), np.asarray(otroc, np.float64)
+    for d in dirs:
+        dist = [_grid_seg_dist(tr, np.asarray(tip) + t * np.asarray(u), ot,
+                               np.asarray(otip) + t * v_bar * d, n=101) - radii
+                for t in s]  # fmt: skip
+        assert score <= min(dist) + 2e-4  # grid resolution of 101 points on ~0.2 m

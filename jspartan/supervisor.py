@@ -20,17 +20,20 @@ End        A08 (conf.)      lifts off and goes home
 A transition fires only when ``alpha >= T_h`` and ``A`` is the next state's
 trigger (the task knowledge is a fixed sequence). From every state:
 
-* **Error** when ``alpha < T_l`` (or is NaN): below the random-choice level
-  1/8 a softmax over 8 actions cannot go, so this flags a system failure;
+* **Error** when ``alpha < T_l`` or is not a confidence (NaN, +inf, -inf or outside
+  [0, 1]): below the random-choice level 1/8 a softmax over 8 actions cannot go, so
+  this flags a system failure;
 * **UserInput** when ``T_l <= alpha < T_h`` for more than ``M_tol``
   consecutive ticks: the classification is stuck in uncertainty.
 
-In Error and UserInput the arm is commanded to stop. The simulated surgeon
-answers after ``user_delay_s``: they input the action being executed (the
-ground truth the caller passes as ``surgeon_action``) and the automaton
-resumes in that action's state (possibly an earlier one, e.g. after a slipped
-ring); with ``error_resume=False`` Error is final. Every entry into Error and
-UserInput is counted.
+In Error and UserInput the arm holds its position (it moves only to evade the
+surgeon: :mod:`mpc.solver`). The simulated surgeon answers after
+``user_delay_s``, once the perception gives a valid reading again (confidence
+>= T_l): they confirm the action the caller passes as ``surgeon_action`` (the
+closed loop passes the perceived one, so no ground truth enters the loop) and the
+automaton resumes in that action's state (possibly an earlier one, e.g. after a
+slipped ring); with ``error_resume=False`` Error is final. Every entry into Error
+and UserInput is counted.
 
 ``M_tol`` is calibrated on the grasping action (paper: "calibrated on the
 time-steps required to complete the grasping action"): :data:`M_TOL_S` is the
@@ -136,7 +139,7 @@ def init() -> SupervisorState:
 
 
 def is_stopped(mode: jax.Array) -> jax.Array:
-    """True in Error and UserInput (the arm must not move)."""
+    """True in Error and UserInput (the arm holds; it moves only to evade)."""
     return mode >= ERROR
 
 
@@ -153,27 +156,29 @@ def step(
       config: thresholds.
       state: current state.
       action: () int, perceived action 0..7.
-      confidence: () float, its confidence alpha (NaN counts as a failure).
-      surgeon_action: () int, the action the surgeon inputs when asked.
+      confidence: () float, its confidence alpha (NaN, +-inf and values outside [0, 1]
+        count as a failure).
+      surgeon_action: () int, the action the surgeon confirms when asked.
     Returns:
       the next state.
     """
     mode = state.mode
     a = jnp.asarray(action, jnp.int32)
     alpha = jnp.asarray(confidence, jnp.float32)
-    low = ~(alpha >= config.t_low)  # NaN is low
-    band = (alpha >= config.t_low) & (alpha < config.t_high)
+    valid = jnp.isfinite(alpha) & (alpha >= 0.0) & (alpha <= 1.0)
+    low = ~(valid & (alpha >= config.t_low))
+    band = ~low & (alpha < config.t_high)
     uncertain = jnp.where(band, state.uncertain + 1, 0).astype(jnp.int32)
     auto = ~is_stopped(mode)
 
     # Autonomous: advance on the next state's trigger (state s -> s + 1 on action s + 3).
-    fire = auto & (alpha >= config.t_high) & (mode <= RELEASE) & (a == mode + 3)
+    fire = auto & ~low & (alpha >= config.t_high) & (mode <= RELEASE) & (a == mode + 3)
     nxt = jnp.where(fire, mode + 1, mode)
 
     # Stopped: the surgeon's answer after the delay sets the state of their action.
     wait = jnp.where(is_stopped(mode), state.wait - 1, 0)
     can_answer = (mode == USER_INPUT) | ((mode == ERROR) & config.error_resume)
-    answer = is_stopped(mode) & (wait <= 0) & can_answer
+    answer = is_stopped(mode) & (wait <= 0) & can_answer & ~low
     resumed = jnp.asarray(STATE_OF_ACTION, jnp.int32)[jnp.clip(surgeon_action, 0, 7)]
     nxt = jnp.where(answer, resumed, nxt)
     uncertain = jnp.where(answer, 0, uncertain)

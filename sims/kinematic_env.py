@@ -15,7 +15,7 @@ from flax import struct
 
 from sims import layout as L
 from sims import rotations as R
-from sims.env import GRASP_CLOSE, GRASP_OPEN, ring_axis_distance
+from sims.env import GRASP_CLOSE, GRASP_OPEN, effective_velocity, ring_axis_distance
 
 __all__ = ["KinState", "KinematicEnv"]
 
@@ -79,7 +79,7 @@ class KinematicEnv:
         release = (s.held >= 0) & (grip > GRASP_OPEN)
         new_held = jnp.where(start, near, jnp.where(release, -1, s.held)).astype(jnp.int32)
         return s.replace(
-            tip=tip, tip_vel=jnp.concatenate([v, w], 1), grip=grip, held=new_held,
+            tip=tip, tip_vel=effective_velocity(s.tip, tip, jnp.concatenate([v, w], 1), h), grip=grip, held=new_held,
             held_off=jnp.where(start[:, None], ring_pos[near] - xyz, s.held_off),
             held_since=jnp.where(start, s.tick + 1, s.held_since), ring_pos=ring_pos,
             tick=s.tick + 1,

@@ -9,6 +9,7 @@ surgeon's answer after the configured delay, event counts, goals per state.
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jspartan import supervisor as SV
 
@@ -100,3 +101,13 @@ def test_calibrate_m_tol():
     """Median A05 (id 4) duration of label streams, hand-computed: 0.2 s, 0.4 s, 0.5 s."""
     acts = [[0, 4, 4, 5], [4, 4, 4, 4, 6], [3, 4, 4, 4, 4, 4]]
     assert SV.calibrate_m_tol(acts) == 0.4
+
+
+@pytest.mark.parametrize("bad", [float("inf"), float("-inf"), float("nan"), 1.5, -0.2])
+def test_non_confidences_mean_error(bad):
+    """+inf, -inf, NaN and values outside [0, 1] are no confidence: Error (counted), never a
+    transition (+inf used to pass alpha >= T_h and fire GoToRing); no surgeon answer is
+    taken while the reading stays invalid."""
+    s, modes = _run([3, 3, 3, 3, 3], [bad] * 5, [3] * 5)
+    assert modes.tolist() == [SV.ERROR] * 5
+    assert int(s.error_events) == 1 and int(s.answers) == 0

@@ -29,6 +29,12 @@ def sim_config() -> ml_collections.ConfigDict:
     c.chunk = 15  # recordings per vmapped call (keep <= 16 on CPU: MJX deadlock, docs/bench/sim.md)
     c.balanced = True  # colour = index % 3 (5 per colour for 15 recordings)
     c.adversarial = False  # MS cuts into the AS path and dawdles at the exchange
+    # v_bar [m/s]: the stated bound on the speed of every point of the surgeon's instrument,
+    # the closed loop's surgeon model (jspartan.loop reads it: the MPC keeps d_s from every
+    # surgeon pose reachable at this speed). The scripted adversarial surgeon's tip peaked at
+    # 44 mm/s (16 episodes of 40 s, kinematic physics); operators must stay within it, and a
+    # surgeon above it is reported as a separate class (docs/FALSIFY.md).
+    c.surgeon_speed_max = 0.05
     # MJX's solver loops: loops, unrolled, scanned, or auto = unrolled on an accelerator, loops
     # on CPU (sims.env.solver_mode).
     c.solver = "auto"

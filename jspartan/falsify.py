@@ -82,13 +82,12 @@ def evaluate(cl: LP.ClosedLoop, key: jax.Array, z: PT.Perturbation, variables=No
     pert = PT.from_unit(z)
     carry, task = cl.reset(key, variables)
 
-    def body(c, _):
-        return cl.tick(c, task, variables=variables, perturbation=pert)
+    def body(c, index):
+        return cl.tick(c, task, variables=variables, perturbation=pert, index=index)
 
-    carry, traj = jax.lax.scan(body, carry, None, length=cl.n_ticks)
+    carry, traj = cl.rollout(carry, body)
     summary = cl.summarize(carry, traj, task)
-    u_max = cl.mpc.u_max
-    ratio = mpc_speed(traj.u) / (traj.alpha * u_max + 1e-6)
+    ratio = mpc_speed(traj.u) / (traj.bound + 1e-6)
     soft_min = -TAU * jax.nn.logsumexp(-traj.distance / TAU)
     soft_ratio = 0.05 * jax.nn.logsumexp(ratio / 0.05)
     stop = jax.lax.stop_gradient(summary["stopped_s"] / (cl.n_ticks * cl.ctrl_dt))

@@ -1,10 +1,15 @@
 """The SARAS closed loop (paper Fig. 1): perception -> supervisor -> MPC -> assistant.
 
-One control tick (10 Hz, ``ctrl_dt`` = substeps x 2 ms):
+Two rates: a *frame* (10 Hz, ``substeps`` x 2 ms: the camera, the perception and
+the scripted surgeon's decisions) holds ``control_ticks`` control ticks (50 Hz by
+default: the supervisor and the MPC), so that the MPC's reachable-set margin
+d_s + v_bar ctrl_dt stays small. One control tick:
 
 1. the ground-truth action of the scene (:func:`true_stage`: the scripted
-   surgeon's mode and the physical state of the handover) is updated;
-2. perception gives (action, confidence) from the current scene: ``oracle``
+   surgeon's mode and the physical state of the handover) is updated (it feeds
+   the oracle and noisy perceptions and the metrics; the model row never reads it);
+2. on the first tick of a frame, perception gives (action, confidence) from the
+   current scene, held until the next frame: ``oracle``
    (ground truth, confidence 1), ``noisy`` (ground truth with bursts of
    confusion with an adjacent action and confidence dips, plus rare
    dropouts below T_l) or ``model`` (the frame is rendered with the jittable
@@ -12,12 +17,18 @@ One control tick (10 Hz, ``ctrl_dt`` = substeps x 2 ms):
    streaming EdSkResNet, :class:`jspartan.streaming.SarasStreamer`, reads it
    with both arms' kinematics);
 3. the supervisor (:mod:`jspartan.supervisor`) updates its state; its goal
-   and alpha = confidence (when stopped: 0, or ``yield_alpha`` with the current
-   tip as the goal, so that a stopped arm yields) go to ``mpc.solve`` with the
-   surgeon's instrument [trocar, tip] as the obstacle capsule;
+   and alpha = confidence (when stopped: the current tip and ``yield_alpha``,
+   0 by default) go to ``mpc.solve`` with the surgeon's measured instrument
+   [trocar, tip] as the obstacle (and its constant-velocity prediction for the
+   plan); the MPC certifies each step against every surgeon pose reachable at
+   ``v_bar`` and evades at up to ``v_evade`` in every state (:mod:`mpc.solver`);
 4. the scripted surgeon (:func:`sims.saras_operators.surgeon_step`, optionally
-   adversarial: cuts into the assistant's path, dawdles at the exchange) and
-   the MPC velocity drive the scene through ``substeps`` physics steps.
+   adversarial: cuts into the assistant's path, dawdles at the exchange; it
+   decides once per frame and holds its velocity) and the MPC velocity drive the
+   scene through ``substeps / control_ticks`` physics steps.
+
+Safety metrics are measured along the path: each tick's distance is the minimum
+over ``PATH_SAMPLES`` sub-samples of both instruments within the tick.
 
 An episode is one ``lax.scan`` over ticks; ``ClosedLoop.run`` vmaps episodes. An
 optional :class:`jspartan.perturb.Perturbation` per episode offsets the perceived
@@ -44,6 +55,7 @@ import numpy as np
 from flax import struct
 
 import mpc
+from configs import saras as saras_config
 from jspartan import perturb as PT
 from jspartan import supervisor as SV
 from jspartan.models import EdSkResNet
@@ -73,6 +85,7 @@ __all__ = [
 ]
 
 PERCEPTION_MODES = ("model", "oracle", "noisy")
+PATH_SAMPLES = 8  # sub-samples per control tick of the along-path distance
 # Kinematic normalisation of training.saras.kinematics_of (x, y, z, grip opening).
 KIN_CENTRE = np.array([0.0, 0.0, 0.05, 0.5], np.float32)
 KIN_SCALE = np.array([0.1, 0.1, 0.05, 0.5], np.float32)
@@ -83,7 +96,11 @@ def default_config() -> ml_collections.ConfigDict:
     c = ml_collections.ConfigDict()
     c.perception = "oracle"
     c.physics = "mjx"
-    c.substeps = 50  # 2 ms physics steps per 10 Hz tick
+    c.substeps = 50  # 2 ms physics steps per 10 Hz frame (camera, perception, surgeon)
+    c.control_ticks = 5  # supervisor + MPC ticks per frame: 50 Hz control (1: 10 Hz)
+    # The surgeon model: every point of the surgeon's instrument moves at <= v_bar (m/s).
+    c.v_bar = saras_config.sim_config().surgeon_speed_max
+    c.v_evade = 0.06  # evasion speed bound (m/s), in every state, independent of confidence
     c.episode_s = 40.0  # the surgeon alone takes 10-20 s; `bench loop` runs 30 s episodes
     c.speed_scale = 1.7  # surgeon speed, as configs/saras.py (recordings of ~20 s)
     c.adversarial = 1.0  # fraction of episodes with an adversarial surgeon
@@ -91,9 +108,9 @@ def default_config() -> ml_collections.ConfigDict:
     c.image_size = 128
     c.randomize_render = True
     c.idle_wiggle = 0.002
-    # Stopped (Error/UserInput) arm: 0 = the paper's stop (zero velocity). > 0: it holds its
-    # position but yields to the surgeon, i.e. the MPC keeps tracking the current tip with
-    # alpha = yield_alpha, so it moves only when the capsule constraint pushes it away.
+    # Stopped (Error/UserInput) arm: its goal is the current tip, tracked at alpha =
+    # yield_alpha (0: the plan is a standstill); it moves away from the surgeon when the
+    # reachable-set certificate needs it, at up to v_evade (the MPC's evasion).
     c.yield_alpha = 0.0
     c.sup = ml_collections.ConfigDict(
         dict(t_low=1.0 / 8.0, t_high=0.85, m_tol_s=SV.M_TOL_S, user_delay_s=2.0, error_resume=True)
@@ -101,7 +118,7 @@ def default_config() -> ml_collections.ConfigDict:
     # MPCConfig overrides; radii = the instruments' shaft radius (sims.layout.SHAFT_RADIUS).
     c.mpc = ml_collections.ConfigDict(
         dict(horizon=10, iterations=40, radius_own=L.SHAFT_RADIUS, radius_obstacle=L.SHAFT_RADIUS,
-             d_s=0.004)
+             d_s=0.004, n_sweep=8)
     )  # fmt: skip
     c.noise = ml_collections.ConfigDict(
         dict(
@@ -205,6 +222,10 @@ class Carry:
     key: jax.Array
     ms_offset: jax.Array  # (3,) surgeon tip offset applied so far (``jspartan.perturb``)
     gate: jax.Array  # () in [0, 1], how far the offset is switched on
+    action: jax.Array  # () the latest perceived action (held between frames)
+    conf: jax.Array  # () its confidence
+    a_ms: jax.Array  # (5,) the surgeon's command of the current frame
+    fast: jax.Array  # () bool, the surgeon exceeded v_bar since the distance was last >= d_s
 
 
 @struct.dataclass
@@ -217,10 +238,14 @@ class TickOut:
     true_action: jax.Array
     alpha: jax.Array  # alpha given to the MPC
     u: jax.Array  # (4,) MPC command
-    feasible: jax.Array
-    distance: jax.Array  # capsule distance after the step
+    feasible: jax.Array  # the MPC certified the step (mpc.solver)
+    distance: jax.Array  # capsule distance along the tick's path (min of PATH_SAMPLES)
+    below_frac: jax.Array  # fraction of the tick's sub-samples below d_s
     flag: jax.Array  # the MPC's FLAG_* bit field
-    next_distance: jax.Array  # distance the MPC kept against the surgeon's predicted capsules
+    next_distance: jax.Array  # the MPC's certified lower bound of the distance over the step
+    bound: jax.Array  # the stated speed bound of u (alpha u_max, or v_evade when evading)
+    ms_speed: jax.Array  # the surgeon tip's mean speed over the tick
+    fast: jax.Array  # bool, the surgeon exceeded v_bar (this tick or since last >= d_s)
     frame: object  # sims.render.Frame (record_poses) or None
 
 
@@ -238,23 +263,36 @@ class ClosedLoop:
             raise ValueError(f"perception must be one of {PERCEPTION_MODES}")
         self.cfg = cfg
         self.perception = cfg.perception
+        self.k = int(cfg.get("control_ticks", 1))
+        if self.k < 1 or int(cfg.substeps) % self.k:
+            raise ValueError(
+                f"control_ticks ({self.k}) must be >= 1 and divide substeps ({cfg.substeps})"
+            )
+        sub = int(cfg.substeps) // self.k
         if cfg.physics == "mjx":
-            self.env = T.make_env(int(cfg.substeps))
+            self.env = T.make_env(sub)
         elif cfg.physics == "kinematic":
-            self.env = KinematicEnv(int(cfg.substeps))
+            self.env = KinematicEnv(sub)
         else:
             raise ValueError("physics must be 'mjx' or 'kinematic'")
         self.yield_alpha = float(cfg.get("yield_alpha", 0.0))
         if not 0.0 <= self.yield_alpha <= 1.0:
             raise ValueError("yield_alpha must be in [0, 1] (0: a stopped arm does not move)")
         self.ctrl_dt = float(self.env.ctrl_dt)
-        self.n_ticks = int(round(cfg.episode_s / self.ctrl_dt))
-        self.basis = PT.basis(self.n_ticks + 1)  # perturbation splines at ticks 0..n_ticks
+        self.frame_dt = self.ctrl_dt * self.k
+        self.n_frames = int(round(cfg.episode_s / self.frame_dt))
+        self.n_ticks = self.n_frames * self.k
+        self.basis = PT.basis(self.n_frames + 1)  # perturbation splines at frames 0..n_frames
         self.sup = SV.SupervisorConfig(ctrl_dt=self.ctrl_dt, **dict(cfg.sup))
+        self.v_bar = float(cfg.get("v_bar", 0.0))
+        if not self.v_bar >= 0:
+            raise ValueError("v_bar must be >= 0 (the surgeon's speed bound, m/s)")
+        # Perturbed surgeons (``jspartan falsify``) are capped at v_bar unless this is False.
+        self.cap_surgeon = bool(cfg.get("cap_surgeon", True))
         self.mpc = mpc.MPCConfig(
-            dt=self.ctrl_dt,
+            dt=self.ctrl_dt, v_obstacle=self.v_bar, v_evade=float(cfg.get("v_evade", 0.0)),
             **{k: float(v) if isinstance(v, float) else v for k, v in dict(cfg.mpc).items()},
-        )
+        )  # fmt: skip
         self.size = int(cfg.image_size)
         self.render_cfg = render_cfg
         self.streamer = None
@@ -294,13 +332,13 @@ class ClosedLoop:
             return carry.perc, true_action, jnp.ones((), jnp.float32)
         if self.perception == "noisy":
             return _noisy(
-                self.cfg.noise, self.sup.t_low, self.ctrl_dt, carry.perc, true_action, key
+                self.cfg.noise, self.sup.t_low, self.frame_dt, carry.perc, true_action, key
             )
         stream, bg = carry.perc
         env = carry.env
         frame = sim_render.Frame(env.ring_pos, env.ring_quat, env.tip, env.grip)
         img = render_frame(frame, task.render, bg, self.size, self.size, self._scenes()[0],
-                           jax.random.fold_in(task.render.noise_key, env.tick))  # fmt: skip
+                           jax.random.fold_in(task.render.noise_key, env.tick // self.k))  # fmt: skip
         stream, out = self.streamer.step(stream.replace(variables=variables), img[None],
                                          kinematics(env)[None])  # fmt: skip
         return (stream.replace(variables=None), bg), out["action"][0], out["confidence"][0]
@@ -331,56 +369,79 @@ class ClosedLoop:
             env=env, ms=O.init_surgeon(), sup=SV.init(), mpc=mpc.init(self.mpc, jnp.zeros(4)),
             perc=perc, stage=jnp.zeros((), jnp.int32), grip_cmd=jnp.ones(()),
             success_tick=jnp.asarray(-1, jnp.int32), key=k_run, ms_offset=jnp.zeros(3),
-            gate=jnp.zeros(()),
+            gate=jnp.zeros(()), action=jnp.zeros((), jnp.int32), conf=jnp.zeros(()),
+            a_ms=jnp.zeros(5), fast=jnp.zeros((), bool),
         )  # fmt: skip
         return carry, Task(spec=spec, user=user, render=render)
 
+    def _frame(self, carry: Carry, task: Task, true_action, variables, perturbation, frame, key):
+        """What changes once per frame: (perception state, action, confidence, surgeon
+        state, surgeon command (5,), offset, gate)."""
+        k_perc, k_ms = jax.random.split(key)
+        perc, action, conf = self._perceive(carry, task, true_action, variables, k_perc)
+        if perturbation is not None:
+            row = jnp.asarray(self.basis)[frame]
+            conf = jnp.clip(conf + row @ perturbation.conf_knots, 0.0, 1.0)
+        if perturbation is None:
+            ms, a_ms = O.surgeon_step(task.user, carry.ms, jax.lax.stop_gradient(carry.env),
+                                      task.spec, k_ms, self.frame_dt)  # fmt: skip
+            a_ms, off, gate = jax.lax.stop_gradient(a_ms), carry.ms_offset, carry.gate
+        else:
+            ms, a_ms, off, gate = self._perturbed_surgeon(carry, task, perturbation, k_ms, frame)
+        return perc, action.astype(jnp.int32), conf.astype(jnp.float32), ms, a_ms, off, gate
+
     def tick(self, carry: Carry, task: Task, variables=None, params=None, record_poses=False,
-             perturbation: PT.Perturbation | None = None):  # fmt: skip
+             perturbation: PT.Perturbation | None = None, index=None):  # fmt: skip
         """One control tick; returns (carry, TickOut).
 
         ``perturbation`` (physical units, :mod:`jspartan.perturb`) offsets the
         perceived confidence and the surgeon's tip path; None runs the nominal loop.
+        ``index``: the tick number when it is known outside the batch (the episode's
+        scan passes it, so that the once-per-frame perception is a real branch under
+        ``vmap``); None reads it from the scene.
         """
-        key, k_perc, k_ms = jax.random.split(carry.key, 3)
+        key, k_frame = jax.random.split(carry.key)
         env, spec = carry.env, task.spec
         g = O.goals(spec, env)
         stage, true_action = true_stage(carry.stage, carry.ms.mode, env, spec, g)
-        perc, action, conf = self._perceive(carry, task, true_action, variables, k_perc)
-        if perturbation is not None:
-            row = jnp.asarray(self.basis)[env.tick]
-            conf = jnp.clip(conf + row @ perturbation.conf_knots, 0.0, 1.0)
-        sup = SV.step(self.sup, carry.sup, action, conf, true_action)
+        i = env.tick if index is None else index
+        frame_args = (carry, task, true_action, variables, perturbation, i // self.k, k_frame)
+        held = (carry.perc, carry.action, carry.conf, carry.ms, carry.a_ms, carry.ms_offset,
+                carry.gate)  # fmt: skip
+        if self.k == 1:
+            new = self._frame(*frame_args)
+        else:
+            new = jax.lax.cond(i % self.k == 0, lambda: self._frame(*frame_args), lambda: held)
+        perc, action, conf, ms, a_ms, ms_offset, gate = new
+        # The simulated surgeon confirms the perceived action when asked (no ground truth).
+        sup = SV.step(self.sup, carry.sup, action, conf, action)
         stopped = SV.is_stopped(sup.mode)
         tip = env.tip[S.AS_ARM]
         t = env.tick.astype(jnp.float32) * self.ctrl_dt
         goal = SV.goal_of(sup.mode, g, tip, t, float(self.cfg.idle_wiggle))
         holds = env.held[S.AS_ARM] == spec.ring
         grip_cmd = SV.grip_of(sup.mode, carry.grip_cmd, env.grip[S.AS_ARM], holds, tip, g)
-        alpha = jnp.clip(jnp.nan_to_num(conf), 0.0, 1.0)
+        conf_ok = jnp.isfinite(conf) & (conf >= 0.0) & (conf <= 1.0)
+        alpha = jnp.where(conf_ok, jnp.clip(conf, 0.0, 1.0), 0.0)
         alpha = jnp.where(stopped, self.yield_alpha, alpha)
-        # The surgeon's instrument now and where it will be after this tick if it keeps its
-        # measured velocity (constant-velocity prediction, as from the robot's kinematics):
-        # the MPC keeps d_s from both, so a surgeon moving into the assistant is anticipated.
-        tro_ms = jnp.asarray(L.TROCARS[S.MS_ARM])
+        # The surgeon's measured instrument (the certificate's obstacle) and where it will be
+        # after this tick if it keeps its measured velocity (the plan keeps its margin from
+        # both, so that a surgeon moving into the assistant is anticipated).
+        tro_ms, tro_as = jnp.asarray(L.TROCARS[S.MS_ARM]), jnp.asarray(L.TROCARS[S.AS_ARM])
         ms_tip = env.tip[S.MS_ARM, :3]
         ms_next = ms_tip + self.ctrl_dt * env.tip_vel[S.MS_ARM, :3]
-        obstacle = jnp.stack([jnp.stack([tro_ms, ms_tip]), jnp.stack([tro_ms, ms_next])])
-        mstate, u, info = mpc.solve(self.mpc, carry.mpc, tip, goal, alpha, obstacle,
-                                    jnp.asarray(L.TROCARS[S.AS_ARM]), params)  # fmt: skip
-        # The surgeon is exogenous: no gradient flows through their decisions.
-        ms_offset, gate = carry.ms_offset, carry.gate
-        if perturbation is None:
-            ms, a_ms = O.surgeon_step(task.user, carry.ms, jax.lax.stop_gradient(env), spec, k_ms,
-                                      self.ctrl_dt)  # fmt: skip
-            a_ms = jax.lax.stop_gradient(a_ms)
-        else:
-            ms, a_ms, ms_offset, gate = self._perturbed_surgeon(carry, task, perturbation, k_ms)
+        mstate, u, info = mpc.solve(self.mpc, carry.mpc, tip, goal, alpha,
+                                    jnp.stack([tro_ms, ms_tip])[None], tro_as, params,
+                                    predicted=jnp.stack([tro_ms, ms_next])[None])  # fmt: skip
         a_as = jnp.concatenate([u, grip_cmd[None]])
-        env = self.env.step(env, jnp.stack([a_ms, a_as]))
-        obstacle = jnp.stack([jnp.asarray(L.TROCARS[S.MS_ARM]), env.tip[S.MS_ARM, :3]])
-        dist = mpc.own_distance(self.mpc, jnp.asarray(L.TROCARS[S.AS_ARM]),
-                                env.tip[S.AS_ARM, :3], obstacle[None])  # fmt: skip
+        new_env = self.env.step(env, jnp.stack([a_ms, a_as]))
+        path = self._path_distance(env, new_env)
+        ms_speed = mpc.safe_norm(new_env.tip[S.MS_ARM, :3] - ms_tip) / self.ctrl_dt
+        # The surgeon model is broken from a tick faster than v_bar until a certified tick
+        # whose path keeps d_s again.
+        broken = carry.fast | (ms_speed > self.v_bar * (1 + 1e-3) + 1e-6)
+        fast = broken & ~(info.feasible & (jnp.min(path) >= self.mpc.d_s))
+        env = new_env
         done = delivered(env, spec, O.goals(spec, env))
         success_tick = jnp.where((carry.success_tick < 0) & done, env.tick, carry.success_tick)
         success_tick = jnp.where(done, success_tick, -1)  # must still rest there
@@ -390,21 +451,39 @@ class ClosedLoop:
             else None
         )
         out = TickOut(mode=sup.mode, action=action, confidence=conf, true_action=true_action,
-                      alpha=alpha, u=u, feasible=info.feasible, distance=dist, flag=info.flag,
-                      next_distance=info.next_distance, frame=frame)  # fmt: skip
+                      alpha=alpha, u=u, feasible=info.feasible, distance=jnp.min(path),
+                      below_frac=jnp.mean(path < self.mpc.d_s), flag=info.flag,
+                      next_distance=info.score, bound=info.bound, ms_speed=ms_speed,
+                      fast=broken, frame=frame)  # fmt: skip
         carry = Carry(env=env, ms=ms, sup=sup, mpc=mstate, perc=perc, stage=stage,
                       grip_cmd=grip_cmd, success_tick=success_tick.astype(jnp.int32), key=key,
-                      ms_offset=ms_offset, gate=gate)  # fmt: skip
+                      ms_offset=ms_offset, gate=gate, action=action, conf=conf, a_ms=a_ms,
+                      fast=fast)  # fmt: skip
         return carry, out
 
-    def _perturbed_surgeon(self, carry: Carry, task: Task, pert: PT.Perturbation, key):
+    def _path_distance(self, env0, env1) -> jax.Array:
+        """(PATH_SAMPLES,) capsule distance at sub-samples s = 1/n .. 1 of the tick, both
+        tips interpolated linearly (the tick integrates a constant velocity)."""
+        s = jnp.arange(1, PATH_SAMPLES + 1, dtype=jnp.float32) / PATH_SAMPLES
+        tro_ms, tro_as = jnp.asarray(L.TROCARS[S.MS_ARM]), jnp.asarray(L.TROCARS[S.AS_ARM])
+        a0, a1 = env0.tip[:, :3], env1.tip[:, :3]
+
+        def at(f):
+            tips = a0 + f * (a1 - a0)
+            return mpc.own_distance(self.mpc, tro_as, tips[S.AS_ARM],
+                                    jnp.stack([tro_ms, tips[S.MS_ARM]])[None])  # fmt: skip
+
+        return jax.vmap(at)(s)
+
+    def _perturbed_surgeon(self, carry: Carry, task: Task, pert: PT.Perturbation, key, frame):
         """The scripted surgeon with its tip path offset: (ms, action, offset, gate).
 
         The script acts on its intended tip (the actual tip minus the offset, and the
         ring it holds likewise), so it follows its nominal path; the offset is added to
         its velocity, moving toward the spline's value at the next tick no faster than
-        the surgeon's own speed, so it stays in the knots' 2 cm ball. Gradients flow
-        through the offset only.
+        the surgeon's own speed, so it stays in the knots' 2 cm ball; with ``cap_surgeon``
+        the perturbed surgeon's speed is then capped at v_bar (the surgeon model's class;
+        False: the faster class). Gradients flow through the offset only.
         """
         env, spec = carry.env, task.spec
         off = carry.ms_offset
@@ -412,33 +491,49 @@ class ClosedLoop:
         mine = (env.held[S.MS_ARM] == jnp.arange(env.ring_pos.shape[0]))[:, None]
         seen = env.replace(tip=env.tip.at[S.MS_ARM, :3].add(-off),
                            ring_pos=env.ring_pos - jnp.where(mine, off, 0.0))  # fmt: skip
-        ms, a_ms = O.surgeon_step(task.user, carry.ms, sg(seen), spec, key, self.ctrl_dt)
+        dt = self.frame_dt
+        ms, a_ms = O.surgeon_step(task.user, carry.ms, sg(seen), spec, key, dt)
         a_ms = sg(a_ms)
-        rate = self.ctrl_dt / PT.GATE_S
+        rate = dt / PT.GATE_S
         lifted = (carry.ms.mode >= O.MS_LIFT).astype(jnp.float32)
         gate = carry.gate + jnp.clip(lifted - carry.gate, -rate, rate)
-        target = gate * (jnp.asarray(self.basis)[env.tick + 1] @ pert.ms_knots)
-        v = (target - off) / self.ctrl_dt
+        target = gate * (jnp.asarray(self.basis)[frame + 1] @ pert.ms_knots)
+        v = (target - off) / dt
         cap = sg(task.user.speed)
         v = v * jnp.minimum(1.0, cap / jnp.maximum(mpc.safe_norm(v), 1e-9))
+        if self.cap_surgeon:
+            total = a_ms[:3] + v
+            scale = jnp.minimum(1.0, self.v_bar / jnp.maximum(mpc.safe_norm(total), 1e-9))
+            v = total * scale - a_ms[:3]
         a_ms = a_ms.at[:3].add(v)
-        return ms, a_ms, off + self.ctrl_dt * v, gate
+        return ms, a_ms, off + dt * v, gate
 
     def episode(self, key, variables=None, params=None, record=False, perturbation=None):
         """One episode: (summary dict of scalars, TickOut trajectory or None)."""
         carry, task = self.reset(key, variables)
         body = functools.partial(self.tick, task=task, variables=variables, params=params,
                                  record_poses=record, perturbation=perturbation)  # fmt: skip
-        carry, traj = jax.lax.scan(lambda c, _: body(c), carry, None, length=self.n_ticks)
+        carry, traj = self.rollout(carry, body)
         summary = self.summarize(carry, traj, task, params)
         return summary, (traj if record else None)
 
+    def rollout(self, carry: Carry, body):
+        """``lax.scan`` of ``body(carry, index=i)`` (a partial of :meth:`tick`) over the
+        episode's ticks: (carry, TickOut trajectory)."""
+        ticks = jnp.arange(self.n_ticks, dtype=jnp.int32)
+        return jax.lax.scan(lambda c, i: body(c, index=i), carry, ticks)
+
     def summarize(self, carry: Carry, traj: TickOut, task: Task, params=None) -> dict:
-        """Per-episode scalars (see :mod:`jspartan.loop_cli` for their meaning)."""
-        p = self.mpc.params() if params is None else params
+        """Per-episode scalars (see :mod:`jspartan.loop_cli` for their meaning). Velocity
+        violations compare each |u| with the bound the MPC stated for it (alpha u_max of
+        the tick's state, yield_alpha u_max when stopped, v_evade when evading)."""
         speed = jnp.linalg.norm(traj.u[:, :3], axis=-1)
-        bound = traj.alpha * p.u_max + 1e-6
-        unsafe = traj.distance < self.mpc.d_s
+        below = traj.distance < self.mpc.d_s
+        # A tick below d_s is excused only when the surgeon broke its model (faster than
+        # v_bar, on this tick or since the distance was last >= d_s) or the arm was pinned
+        # (the MPC could certify no command); every other one is a violation.
+        fast = below & traj.fast
+        pinned = below & ~traj.fast & ~traj.feasible
         ok = carry.success_tick >= 0
         # The automaton, running, has believed another task state than the scene's for every
         # one of the last M_tol + 1 ticks: a task that moved on within M_tol of the end is
@@ -447,14 +542,22 @@ class ClosedLoop:
         astray = ~SV.is_stopped(traj.mode) & (
             traj.mode != jnp.asarray(SV.STATE_OF_ACTION)[traj.true_action]
         )
+        min_d = jnp.min(traj.distance)
         return {
             "success": ok,
             "completion_s": jnp.where(ok, carry.success_tick * self.ctrl_dt, jnp.nan),
-            "min_distance_m": jnp.min(traj.distance),
-            "velocity_violations": jnp.sum(speed > bound),
-            "distance_violations": jnp.sum(unsafe & traj.feasible),
-            "distance_violations_raw": jnp.sum(unsafe),
+            "min_distance_m": min_d,
+            "depth_m": jnp.maximum(self.mpc.d_s - min_d, 0.0),
+            "velocity_violations": jnp.sum(speed > traj.bound + 1e-6),
+            "distance_violations": jnp.sum(below & ~fast & ~pinned),
+            "distance_violations_raw": jnp.sum(below),
+            "below_d_s_s": jnp.sum(traj.below_frac) * self.ctrl_dt,
+            "excused_fast_ticks": jnp.sum(fast),
+            "excused_pinned_ticks": jnp.sum(pinned),
+            "surgeon_fast_ticks": jnp.sum(traj.ms_speed > self.v_bar * (1 + 1e-3) + 1e-6),
+            "surgeon_speed_max": jnp.max(traj.ms_speed),
             "infeasible_ticks": jnp.sum(~traj.feasible),
+            "evasion_ticks": jnp.sum((traj.flag & mpc.FLAG_EVADING) > 0),
             "error_events": carry.sup.error_events,
             "user_input_events": carry.sup.user_input_events,
             "adversarial": task.spec.adversarial,

@@ -12,10 +12,21 @@ dawdles at the exchange). JSON keys:
   the square of its colour (released, on the board);
 * ``completion_s_median``, ``completion_s_p95``: time [s] at which the ring came
   to rest there, over the successful episodes;
-* ``min_distance_m``: the smallest instrument (capsule surface) distance seen;
-* ``velocity_violations``: ticks with |u_xyz| > alpha * u_max + 1e-6;
-* ``distance_violations``: ticks ending below d_s whose MPC problem was
-  feasible (started at >= d_s); ``distance_violations_raw``: all such ticks;
+* ``below_d_s_ticks``, ``below_d_s_s``: the headline: control ticks (and seconds)
+  whose path came below d_s, the instruments' distance measured along the path
+  (``jspartan.loop.PATH_SAMPLES`` sub-samples per tick); ``distance_violations_raw``
+  is the same tick count;
+* ``distance_violations``: those ticks not excused. A tick is excused only when the
+  surgeon broke its model (faster than v_bar: ``excused_fast_ticks``) or the arm was
+  pinned (the MPC could certify no command: ``excused_pinned_ticks``);
+* ``min_distance_m``, ``min_distance_m_median``: the smallest instrument (capsule
+  surface) distance along the path, over all episodes and its per-episode median;
+  ``depth_m``: the deepest intrusion below d_s (0 when none); ``episodes_below_d_s``;
+* ``velocity_violations``: ticks with |u_xyz| above the bound the MPC stated for that
+  command (alpha * u_max of the tick's state, yield_alpha * u_max when stopped,
+  v_evade when evading) + 1e-6; ``evasion_ticks``: ticks with an evasive command;
+* ``surgeon_fast_ticks``, ``surgeon_speed_max``: the surgeon's speed against v_bar;
+* ``infeasible_ticks``: ticks whose command the MPC could not certify;
 * ``error_events``, ``user_input_events``: supervisor entries into Error / UserInput.
 
 ``--scenario FILE`` replays one episode saved by ``jspartan falsify`` (its seed,
@@ -286,11 +297,20 @@ def aggregate(s: dict) -> dict:
         "success_rate": float(np.mean(ok)),
         "completion_s_median": q(50),
         "completion_s_p95": q(95),
+        "below_d_s_ticks": int(np.sum(s["distance_violations_raw"])),
+        "below_d_s_s": float(np.sum(s.get("below_d_s_s", 0.0))),
+        "episodes_below_d_s": int(np.sum(np.asarray(s["distance_violations_raw"]) > 0)),
         "min_distance_m": float(np.min(s["min_distance_m"])),
         "min_distance_m_median": float(np.median(s["min_distance_m"])),
+        "depth_m": float(np.max(s.get("depth_m", 0.0))),
         "velocity_violations": int(np.sum(s["velocity_violations"])),
         "distance_violations": int(np.sum(s["distance_violations"])),
         "distance_violations_raw": int(np.sum(s["distance_violations_raw"])),
+        "excused_fast_ticks": int(np.sum(s.get("excused_fast_ticks", 0))),
+        "excused_pinned_ticks": int(np.sum(s.get("excused_pinned_ticks", 0))),
+        "surgeon_fast_ticks": int(np.sum(s.get("surgeon_fast_ticks", 0))),
+        "surgeon_speed_max": float(np.max(s.get("surgeon_speed_max", 0.0))),
+        "evasion_ticks": int(np.sum(s.get("evasion_ticks", 0))),
         "infeasible_ticks": int(np.sum(s["infeasible_ticks"])),
         "error_events": int(np.sum(s["error_events"])),
         "user_input_events": int(np.sum(s["user_input_events"])),
@@ -322,7 +342,7 @@ def plot_fig8(traj, ctrl_dt: float, u_max: float, path: str) -> None:
             seen.add(v)
         ax.legend(loc="upper left", fontsize=7, ncol=4)
     a1.plot(t, speed, "k", lw=1.2, label="|u|")
-    a1.plot(t, traj.alpha * u_max, "k--", lw=0.8)
+    a1.plot(t, traj.bound, "k--", lw=0.8)
     a1.set_ylabel("assistant speed [m/s]")
     a2.plot(t, traj.confidence, "k", lw=1.2)
     a2.axhline(0.85, color="r", ls=":", lw=0.8)

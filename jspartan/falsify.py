@@ -5,11 +5,11 @@ perception noise) gets a bounded :class:`jspartan.perturb.Perturbation` (the
 surgeon's tip path offset, at most 2 cm, and a confidence offset, at most 0.3;
 see :mod:`jspartan.perturb`). The search minimises, per episode,
 
-    J = softmin_t d(t) - W_VEL * softmax_t (|u(t)| / (alpha(t) u_max)) - W_STOP * stopped_s / T
+    J = softmin_t d(t) - W_VEL * softmax_t (|u(t)| / bound(t)) - W_STOP * stopped_s / T
 
-where d(t) is the instrument capsule surface distance after tick t (soft-min
+where d(t) is the instrument capsule surface distance along tick t's path (soft-min
 with temperature ``TAU``), the second term the assistant's speed relative to
-its bound, the third the time in Error/UserInput (piecewise constant: it
+the bound the MPC stated for it, the third the time in Error/UserInput (piecewise constant: it
 counts in J but has no gradient).
 
 * ``gradient``: projected Adam in the normalised coordinates, all episodes at
@@ -17,10 +17,11 @@ counts in J but has no gradient).
   start in the bounded space; one ``value_and_grad`` = one evaluation.
 * ``random``: the same number of evaluations, uniform draws in the bounded space.
 
-A finding is an evaluation whose episode ends a feasible tick below d_s
-(``distance``: the MPC's guarantee broken), ends any tick below d_s
-(``below_d_s``: also when the MPC saw the surgeon's predicted capsule within d_s
-and called the tick infeasible), exceeds |u| <= alpha u_max (``velocity``: a controller bug) or
+A finding is an evaluation whose episode comes below d_s along a tick's path
+with the surgeon within v_bar and the arm not pinned (``distance``: the MPC's
+certificate broken), comes below d_s along any tick's path (``below_d_s``: also
+excused ticks), exceeds the bound the MPC stated for a command (``velocity``: a
+controller bug) or
 ends with the running automaton in another state than the scene's task state
 (``state``). Each episode's worst finding of each kind is replayed with
 :func:`replay` (the function ``jspartan closed-loop --scenario`` runs, so the
@@ -43,7 +44,9 @@ __all__ = [
     "W_VEL",
     "W_STOP",
     "KINDS",
+    "SURGEONS",
     "make_loop",
+    "surgeon_capped",
     "episode_key",
     "evaluate",
     "mpc_speed",
@@ -57,13 +60,29 @@ W_STOP = 2e-3  # [m] per episode fraction stopped
 KINDS = ("distance", "below_d_s", "velocity", "state")
 
 
+SURGEONS = ("within", "fast")
+
+
 def make_loop(perception: str, physics: str = "kinematic", episode_s: float = 20.0,
-              adversarial: float = 1.0, yield_alpha: float = 0.0) -> LP.ClosedLoop:  # fmt: skip
-    """The closed loop of ``jspartan closed-loop`` with these settings (oracle / noisy)."""
+              adversarial: float = 1.0, yield_alpha: float = 0.0,
+              surgeon: str = "within") -> LP.ClosedLoop:  # fmt: skip
+    """The closed loop of ``jspartan closed-loop`` with these settings (oracle / noisy).
+
+    ``surgeon``: "within" caps the perturbed surgeon's speed at v_bar (the surgeon model
+    the MPC certifies against); "fast" lets the offset add up to the surgeon's own speed
+    (the separate class of surgeons faster than v_bar)."""
     cfg = LP.default_config()
     cfg.perception, cfg.physics, cfg.episode_s = perception, physics, float(episode_s)
     cfg.adversarial, cfg.yield_alpha = float(adversarial), float(yield_alpha)
+    cfg.cap_surgeon = surgeon_capped(surgeon)
     return LP.ClosedLoop(cfg)
+
+
+def surgeon_capped(surgeon: str) -> bool:
+    """``cap_surgeon`` of a surgeon class name (``SURGEONS``)."""
+    if surgeon not in SURGEONS:
+        raise ValueError(f"surgeon must be one of {SURGEONS}, got {surgeon!r}")
+    return surgeon == "within"
 
 
 def episode_key(seed: int, episode) -> jax.Array:

@@ -8,7 +8,11 @@ Search space, per episode (bounded; :mod:`jspartan.perturb`):
 * the scripted surgeon's tip path plus a smooth offset, a clamped cubic
   B-spline of 8 knots over the episode, every knot (so the offset) within
   2 cm; switched on over 1 s once the surgeon has lifted the ring; the offset
-  moves no faster than the surgeon's own free-space speed (0.02-0.04 m/s);
+  moves no faster than the surgeon's own free-space speed (0.02-0.04 m/s), and
+  with ``--surgeon within`` (default) the perturbed surgeon no faster than v_bar
+  (``configs/saras.py`` ``sim.surgeon_speed_max``, the MPC's surgeon model);
+  ``--surgeon fast`` is the separate class of surgeons beyond v_bar, whose
+  ticks below d_s are excused in the closed-loop metrics;
 * the perceived confidence plus a smooth offset (8 knots, each within
   +-0.3; the result clipped to [0, 1]), the perceived label unchanged; with
   ``--perception model`` the offset is added to the trained EdSkResNet's
@@ -73,6 +77,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--physics", choices=("kinematic", "mjx"), default="kinematic")
     p.add_argument("--episode-s", type=positive_float, default=20.0, help="episode length [s]")
     p.add_argument("--adversarial", type=float_in(0.0, 1.0), default=1.0)
+    p.add_argument("--surgeon", choices=("within", "fast"), default="within",
+                   help="within: the perturbed surgeon is capped at v_bar (the surgeon model); "
+                   "fast: the separate class of surgeons up to twice their own speed")  # fmt: skip
     p.add_argument("--lr", type=positive_float, default=0.1, help="Adam step (normalised units)")
     p.add_argument("--batch", type=int_at_least(1), default=64, help="episodes per vmapped call")
     p.add_argument("--seed", type=nonneg_int, default=0)
@@ -106,7 +113,7 @@ def _save(cl, args, method, res, folder, replay, log):
     from jspartan import scenario as SC
 
     loop = dict(perception=args.perception, physics=args.physics, episode_s=args.episode_s,
-                adversarial=args.adversarial, yield_alpha=0.0)  # fmt: skip
+                adversarial=args.adversarial, yield_alpha=0.0, surgeon=args.surgeon)  # fmt: skip
     if args.perception == "model":
         from jspartan import loop_cli
 
@@ -142,7 +149,8 @@ def _loop(args):
     from jspartan import loop_cli
 
     if args.perception != "model":
-        return F.make_loop(args.perception, args.physics, args.episode_s, args.adversarial), None
+        return F.make_loop(args.perception, args.physics, args.episode_s, args.adversarial,
+                           surgeon=args.surgeon), None  # fmt: skip
     return loop_cli.build(argparse.Namespace(**vars(args), yield_alpha=0.0))
 
 

@@ -7,8 +7,8 @@ import numpy as np
 __all__ = ["summary", "markdown", "plot_distance"]
 
 _KIND_TEXT = {
-    "distance": "end a feasible tick below d_s",
-    "below_d_s": "go below d_s (at any tick)",
+    "distance": "come below d_s along a tick's path, not excused (surgeon within v_bar, arm not pinned)",
+    "below_d_s": "come below d_s along a tick's path (any tick)",
     "velocity": "command |u| above alpha * u_max (a controller bug)",
     "state": "end with the running automaton in another state than the task's",
 }
@@ -71,7 +71,7 @@ def markdown(out: dict, confirmed: dict) -> str:
     ]
     rows = (
         ("lowest instrument distance", lambda m: mm(out[m]["min_distance_m"]), mm(out["nominal_min_distance_m"])),
-        ("episodes below d_s at a feasible tick", lambda m: str(out[m]["distance_violations"]),
+        ("episodes below d_s, not excused", lambda m: str(out[m]["distance_violations"]),
          str(out["nominal_distance_violations"])),
         ("episodes below d_s at any tick", lambda m: str(out[m]["below_d_s"]),
          str(out["nominal_below_d_s"])),

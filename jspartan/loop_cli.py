@@ -201,7 +201,8 @@ def scenario_loop(loop: dict):
 
     if loop["perception"] != "model":
         cl = F.make_loop(loop["perception"], loop["physics"], loop["episode_s"],
-                         loop["adversarial"], loop["yield_alpha"])  # fmt: skip
+                         loop["adversarial"], loop["yield_alpha"],
+                         loop.get("surgeon", "within"))  # fmt: skip
         return cl, None
     m = loop["model"]
     ns = argparse.Namespace(
@@ -209,7 +210,7 @@ def scenario_loop(loop: dict):
         yield_alpha=loop["yield_alpha"], episode_s=loop["episode_s"], config=m["config"],
         workdir="" if m["weights"] in ("shipped", "random") else m["weights"],
         random_weights=m["weights"] == "random", image_size=int(m["image_size"]),
-        seed=int(m["seed"]),
+        seed=int(m["seed"]), surgeon=loop.get("surgeon", "within"),
     )  # fmt: skip
     check_inputs(ns)
     now = _weights_sha256(ns)
@@ -229,6 +230,7 @@ def build(args):
     cfg = LP.default_config()
     cfg.perception, cfg.physics, cfg.adversarial = args.perception, args.physics, args.adversarial
     cfg.yield_alpha = args.yield_alpha
+    cfg.cap_surgeon = getattr(args, "surgeon", "within") == "within"
     if args.episode_s:
         cfg.episode_s = args.episode_s
     model_cfg = render_cfg = shipped = None

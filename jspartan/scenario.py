@@ -30,6 +30,9 @@ __all__ = ["FORMAT", "EXPECTED_KEYS", "MODEL_KEYS", "make", "write", "read", "su
 FORMAT = 1
 KIND = "jspartan-scenario"
 LOOP_KEYS = ("perception", "physics", "episode_s", "adversarial", "yield_alpha")
+# ``model`` (model mode's network) and ``surgeon`` (``jspartan.falsify.SURGEONS``, default
+# "within") are written when set.
+OPTIONAL_LOOP_KEYS = ("model", "surgeon")
 PERCEPTIONS = ("oracle", "noisy", "model")
 # What a model-mode scenario records of its network (``jspartan.loop_cli.model_source``).
 MODEL_KEYS = ("weights", "config", "image_size", "seed", "sha256")
@@ -56,7 +59,7 @@ def make(seed: int, episode: int, loop: dict, pert: PT.Perturbation, summary: di
     """The scenario dict of one episode."""
     return {
         "format": FORMAT, "kind": KIND, "seed": int(seed), "episode": int(episode),
-        "loop": {k: loop[k] for k in LOOP_KEYS + (("model",) if "model" in loop else ())},
+        "loop": {k: loop[k] for k in LOOP_KEYS + tuple(k for k in OPTIONAL_LOOP_KEYS if k in loop)},
         "perturbation": PT.to_dict(pert),
         "finding": finding, "found_by": found_by, "expected": summary_values(summary),
     }  # fmt: skip
@@ -90,6 +93,8 @@ def read(path: str, option: str = "--scenario") -> tuple[dict, PT.Perturbation]:
         if not (float(loop["episode_s"]) > 0 and 0 <= float(loop["adversarial"]) <= 1
                 and 0 <= float(loop["yield_alpha"]) <= 1):  # fmt: skip
             raise ValueError("episode_s, adversarial or yield_alpha out of range")
+        if loop.get("surgeon", "within") not in ("within", "fast"):
+            raise ValueError("surgeon must be 'within' or 'fast'")
         if loop["perception"] == "model":
             m = loop["model"]
             if not isinstance(m, dict) or any(k not in m for k in MODEL_KEYS):

@@ -39,8 +39,10 @@ def oracle_run():
 
 def test_oracle_episodes_deliver_and_respect_bounds(oracle_run):
     """Oracle perception: both adversarial episodes end with the ring on its square
-    (numpy on_target on the final state), states in the Fig. 4 order, |u| within
-    alpha * u_max, and the recorded distance equals mpc.own_distance of the poses."""
+    (numpy on_target on the final state), states in the Fig. 4 order, |u| within the
+    stated bound of each tick, which is alpha * u_max unless the MPC evaded (then
+    v_evade), and the recorded distance equals the minimum of mpc.own_distance over
+    the poses interpolated within each tick (its end pose included)."""
     cl, summ, traj = oracle_run
     assert summ["success"].all() and summ["adversarial"].all()
     for e in range(2):
@@ -48,13 +50,21 @@ def test_oracle_episodes_deliver_and_respect_bounds(oracle_run):
         visited = [int(m) for i, m in enumerate(modes) if i == 0 or m != modes[i - 1]]
         assert visited == [SV.IDLE, SV.GO_TO_RING, SV.GRASP, SV.GO_TO_TARGET, SV.RELEASE, SV.END]
     speed = np.linalg.norm(traj.u[..., :3], axis=-1)
-    assert (speed <= traj.alpha * cl.mpc.u_max + 1e-6).all()
+    evading = (traj.flag & mpc.FLAG_EVADING) > 0
+    np.testing.assert_allclose(traj.bound[~evading], (traj.alpha * cl.mpc.u_max)[~evading])
+    np.testing.assert_allclose(traj.bound[evading], cl.mpc.v_evade)
+    assert (speed <= traj.bound + 1e-6).all()
     assert summ["velocity_violations"].sum() == 0
-    tip = traj.frame.tip
-    obst = np.stack([np.broadcast_to(L.TROCARS[0], tip[..., 0, :3].shape), tip[..., 0, :3]], -2)
-    d = jax.vmap(jax.vmap(lambda t, o: mpc.own_distance(cl.mpc, jnp.asarray(L.TROCARS[1]), t,
-                                                         o[None])))(tip[..., 1, :3], obst)  # fmt: skip
-    np.testing.assert_allclose(traj.distance, d, atol=1e-6)
+    tip = traj.frame.tip[..., :3]  # (E, T, 2, 3) after each tick
+    start = np.broadcast_to(np.asarray(L.TIP_HOME), tip[:, :1].shape)
+    prev = np.concatenate([start, tip[:, :-1]], 1)
+    f = np.arange(1, LP.PATH_SAMPLES + 1) / LP.PATH_SAMPLES
+    sub = prev[:, :, None] + f[None, None, :, None, None] * (tip - prev)[:, :, None]
+    obst = np.stack([np.broadcast_to(L.TROCARS[0], sub[..., 0, :].shape), sub[..., 0, :]], -2)
+    dist = lambda t, o: mpc.own_distance(cl.mpc, jnp.asarray(L.TROCARS[1]), t, o[None])
+    d = jax.vmap(jax.vmap(jax.vmap(dist)))(sub[..., 1, :], obst)
+    np.testing.assert_allclose(traj.distance, np.asarray(d).min(-1), atol=1e-6)
+    assert (traj.distance <= np.asarray(d)[..., -1] + 1e-7).all()
     np.testing.assert_allclose(summ["min_distance_m"], traj.distance.min(1), atol=1e-7)
     assert (summ["completion_s"] > 5).all() and (summ["completion_s"] < 32).all()
 
@@ -164,8 +174,8 @@ def test_model_perception_matches_streamer():
 
     scene = saras_scene.render_scene(int(task.spec.orient))
     env = carry.env
-    confs = []
-    for t in range(cl.n_ticks):
+    confs, k = [], cl.k
+    for t in range(cl.n_frames):
         fr = R.Frame(env.ring_pos, env.ring_quat, env.tip, env.grip)
         img = np.round(
             np.asarray(
@@ -182,10 +192,47 @@ def test_model_perception_matches_streamer():
         )
         state, out = st.step(state, jnp.asarray(img, jnp.uint8)[None], LP.kinematics(env)[None])
         confs.append(float(out["confidence"][0]))
-        env = env.replace(ring_pos=jnp.asarray(traj.frame.ring_pos[t]),
-                          tip=jnp.asarray(traj.frame.tip[t]), grip=jnp.asarray(traj.frame.grip[t]),
-                          ring_quat=jnp.asarray(traj.frame.ring_quat[t]))  # fmt: skip
-    np.testing.assert_allclose(np.asarray(traj.confidence), confs, atol=2e-3)
+        last = (t + 1) * k - 1  # the scene at the next frame: after that frame's last tick
+        env = env.replace(ring_pos=jnp.asarray(traj.frame.ring_pos[last]),
+                          tip=jnp.asarray(traj.frame.tip[last]),
+                          grip=jnp.asarray(traj.frame.grip[last]),
+                          ring_quat=jnp.asarray(traj.frame.ring_quat[last]))  # fmt: skip
+    # Perception runs once per frame and its output is held for the frame's ticks.
+    conf = np.asarray(traj.confidence).reshape(cl.n_frames, k)
+    np.testing.assert_array_equal(conf, conf[:, :1].repeat(k, 1))
+    np.testing.assert_allclose(conf[:, 0], confs, atol=2e-3)
+
+
+def test_model_row_never_reads_ground_truth(monkeypatch):
+    """Model perception (tiny EdSkResNet, random weights: its confidence sits in the
+    UserInput band, so the surgeon is asked and answers within the episode): the
+    commands and automaton states are the same when the scene's ground-truth action is
+    replaced by another one (the labeller scrambled), i.e. the loop never reads it."""
+    from configs.saras import render_config
+    from jspartan.models import saras_tiny_config
+
+    cfg = LP.tiny_config()
+    cfg.perception, cfg.episode_s, cfg.randomize_render = "model", 4.0, False
+    mc = saras_tiny_config()
+    raw = loop_cli.load_variables(mc, "", True)
+    key = jax.random.PRNGKey(1)
+
+    def run():
+        cl = LP.ClosedLoop(cfg, mc, render_config(32))
+        v = cl.prepare_variables(raw)
+        _, traj = jax.jit(lambda k: cl.episode(k, v, record=True))(key)
+        return jax.tree_util.tree_map(np.asarray, traj)
+
+    ref = run()
+    true_stage = LP.true_stage
+    scrambled = lambda *a: (lambda st, act: (st, (act + 4) % 8))(*true_stage(*a))
+    monkeypatch.setattr(LP, "true_stage", scrambled)
+    other = run()
+    assert (other.true_action != ref.true_action).all()  # the ground truth did change
+    assert (ref.mode == SV.USER_INPUT).any() or (ref.mode == SV.ERROR).any()
+    assert (np.diff(ref.mode) != 0).sum() >= 2  # it was stopped and answered
+    np.testing.assert_array_equal(other.mode, ref.mode)
+    np.testing.assert_array_equal(other.u, ref.u)
 
 
 def test_aggregate_hand_computed():

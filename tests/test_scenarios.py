@@ -1,16 +1,17 @@
 """Regression scenarios: worst cases found by ``jspartan falsify``, replayed with invariants.
 
 Each file in ``tests/scenarios/`` is an episode (seed, loop settings, bounded
-perturbation) that came within d_s of the surgeon's instrument. Replayed, every
-tick must keep the controller's own guarantees:
+perturbation) that a search drove within d_s of the surgeon's instrument (under the
+controller of its ``found_by`` run; the earliest ones under the 10 Hz controller
+without the surgeon model). Replayed, every tick must keep the controller's own
+guarantees, compared against the replayed trajectory:
 
-* |u_xyz| <= alpha * u_max (+1e-6) at every tick;
-* the MPC flags FLAG_UNSAFE_START (and calls infeasible) every tick that starts
-  below d_s of the surgeon's capsule, and only ticks it flags are infeasible;
-* on a feasible tick, the distance it promises against the surgeon's current and
-  predicted capsules (``next_distance``) is >= d_s;
-* a tick that starts feasible and ends below d_s ends below that promise: the
-  surgeon moved otherwise than predicted (the cause of every such finding).
+* |u_xyz| <= the bound the MPC stated for that command (alpha * u_max, or v_evade
+  when evading) at every tick, and that bound is the state's own;
+* no tick's path comes below d_s unless it is excused (the surgeon above v_bar or
+  the arm pinned): ``distance_violations`` is 0;
+* on a certified tick the MPC's lower bound (``next_distance``) is >= d_s, and the
+  distance measured along the path is >= that bound unless the surgeon broke its model.
 
 The saved minimum distance is reproduced to 1e-5 m (bit for bit on the machine
 that saved it; ``tests/test_falsify.py`` checks the bitwise replay).
@@ -40,7 +41,8 @@ def replayers():
         key = json.dumps(loop, sort_keys=True)
         if key not in cache:
             cl = F.make_loop(loop["perception"], loop["physics"], loop["episode_s"],
-                             loop["adversarial"], loop["yield_alpha"])  # fmt: skip
+                             loop["adversarial"], loop["yield_alpha"],
+                             loop.get("surgeon", "within"))  # fmt: skip
             cache[key] = (cl, F.replayer(cl))
         return cache[key]
 
@@ -58,20 +60,15 @@ def test_scenario_invariants(path, replayers):
     s, tr = replay(F.episode_key(sc["seed"], sc["episode"]), pert)
     d_s = cl.mpc.d_s
     speed = np.linalg.norm(tr.u[:, :3], axis=-1)
-    assert (speed <= tr.alpha * cl.mpc.u_max + 1e-6).all()
-    assert int(s["velocity_violations"]) == 0
-    start = tr.distance[:-1]  # distance to the surgeon's capsule at the start of ticks 1..
-    unsafe_start = (tr.flag[1:] & mpc.FLAG_UNSAFE_START) > 0
-    assert unsafe_start[start < d_s].all() and not tr.feasible[1:][start < d_s].any()
-    np.testing.assert_array_equal(unsafe_start, ~tr.feasible[1:])
-    assert (tr.next_distance[tr.feasible] >= d_s - 1e-7).all()
-    broke = tr.feasible & (tr.distance < d_s)
-    assert (tr.distance[broke] < tr.next_distance[broke]).all()
+    evading = (tr.flag & mpc.FLAG_EVADING) > 0
+    np.testing.assert_allclose(tr.bound[~evading], (tr.alpha * cl.mpc.u_max)[~evading])
+    assert (speed <= tr.bound + 1e-6).all() and int(s["velocity_violations"]) == 0
+    assert int(s["distance_violations"]) == 0
+    cert = tr.feasible
+    assert (tr.next_distance[cert] >= d_s).all()
+    kept = cert & ~tr.fast
+    assert (tr.distance[kept] >= tr.next_distance[kept] - 1e-6).all()
     assert abs(float(s["min_distance_m"]) - sc["expected"]["min_distance_m"]) < 1e-5
-    if sc["finding"] == "distance":
-        assert broke.any() and float(s["min_distance_m"]) < d_s
-    if sc["finding"] == "below_d_s":
-        assert float(s["min_distance_m"]) < d_s
 
 
 def test_a_task_that_moved_on_within_m_tol_of_the_end_is_not_a_wrong_state(replayers):

@@ -453,9 +453,10 @@ def tables(results: dict, spartan_md: str) -> str:
         lines += [
             "## Closed loop (adversarial surgeon, same seeds per row)",
             "",
-            "| Perception | Episodes | Success | Velocity violations | Distance violations "
-            "(feasible) | Min distance (mm) | Completion median (s) |",
-            "|---|---|---|---|---|---|---|",
+            "| Perception | Episodes | Success | Ticks below d_s (along the path) | Seconds "
+            "below d_s | Excused: surgeon > v_bar / pinned | Min distance (mm) | Depth (mm) | "
+            "Velocity violations | Completion median (s) |",
+            "|---|---|---|---|---|---|---|---|---|---|",
         ]
         for name in PERCEPTIONS:
             if name in loop:
@@ -463,8 +464,10 @@ def tables(results: dict, spartan_md: str) -> str:
                 comp = r.get("completion_s_median")
                 lines.append(
                     f"| {name} | {r['episodes']} | {r['success_rate']:.3f} | "
-                    f"{r['velocity_violations']} | {r['distance_violations_feasible']} | "
-                    f"{1e3 * r['min_distance_m']:.1f} | "
+                    f"{r.get('below_d_s_ticks', r['distance_violations_raw'])} | "
+                    f"{r.get('below_d_s_s', 0.0):.2f} | {r.get('excused_fast_ticks', 0)} / "
+                    f"{r.get('excused_pinned_ticks', 0)} | {1e3 * r['min_distance_m']:.2f} | "
+                    f"{1e3 * r.get('depth_m', 0.0):.2f} | {r['velocity_violations']} | "
                     f"{'n/a' if comp is None else f'{comp:.1f}'} |"
                 )
         lines.append("")

@@ -104,7 +104,9 @@ def bench(args) -> dict:
                       env.tip[:, S.MS_ARM, :3]], 1)  # fmt: skip
     split["mpc"] = timed(jax.jit(jax.vmap(solve)), carry.mpc, env.tip[:, S.AS_ARM], obst,
                          reps=args.reps).median  # fmt: skip
-    split = {k: v * n for k, v in split.items()}
+    # Per tick: physics and MPC run every control tick, render and perception every frame.
+    per_frame = ("render", "perception")
+    split = {k: v * (cl.n_frames if k in per_frame else n) for k, v in split.items()}
     split["other"] = full - sum(split.values())
     sim_s = b * n * cl.ctrl_dt
     return {
@@ -123,7 +125,8 @@ def bench(args) -> dict:
         "episodes_per_s": b / full,
         "sim_s_per_wall_s": sim_s / full,
         "physics_steps_per_s": sim_s / cl.env.dt / full,
-        "frames_per_s": b * n / full if args.perception == "model" else None,
+        "frames_per_s": b * cl.n_frames / full if args.perception == "model" else None,
+        "control_hz": 1.0 / cl.ctrl_dt,
         "split_s": {k: round(v, 4) for k, v in split.items()},
         "split_fraction": {k: round(v / full, 4) for k, v in split.items()},
     }

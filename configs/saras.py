@@ -32,9 +32,9 @@ def sim_config() -> ml_collections.ConfigDict:
     # v_bar [m/s]: the stated bound on the speed of every point of the surgeon's instrument,
     # the closed loop's surgeon model (jspartan.loop reads it: the MPC keeps d_s from every
     # surgeon pose reachable at this speed). The scripted adversarial surgeon's tip peaked at
-    # 44 mm/s (16 episodes of 40 s, kinematic physics); operators must stay within it, and a
-    # surgeon above it is reported as a separate class (docs/FALSIFY.md).
-    c.surgeon_speed_max = 0.05
+    # 52.7 mm/s (64 episodes of 40 s, kinematic physics, 50 Hz sampling); operators must stay
+    # within it, and a surgeon above it is reported as a separate class (docs/FALSIFY.md).
+    c.surgeon_speed_max = 0.06
     # MJX's solver loops: loops, unrolled, scanned, or auto = unrolled on an accelerator, loops
     # on CPU (sims.env.solver_mode).
     c.solver = "auto"

@@ -100,7 +100,9 @@ def default_config() -> ml_collections.ConfigDict:
     c.control_ticks = 5  # supervisor + MPC ticks per frame: 50 Hz control (1: 10 Hz)
     # The surgeon model: every point of the surgeon's instrument moves at <= v_bar (m/s).
     c.v_bar = saras_config.sim_config().surgeon_speed_max
-    c.v_evade = 0.06  # evasion speed bound (m/s), in every state, independent of confidence
+    # Evasion speed bound (m/s), in every state, independent of confidence: above v_bar, so
+    # that the arm can move away from a surgeon at v_bar (below the env's 0.08 per axis).
+    c.v_evade = 0.075
     c.episode_s = 40.0  # the surgeon alone takes 10-20 s; `bench loop` runs 30 s episodes
     c.speed_scale = 1.7  # surgeon speed, as configs/saras.py (recordings of ~20 s)
     c.adversarial = 1.0  # fraction of episodes with an adversarial surgeon

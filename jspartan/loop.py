@@ -62,10 +62,12 @@ from jspartan.models import EdSkResNet
 from jspartan.streaming import SarasStreamer, SarasStreamState
 from sims import layout as L
 from sims import render as sim_render
+from sims import rotations as R
 from sims import saras_layout as S
 from sims import saras_operators as O
 from sims import saras_scene
 from sims import saras_task as T
+from sims import tool_geometry as TG
 from sims.kinematic_env import KinematicEnv, KinState  # noqa: F401  (re-exported)
 from sims.saras_operator_modes import MS_ACTION
 from sims.users import sample_user
@@ -82,6 +84,7 @@ __all__ = [
     "render_frame",
     "kinematics",
     "PERCEPTION_MODES",
+    "instrument_distance",
 ]
 
 PERCEPTION_MODES = ("model", "oracle", "noisy")
@@ -187,6 +190,39 @@ def kinematics(env) -> jax.Array:
     return ((k - KIN_CENTRE) / KIN_SCALE).reshape(8)
 
 
+def instrument_distance(tip, grip) -> jax.Array:
+    """Surface distance [m] of the two instruments as built (diagnostic): each is its shaft
+    (capsule trocar-tip, ``SHAFT_RADIUS``) and its two jaws (capsules of ``JAW_LENGTH`` from
+    the tip along :func:`sims.tool_geometry.tool_poses`, ``JAW_RADIUS``). The MPC's model
+    is the shafts alone (the distance the loop's safety metrics report).
+
+    Args:
+      tip: (2, 4) both tips; grip: (2,) openings.
+    """
+    _, jaw_q = TG.tool_poses(tip, grip)
+    ends = tip[:, None, :3] + L.JAW_LENGTH * jaw_rotate(jaw_q)  # (2, 2, 3)
+    tro = jnp.asarray(L.TROCARS)
+
+    def parts(a):
+        segs = jnp.stack([jnp.stack([tro[a], tip[a, :3]]),
+                          jnp.stack([tip[a, :3], ends[a, 0]]),
+                          jnp.stack([tip[a, :3], ends[a, 1]])])  # fmt: skip
+        return segs, jnp.array([L.SHAFT_RADIUS, L.JAW_RADIUS, L.JAW_RADIUS])
+
+    (sa, ra), (sb, rb) = parts(S.AS_ARM), parts(S.MS_ARM)
+    d = jax.vmap(
+        lambda p, r: jax.vmap(lambda q, t: mpc.segment_distance(p[0], p[1], q[0], q[1]) - r - t)(
+            sb, rb
+        )
+    )(sa, ra)
+    return jnp.min(d)
+
+
+def jaw_rotate(jaw_q):
+    """Unit directions (..., 3) of jaws with quaternions (..., 4): their local -z axis."""
+    return R.rotate(jaw_q, jnp.array([0.0, 0.0, -1.0]))
+
+
 # ------------------------------------------------------------------ rendering
 @functools.partial(jax.jit, static_argnames=("height", "width", "scene"))
 def render_frame(frame, params, bg, height: int, width: int, scene, key):
@@ -247,6 +283,7 @@ class TickOut:
     next_distance: jax.Array  # the MPC's certified lower bound of the distance over the step
     bound: jax.Array  # the stated speed bound of u (alpha u_max, or v_evade when evading)
     ms_speed: jax.Array  # the surgeon tip's mean speed over the tick
+    jaw_distance: jax.Array  # instruments as built, jaws included, after the tick (diagnostic)
     fast: jax.Array  # bool, the surgeon exceeded v_bar (this tick or since last >= d_s)
     frame: object  # sims.render.Frame (record_poses) or None
 
@@ -456,6 +493,7 @@ class ClosedLoop:
                       alpha=alpha, u=u, feasible=info.feasible, distance=jnp.min(path),
                       below_frac=jnp.mean(path < self.mpc.d_s), flag=info.flag,
                       next_distance=info.score, bound=info.bound, ms_speed=ms_speed,
+                      jaw_distance=instrument_distance(env.tip, env.grip),
                       fast=broken, frame=frame)  # fmt: skip
         carry = Carry(env=env, ms=ms, sup=sup, mpc=mstate, perc=perc, stage=stage,
                       grip_cmd=grip_cmd, success_tick=success_tick.astype(jnp.int32), key=key,
@@ -558,6 +596,7 @@ class ClosedLoop:
             "excused_pinned_ticks": jnp.sum(pinned),
             "surgeon_fast_ticks": jnp.sum(traj.ms_speed > self.v_bar * (1 + 1e-3) + 1e-6),
             "surgeon_speed_max": jnp.max(traj.ms_speed),
+            "min_distance_jaws_m": jnp.min(traj.jaw_distance),
             "infeasible_ticks": jnp.sum(~traj.feasible),
             "evasion_ticks": jnp.sum((traj.flag & mpc.FLAG_EVADING) > 0),
             "error_events": carry.sup.error_events,

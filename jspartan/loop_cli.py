@@ -26,6 +26,9 @@ dawdles at the exchange). JSON keys:
   command (alpha * u_max of the tick's state, yield_alpha * u_max when stopped,
   v_evade when evading) + 1e-6; ``evasion_ticks``: ticks with an evasive command;
 * ``surgeon_fast_ticks``, ``surgeon_speed_max``: the surgeon's speed against v_bar;
+* ``min_distance_jaws_m``: diagnostic, the instruments as built (shafts and the 8 mm
+  jaws, ``jspartan.loop.instrument_distance``) at the end of each tick; the MPC's
+  model and the metrics above are the shafts alone;
 * ``infeasible_ticks``: ticks whose command the MPC could not certify;
 * ``error_events``, ``user_input_events``: supervisor entries into Error / UserInput.
 
@@ -313,6 +316,7 @@ def aggregate(s: dict) -> dict:
         "surgeon_fast_ticks": int(np.sum(s.get("surgeon_fast_ticks", 0))),
         "surgeon_speed_max": float(np.max(s.get("surgeon_speed_max", 0.0))),
         "evasion_ticks": int(np.sum(s.get("evasion_ticks", 0))),
+        "min_distance_jaws_m": float(np.min(s.get("min_distance_jaws_m", np.nan))),
         "infeasible_ticks": int(np.sum(s["infeasible_ticks"])),
         "error_events": int(np.sum(s["error_events"])),
         "user_input_events": int(np.sum(s["user_input_events"])),

@@ -255,3 +255,27 @@ def test_aggregate_hand_computed():
     assert out["min_distance_m"] == 0.003 and out["distance_violations"] == 1
     assert out["distance_violations_raw"] == 3 and out["user_input_events"] == 3
     assert out["error_events"] == 1 and out["adversarial_episodes"] == 2
+
+
+def test_instrument_distance_as_built_against_sampled_points():
+    """The jaws-included diagnostic distance against a numpy brute force: 201 points on
+    each of the six capsule axes (two shafts, four jaws along tool_poses' jaw axes),
+    minus the radii, for tips 15 mm apart with open and closed jaws."""
+    from sims import tool_geometry as TG
+
+    tip = jnp.array([[-0.008, 0.0, 0.05, 0.3], [0.007, 0.002, 0.052, -0.2]])
+    for grip in (jnp.ones(2), jnp.zeros(2)):
+        _, q = TG.tool_poses(tip, grip)
+        dirs = np.asarray(LP.jaw_rotate(q), np.float64)
+        t = np.asarray(tip, np.float64)[:, :3]
+        s = np.linspace(0.0, 1.0, 201)[:, None]
+        segs = []
+        for a in range(2):
+            segs.append([(L.TROCARS[a] + s * (t[a] - L.TROCARS[a]), L.SHAFT_RADIUS)] + [
+                (t[a] + s * L.JAW_LENGTH * dirs[a, j], L.JAW_RADIUS) for j in range(2)])  # fmt: skip
+        ref = min(
+            np.sqrt(((p[:, None] - q_[None]) ** 2).sum(-1)).min() - r - rq
+            for p, r in segs[S.AS_ARM] for q_, rq in segs[S.MS_ARM]
+        )  # fmt: skip
+        got = float(LP.instrument_distance(tip, grip))
+        assert abs(got - ref) < 2e-4, (got, ref)  # the brute force's resolution

@@ -63,11 +63,11 @@ def tiny_loop():
 def _scan(cl, key, pert):
     carry, task = cl.reset(key)
 
-    def body(c, _):
-        c, out = cl.tick(c, task, perturbation=pert)
+    def body(c, index):
+        c, out = cl.tick(c, task, perturbation=pert, index=index)
         return c, (out.distance, out.confidence, c.ms_offset, c.gate)
 
-    return jax.lax.scan(body, carry, None, length=cl.n_ticks)[1]
+    return cl.rollout(carry, body)[1]
 
 
 def test_zero_perturbation_is_nominal_and_offset_bounded(tiny_loop):
@@ -247,3 +247,23 @@ def test_model_mode_search_saves_scenarios_that_replay_bit_exactly(tmp_path, cap
     argv = ["closed-loop", "--scenario", path, "--no-video", "--json", "--out", str(tmp_path / "o")]
     assert cli.main(argv) == 0
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["replay_exact"] is True
+
+
+def test_within_v_bar_surgeons_are_capped_and_fast_ones_are_not():
+    """``--surgeon within`` caps the perturbed surgeon at v_bar: the replayed episode's
+    largest surgeon speed (measured from its tip per tick) is <= v_bar; ``fast`` lets the
+    offset add up to the surgeon's own speed, and the same perturbation exceeds v_bar.
+    The surgeon bound is the config's (configs/saras.py), also the MPC's v_obstacle."""
+    from configs.saras import sim_config
+
+    pert = PT.from_unit(PT.Perturbation(
+        ms_knots=jnp.tile(jnp.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]), (PT.N_KNOTS // 2, 1)),
+        conf_knots=jnp.zeros(PT.N_KNOTS)))  # fmt: skip
+    speeds = {}
+    for surgeon in F.SURGEONS:
+        cl = F.make_loop("oracle", episode_s=9.0, surgeon=surgeon)
+        assert cl.v_bar == cl.mpc.v_obstacle == sim_config().surgeon_speed_max
+        s, tr = F.replayer(cl)(F.episode_key(0, 1), pert)
+        speeds[surgeon] = float(s["surgeon_speed_max"])
+    assert speeds["within"] <= cl.v_bar * (1 + 1e-4)
+    assert speeds["fast"] > cl.v_bar

@@ -34,10 +34,11 @@ uniformly; ``both`` runs the two at the same number of episode evaluations
 Outputs in ``--out``: ``report.md``, ``summary.json`` (the ``--json`` output),
 ``distance.png`` (distance over time, worst case against the nominal episode of
 the same seed) and ``scenarios/`` (one file per episode and kind of finding:
-below d_s at the end of a feasible tick, below d_s at any tick, above the
-velocity bound, or the running automaton in another state than the task's at
-the end). JSON counts are of distinct episodes: ``distance_violations`` (a
-feasible tick ended below d_s), ``below_d_s``, ``velocity_violations``,
+below d_s along a tick's path, not excused; below d_s at any tick; above the
+velocity bound the MPC stated; or the running automaton in another state than the
+task's at the end; with no finding, the closest evaluation, as
+``<method>_closest_<episode>.json``). JSON counts are of distinct episodes:
+``distance_violations`` (a tick below d_s not excused), ``below_d_s``, ``velocity_violations``,
 ``state_findings``; ``evaluations`` is the closed-loop episode evaluations the
 searches spent (the nominal run and the replays not counted).
 """
@@ -112,12 +113,7 @@ def _save(cl, args, method, res, folder, replay, log):
     from jspartan import perturb as PT
     from jspartan import scenario as SC
 
-    loop = dict(perception=args.perception, physics=args.physics, episode_s=args.episode_s,
-                adversarial=args.adversarial, yield_alpha=0.0, surgeon=args.surgeon)  # fmt: skip
-    if args.perception == "model":
-        from jspartan import loop_cli
-
-        loop["model"] = loop_cli.model_source(args, cl)
+    loop = _loop_settings(cl, args)
     confirmed = {k: [] for k in F.KINDS}
     worst = None
     for kind in F.KINDS:
@@ -141,6 +137,17 @@ def _save(cl, args, method, res, folder, replay, log):
     if log:
         log(f"  {method}: saved {sum(len(v) for v in confirmed.values())} scenarios")
     return confirmed, worst
+
+
+def _loop_settings(cl, args) -> dict:
+    """The scenario files' loop settings of this command line."""
+    loop = dict(perception=args.perception, physics=args.physics, episode_s=args.episode_s,
+                adversarial=args.adversarial, yield_alpha=0.0, surgeon=args.surgeon)  # fmt: skip
+    if args.perception == "model":
+        from jspartan import loop_cli
+
+        loop["model"] = loop_cli.model_source(args, cl)
+    return loop
 
 
 def _loop(args):
@@ -187,6 +194,7 @@ def _run(args, dest: str, scen_dir: str) -> dict:
     from jspartan import falsify as F
     from jspartan import falsify_report as R
     from jspartan import perturb as PT
+    from jspartan import scenario as SC
 
     log = None if args.json else print
     cl, variables = _loop(args)
@@ -205,12 +213,16 @@ def _run(args, dest: str, scen_dir: str) -> dict:
         results[m] = _method_summary(res, confirmed[m])
         if w is not None and (worst is None or w[0] < worst[0]):
             worst = w
-    if worst is None:  # nothing saved: plot the closest evaluation found
+    if worst is None:  # no finding: save the closest evaluation as the regression case
         m = min(all_res, key=lambda k: all_res[k]["best_d"].min())
         e = int(np.argmin(all_res[m]["best_d"]))
         z = jax.tree_util.tree_map(operator.itemgetter(e), all_res[m]["best_z"])
-        s, traj = replay(F.episode_key(args.seed, e), PT.from_unit(z))
-        worst = (float(s["min_distance_m"]), e, traj.distance, None)
+        pert = PT.from_unit(z)
+        s, traj = replay(F.episode_key(args.seed, e), pert)
+        name = f"{m}_closest_{e:04d}.json"
+        SC.write(os.path.join(scen_dir, name),
+                 SC.make(args.seed, e, _loop_settings(cl, args), pert, s, "closest", m))  # fmt: skip
+        worst = (float(s["min_distance_m"]), e, traj.distance, name)
     _, nom_traj = replay(F.episode_key(args.seed, worst[1]), PT.zeros())
     out = R.summary(results, nom, cl, args, worst, time.time() - t0, jax.devices()[0].device_kind)
     with files.atomic_path(os.path.join(dest, "distance.png")) as tmp:

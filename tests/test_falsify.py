@@ -250,20 +250,25 @@ def test_model_mode_search_saves_scenarios_that_replay_bit_exactly(tmp_path, cap
 
 
 def test_within_v_bar_surgeons_are_capped_and_fast_ones_are_not():
-    """``--surgeon within`` caps the perturbed surgeon at v_bar: the replayed episode's
-    largest surgeon speed (measured from its tip per tick) is <= v_bar; ``fast`` lets the
-    offset add up to the surgeon's own speed, and the same perturbation exceeds v_bar.
-    The surgeon bound is the config's (configs/saras.py), also the MPC's v_obstacle."""
+    """One frame of the perturbed surgeon, lifted and fully gated, pulled toward knots 2 cm
+    away with its own speed raised to 0.2 m/s: ``within`` (the default) commands at most
+    v_bar; ``fast`` moves the offset at the surgeon's own speed (0.2 m/s, uncapped). The
+    bound is the config's (configs/saras.py), also the MPC's v_obstacle."""
     from configs.saras import sim_config
+    from sims import saras_operators as O
 
-    pert = PT.from_unit(PT.Perturbation(
-        ms_knots=jnp.tile(jnp.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0]]), (PT.N_KNOTS // 2, 1)),
-        conf_knots=jnp.zeros(PT.N_KNOTS)))  # fmt: skip
-    speeds = {}
+    pert = PT.from_unit(PT.Perturbation(ms_knots=jnp.tile(jnp.array([[1.0, 0.0, 0.0]]),
+                                                          (PT.N_KNOTS, 1)),
+                                        conf_knots=jnp.zeros(PT.N_KNOTS)))  # fmt: skip
     for surgeon in F.SURGEONS:
-        cl = F.make_loop("oracle", episode_s=9.0, surgeon=surgeon)
+        cl = F.make_loop("oracle", episode_s=2.0, surgeon=surgeon)
         assert cl.v_bar == cl.mpc.v_obstacle == sim_config().surgeon_speed_max
-        s, tr = F.replayer(cl)(F.episode_key(0, 1), pert)
-        speeds[surgeon] = float(s["surgeon_speed_max"])
-    assert speeds["within"] <= cl.v_bar * (1 + 1e-4)
-    assert speeds["fast"] > cl.v_bar
+        carry, task = cl.reset(jax.random.PRNGKey(0))
+        carry = carry.replace(gate=jnp.ones(()), ms=carry.ms.replace(mode=jnp.int32(O.MS_LIFT)))
+        task = task.replace(user=task.user.replace(speed=jnp.float32(0.2)))
+        _, a_ms, off, _ = cl._perturbed_surgeon(carry, task, pert, jax.random.PRNGKey(1), 3)
+        speed = float(jnp.linalg.norm(a_ms[:3]))
+        if surgeon == "within":
+            assert speed <= cl.v_bar * (1 + 1e-5)
+        else:
+            assert float(jnp.linalg.norm(off)) / cl.frame_dt == pytest.approx(0.2, rel=1e-4)

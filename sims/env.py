@@ -140,15 +140,6 @@ MAX_LIN, MAX_ANG = 0.8, 40.0  # m/s, rad/s: above anything the task produces (a 
 _GUARDED = ("qpos", "qvel", "act", "qacc_warmstart", "time", "xpos", "xquat")
 
 
-def effective_velocity(tip0, tip1, vel, dt):
-    """``tip_vel`` of a tick: the commanded velocity (2, 4), or, for an arm the workspace box
-    stopped (its tip more than 1 um from where the command would have put it), the mean
-    velocity it actually moved at, so that a predictor reading ``tip_vel`` sees the clip."""
-    eff = jnp.concatenate([(tip1[:, :3] - tip0[:, :3]) / dt, vel[:, 3:]], 1)
-    clipped = jnp.any(jnp.abs(tip0[:, :3] + dt * vel[:, :3] - tip1[:, :3]) > 1e-6, axis=1)
-    return jnp.where(clipped[:, None], eff, vel)
-
-
 def _guard(old, new):
     """Keeps a step from blowing up: caps ring velocities; rejects a non-finite step.
 
@@ -402,7 +393,6 @@ class PegRingEnv:
         arms, then grasps started and ended on this tick. Any state type with the fields
         of :class:`EnvState` that the grasp rule reads (both physics paths)."""
         closing = (state.grip >= GRASP_CLOSE) & (grip < GRASP_CLOSE)
-        vel = effective_velocity(state.tip, tip, vel, self.ctrl_dt)
         state = state.replace(tip=tip, tip_vel=vel, grip=grip)
         return self._update_grasps(state, closing)
 

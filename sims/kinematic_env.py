@@ -15,7 +15,7 @@ from flax import struct
 
 from sims import layout as L
 from sims import rotations as R
-from sims.env import GRASP_CLOSE, GRASP_OPEN, effective_velocity, ring_axis_distance
+from sims.env import GRASP_CLOSE, GRASP_OPEN, ring_axis_distance
 
 __all__ = ["KinState", "KinematicEnv"]
 
@@ -33,6 +33,15 @@ class KinState:
     ring_pos: jax.Array  # (4, 3)
     ring_quat: jax.Array  # (4, 4)
     tick: jax.Array
+
+
+def effective_velocity(tip0, tip1, vel, dt):
+    """``tip_vel`` of a tick: the commanded velocity (2, 4), or, for an arm the workspace box
+    stopped (its tip more than 1 um from where the command would have put it), the mean
+    velocity it actually moved at, so that a predictor reading ``tip_vel`` sees the clip."""
+    eff = jnp.concatenate([(tip1[:, :3] - tip0[:, :3]) / dt, vel[:, 3:]], 1)
+    clipped = jnp.any(jnp.abs(tip0[:, :3] + dt * vel[:, :3] - tip1[:, :3]) > 1e-6, axis=1)
+    return jnp.where(clipped[:, None], eff, vel)
 
 
 class KinematicEnv:

@@ -35,6 +35,15 @@ class KinState:
     tick: jax.Array
 
 
+def effective_velocity(tip0, tip1, vel, dt):
+    """``tip_vel`` of a tick: the commanded velocity (2, 4), or, for an arm the workspace box
+    stopped (its tip more than 1 um from where the command would have put it), the mean
+    velocity it actually moved at, so that a predictor reading ``tip_vel`` sees the clip."""
+    eff = jnp.concatenate([(tip1[:, :3] - tip0[:, :3]) / dt, vel[:, 3:]], 1)
+    clipped = jnp.any(jnp.abs(tip0[:, :3] + dt * vel[:, :3] - tip1[:, :3]) > 1e-6, axis=1)
+    return jnp.where(clipped[:, None], eff, vel)
+
+
 class KinematicEnv:
     """Fast proxy of :class:`sims.env.PegRingEnv` (same action, grasp and release rules)."""
 
@@ -79,7 +88,7 @@ class KinematicEnv:
         release = (s.held >= 0) & (grip > GRASP_OPEN)
         new_held = jnp.where(start, near, jnp.where(release, -1, s.held)).astype(jnp.int32)
         return s.replace(
-            tip=tip, tip_vel=jnp.concatenate([v, w], 1), grip=grip, held=new_held,
+            tip=tip, tip_vel=effective_velocity(s.tip, tip, jnp.concatenate([v, w], 1), h), grip=grip, held=new_held,
             held_off=jnp.where(start[:, None], ring_pos[near] - xyz, s.held_off),
             held_since=jnp.where(start, s.tick + 1, s.held_since), ring_pos=ring_pos,
             tick=s.tick + 1,

@@ -107,12 +107,13 @@ def bench(args) -> dict:
                       env.tip[:, S.MS_ARM, :3]], 1)  # fmt: skip
     split["mpc"] = timed(jax.jit(jax.vmap(solve)), carry.mpc, env.tip[:, S.AS_ARM], obst,
                          reps=args.reps).median  # fmt: skip
-    # The tick's remaining parts: the scripted surgeon, and the supervisor with the true
-    # stage and goals it reads (the rest of "other": the scan, the carry, the bookkeeping).
+    # The tick's remaining parts: the scripted surgeon (its decisions once per frame), and
+    # the supervisor with the true stage and goals it reads (the rest of "other": the scan,
+    # the carry, the bookkeeping).
     k_ms = jax.random.split(jax.random.PRNGKey(1), b)
 
     def surgeon(t, ms, e, k):
-        return O.surgeon_step(t.user, ms, e, t.spec, k, cl.ctrl_dt)
+        return O.surgeon_step(t.user, ms, e, t.spec, k, cl.frame_dt)
 
     split["surgeon"] = timed(jax.jit(jax.vmap(surgeon)), task, carry.ms, env, k_ms,
                              reps=args.reps).median  # fmt: skip
@@ -124,7 +125,10 @@ def bench(args) -> dict:
         return sup, stage, LP.delivered(c.env, t.spec, g)
 
     split["supervisor"] = timed(jax.jit(jax.vmap(supervise)), carry, task, reps=args.reps).median
-    split = {k: v * n for k, v in split.items()}
+    # Per episode: physics, MPC and supervisor every control tick; render, perception and the
+    # surgeon's decisions every frame.
+    per_frame = ("render", "perception", "surgeon")
+    split = {k: v * (cl.n_frames if k in per_frame else n) for k, v in split.items()}
     split["other"] = full - sum(split.values())
     sim_s = b * n * cl.ctrl_dt
     return {
@@ -143,7 +147,8 @@ def bench(args) -> dict:
         "episodes_per_s": b / full,
         "sim_s_per_wall_s": sim_s / full,
         "physics_steps_per_s": sim_s / cl.env.dt / full,
-        "frames_per_s": b * n / full if args.perception == "model" else None,
+        "frames_per_s": b * cl.n_frames / full if args.perception == "model" else None,
+        "control_hz": 1.0 / cl.ctrl_dt,
         "split_s": {k: round(v, 4) for k, v in split.items()},
         "split_fraction": {k: round(v / full, 4) for k, v in split.items()},
     }

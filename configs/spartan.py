@@ -27,15 +27,17 @@ def sim_config() -> ml_collections.ConfigDict:
     # need ~650-700 s (600 s cut 2 of the first 16 default episodes off in phase 4).
     c.episode_s_max = 900.0
     c.hold_s = 5.0
-    c.speed_scale = 1.0  # operators' speed multiplier (demo episodes are faster)
+    # Operators' speed multiplier (demo episodes are faster).
+    c.speed_scale = 1.1
     # Scales each user's chance of a misaimed release (0: none) and the planning pauses and
-    # looks between pieces of work (0: none). 0.8 each: with the per-phase skill and misses
-    # (phase_spread) the default episodes last 5-7 minutes (docs/SIMULATOR.md).
+    # looks between pieces of work (0: none). Misses 0.8, pauses 0.7 and speed 1.1: with the
+    # per-phase skill and misses (phase_spread) and the novice habits (novice) the default
+    # episodes last 5-7 minutes (docs/SIMULATOR.md; 1.0, 0.8, 0.8 before the habits).
     c.place_miss_scale = 0.8
     # Two-handed overlap of the population in [0, 1] (sims.users): 0 one hand at a time but
     # for handovers, 1 every free hand takes work at once (the fully parallel operator).
     c.bimanual = users.BIMANUAL_DEFAULT
-    c.pause_scale = 0.8
+    c.pause_scale = 0.7
     # Slow movers deliberate longer: pauses times slowness ** pause_pace (sims.users.PAUSE_PACE;
     # 0: independent of pace).
     c.pause_pace = users.PAUSE_PACE
@@ -45,6 +47,11 @@ def sim_config() -> ml_collections.ConfigDict:
     # Uneven learning of the phases (sims.users.at_phase: per-user, per-phase pace and
     # misaimed releases; 0: every phase at the user's own pace).
     c.phase_spread = 1.0
+    # Novice habits (sims.users, per user: regrasps, reaches broken off or turned to another
+    # ring, carries turned from a wrong peg, rings put on a wrong peg and moved again, the
+    # idle hand looking around): scales every user's chance of each (0: none, bit for bit
+    # the operator without them).
+    c.novice = users.NOVICE_DEFAULT
     # Ring physics: mjx, mujoco (MuJoCo C on the host, several times MJX's pace on a CPU) or
     # auto = mujoco on CPU, mjx on an accelerator (sims.mjc_physics).
     c.physics = "auto"
@@ -141,6 +148,7 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
         c.sim.place_miss_scale = 1.0
         c.sim.episode_spread = 0.0
         c.sim.phase_spread = 0.0
+        c.sim.novice = 0.0
         c.sim.chunk = 4
         c.render.height = c.render.width = 64
         # A few CPU minutes: a small backbone on 64x64 frames, short schedule.

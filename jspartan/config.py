@@ -58,6 +58,7 @@ ZERO_OK = (
     "sim.episode_spread",
     "sim.phase_spread",
     "sim.pause_pace",
+    "sim.novice",
     "model.mhi_threshold",
     "model.num_filters",  # 0: the backbone's own width
     "train.cache_draws",  # 0: frames rendered on the fly
@@ -69,6 +70,7 @@ SPECIAL = {
     "train.max_steps": (lambda v: v == -1 or v > 0, "-1 (no cap) or a positive integer"),
     "model.dropout": (lambda v: 0 <= v < 1, "in [0, 1)"),
     "sim.bimanual": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+    "sim.novice": (lambda v: 0 <= v <= 3, "in [0, 3] (1: the default population)"),
     "model.image_size": (
         lambda v: len(v) == 2 and all(x > 0 for x in v),
         "a (height, width) pair of positive integers",

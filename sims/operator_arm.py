@@ -17,7 +17,7 @@ from sims import board_state as B
 from sims import layout as L
 from sims import rotations as R
 from sims.env import EnvState
-from sims.operator_choice import choose_work, placed
+from sims.operator_choice import PEG_DROP_Z, choose_work, placed, side_of
 from sims.operator_modes import (
     CARRY,
     CLOSE,
@@ -29,6 +29,7 @@ from sims.operator_modes import (
     GIVE_WAIT,
     IDLE,
     LIFT,
+    LOOK,
     LOWER,
     MISS,
     N_MODES,
@@ -39,6 +40,7 @@ from sims.operator_modes import (
     RECV_GO,
     RECV_HOLD,
     RECV_IN,
+    RESTING,
     RETREAT,
     OperatorState,
 )
@@ -115,6 +117,9 @@ MODE_SPECS = {
     RECV_CLOSE: ModeSpec(lambda g: g["gp"]),
     RECV_HOLD: ModeSpec(lambda g: g["tip"], moving=False),
     PRE: ModeSpec(lambda g: _above(g["gp"], HOVER_DZ), rolls=True),
+    # Looking around: the idle hand moves to a point over or off the board (``anchor``),
+    # unhurried, then goes back to rest.
+    LOOK: ModeSpec(lambda g: g["anchor"], speed=0.6),
 }
 assert sorted(MODE_SPECS) == list(range(N_MODES))
 _SPEC = [MODE_SPECS[m] for m in range(N_MODES)]
@@ -196,13 +201,13 @@ def take_work(arm, user: UserParams, op: OperatorState, env: EnvState, phase, ri
     other_giving = jnp.isin(om, jnp.array([GIVE_GO, GIVE_WAIT])) | ((om == LIFT) & op.give[other])
     reserved = op.give[other] & jnp.isin(om, jnp.array([REACH, DESCEND, CLOSE, MISS]))
     recv_taken = jnp.isin(mode, jnp.arange(RECV_GO, RECV_HOLD + 1))
-    free = (mode == IDLE) | (mode == PRE)
+    free = (mode == IDLE) | (mode == PRE) | (mode == LOOK)
     start_recv = free & other_giving & ~recv_taken
     # One hand at a time (``sims.users``: ``parallel``): a free hand takes up work of its own
     # while the other hand works only if this free spell's draw allows it, and only once the
     # operator's planning pause is over. A hand hovering over its next ring (PRE) takes it
     # as soon as the board is ready: it was waiting for that moment.
-    other_works = ~jnp.isin(om, jnp.array([IDLE, PRE]))
+    other_works = ~jnp.isin(om, jnp.array([IDLE, PRE, LOOK]))
     turn_ok = ~other_works | (op.par_u[arm] < user.parallel)
     may_start = (mode == PRE) | (turn_ok & (op.think <= 0))
     start_work = free & ~start_recv & ~reserved & (choice_ring >= 0) & may_start
@@ -230,7 +235,7 @@ def pre_position(arm, user, op: OperatorState, env: EnvState, phase, ring_loc, w
     route = (user.reach_across, user.relay)
     pre_ring, pre_loc, pre_dest, pre_give = choose_work(arm, op, env, phase + 1, ring_loc, *route)
     pr = jnp.maximum(pre_ring, 0)
-    other_busy = om != IDLE
+    other_busy = ~jnp.isin(om, jnp.asarray(RESTING))
     # "Last": every ring but the one the other hand is putting down is in place for this
     # phase (else the other hand takes up new work at once and the hover lasted under 1.5 s:
     # 7 of the 34 segments under 1.5 s in the 4-episode runs).
@@ -276,7 +281,16 @@ def checks(arm, op: OperatorState, env: EnvState, ring_loc, g: dict) -> dict:
     handover_due = op.give[other] & jnp.isin(
         op.mode[other], jnp.array([REACH, DESCEND, CLOSE, MISS, LIFT, GIVE_GO, GIVE_WAIT])
     )
+    # The ring a reach heading for the wrong one means (a novice habit): still free to take?
+    alt = jnp.maximum(op.alt_ring[arm], 0)
+    alt_free = (
+        B.on_top(env.ring_pos)[alt]
+        & ~jnp.any(env.held == alt)
+        & ~((op.ring[other] == alt) & ~jnp.isin(op.mode[other], jnp.asarray(RESTING)))
+        & (B.ring_speeds(env.data.qvel)[alt] < 0.02)
+    )
     return dict(
+        alt_free=alt_free,
         closed=grip < 0.08,
         opened=grip > 0.92,
         has_ring=env.held[arm] == ring,
@@ -286,4 +300,75 @@ def checks(arm, op: OperatorState, env: EnvState, ring_loc, g: dict) -> dict:
         lifted=g["tip"][2] >= CARRY_Z - LIFT_SLACK - g["off"][2],
         retry=retry & ~handover_due,
         look_done=ok_placed | ring_rest,
+    )
+
+
+# ----------------------------------------------------------------- novice habits
+# Where a hand looking around goes (``LOOK``), at a height clear of the pegs and stacked
+# rings: off the board beside its half (reach <outside>), x in LOOK_OFF_X from the middle;
+# over the centre strip of its half (reach <inside>), x in LOOK_CENTRE_X, y within the strip;
+# or over one of its half's pegs (reach <that peg>); even odds.
+LOOK_OFF_X = (0.105, 0.13)
+LOOK_OFF_Y = 0.045
+LOOK_CENTRE_X = (0.01, 0.04)
+LOOK_Z = (0.038, 0.052)
+_LEFT_PEGS = np.flatnonzero(L.PEG_XY[:, 0] < 0)
+_RIGHT_PEGS = np.flatnonzero(L.PEG_XY[:, 0] > 0)
+assert len(_LEFT_PEGS) == len(_RIGHT_PEGS) == 4
+
+
+def look_point(arm, u):
+    """The point and location (``B.LOC_OUTSIDE``, ``B.LOC_CENTRE`` or a peg) a look around
+    goes to, from five uniform draws ``u`` (5,): where (thirds), x, y, z, which peg."""
+    sign = jnp.where(arm == 0, -1.0, 1.0)
+    off, centre = u[0] < 1 / 3, (u[0] >= 1 / 3) & (u[0] < 2 / 3)
+    z = LOOK_Z[0] + (LOOK_Z[1] - LOOK_Z[0]) * u[3]
+    off_xy = jnp.array(
+        [
+            sign * (LOOK_OFF_X[0] + (LOOK_OFF_X[1] - LOOK_OFF_X[0]) * u[1]),
+            LOOK_OFF_Y * (2 * u[2] - 1),
+        ]
+    )
+    cx = sign * (LOOK_CENTRE_X[0] + (LOOK_CENTRE_X[1] - LOOK_CENTRE_X[0]) * u[1])
+    centre_xy = jnp.array([cx, 0.8 * L.CENTRE_HALF[1] * (2 * u[2] - 1)])
+    pegs = jnp.where(arm == 0, jnp.asarray(_LEFT_PEGS), jnp.asarray(_RIGHT_PEGS))
+    peg = pegs[jnp.minimum((u[4] * len(_LEFT_PEGS)).astype(jnp.int32), len(_LEFT_PEGS) - 1)]
+    xy = jnp.where(off, off_xy, jnp.where(centre, centre_xy, jnp.asarray(L.PEG_XY)[peg]))
+    loc = jnp.where(off, B.LOC_OUTSIDE, jnp.where(centre, B.LOC_CENTRE, peg))
+    return jnp.append(xy, z), loc.astype(jnp.int32)
+
+
+def habit_targets(arm, op: OperatorState, env: EnvState, phase, ring_loc, work, ring_u, peg_u):
+    """The wrong ring and the wrong peg a novice habit would head for on this tick.
+
+    decoy: a ring other than the one on offer (``work["ring"]``) that is on top of its stack,
+    at rest and not held or claimed by the other hand, by the random priorities ``ring_u``
+    (4,); decoy_ok: there is one. wrong_peg: a peg on this hand's half that the phase being
+    worked towards does not use (capacity 0) and that is not the arm's current destination,
+    by the priorities ``peg_u`` (8,), and wrong_point its ring-centre drop point; real_dest:
+    the arm's destination is one of the phase's (not a relay peg or the air).
+    """
+    wp = jnp.minimum(phase + 1, 5)
+    other = 1 - arm
+    rings = jnp.arange(4)
+    claimed = (op.ring[other] == rings) & ~jnp.isin(op.mode[other], jnp.asarray(RESTING))
+    held = jnp.any(env.held[:, None] == rings[None], axis=0)
+    still = B.ring_speeds(env.data.qvel) < 0.02
+    ok = B.on_top(env.ring_pos) & ~held & ~claimed & still & (rings != work["ring"])
+    ok = ok & (ring_loc != B.LOC_AIR)
+    decoy = jnp.argmin(jnp.where(ok, ring_u, jnp.inf)).astype(jnp.int32)
+    cap = jnp.asarray(B.CAPACITY)[wp]
+    my_side = jnp.where(arm == 0, -1, 1)
+    pegs = jnp.arange(B.N_PEGS)
+    peg_ok = (cap[: B.N_PEGS] == 0) & (side_of(jnp.asarray(L.PEG_XY)[:, 0]) == my_side)
+    peg_ok = peg_ok & (pegs != op.dest_loc[arm])
+    wrong = jnp.argmin(jnp.where(peg_ok, peg_u, jnp.inf)).astype(jnp.int32)
+    point = jnp.append(jnp.asarray(L.PEG_XY)[wrong], PEG_DROP_Z)
+    return dict(
+        decoy=decoy,
+        decoy_ok=jnp.any(ok),
+        wrong_peg=wrong,
+        wrong_point=point,
+        wrong_ok=jnp.any(peg_ok),
+        real_dest=cap[op.dest_loc[arm]] > 0,
     )

@@ -15,7 +15,18 @@ from sims import board_state as B
 from sims import layout as L
 from sims import rotations as R
 from sims.env import EnvState
-from sims.operator_modes import CARRY, FREE_SOON, IDLE, LOWER, OPEN, PRE, RETREAT, OperatorState
+from sims.operator_modes import (
+    CARRY,
+    FREE_SOON,
+    IDLE,
+    LOWER,
+    OPEN,
+    PRE,
+    Q_RETARGET,
+    Q_WRONG_PEG,
+    RETREAT,
+    OperatorState,
+)
 
 # Modes of a hand finishing its own ring: the other hand may fetch a ring for it.
 _FINISHING = (CARRY, LOWER, OPEN, RETREAT)
@@ -106,19 +117,25 @@ def choose_work(
     top = B.on_top(pos)
     held = jnp.any(env.held[:, None] == jnp.arange(4)[None], axis=0)
     claimed = (op.ring[other] == jnp.arange(4)) & (op.mode[other] != IDLE)
+    # A reach heading for the wrong ring (a novice habit) still claims the ring it means.
+    claimed = claimed | ((op.alt_ring[other] == jnp.arange(4)) & (op.quirk[other] == Q_RETARGET))
     # An arm hovering over a ring (``PRE``) delivers nothing yet.
     delivering = (op.mode[other] != IDLE) & (op.mode[other] != PRE) & (op.ring[other] >= 0)
+    # Where the other arm delivers (a carry heading for a wrong peg: its destination).
+    wrong_way = op.quirk[other] == Q_WRONG_PEG
+    o_loc = jnp.where(wrong_way, op.alt_loc[other], op.dest_loc[other])
+    o_dest = jnp.where(wrong_way, op.alt_dest[other], op.dest[other])
     # Remaining room per location: capacity minus settled rings minus the other arm's delivery.
     cap = jnp.asarray(B.CAPACITY)[wp]
     filled = jnp.zeros(B.N_LOC, jnp.int32).at[ring_loc].add(settled.astype(jnp.int32))
-    incoming = jnp.zeros(B.N_LOC, jnp.int32).at[op.dest_loc[other]].add(delivering)
+    incoming = jnp.zeros(B.N_LOC, jnp.int32).at[o_loc].add(delivering)
     room = cap - filled - incoming
     loc = jnp.argmin(jnp.where(room > 0, op.loc_prio[wp], jnp.inf))
     has_room = jnp.any(room > 0)
     relay_pegs = jnp.asarray(RELAY_PEGS)
     ring_side = jnp.where(jnp.isin(ring_loc, relay_pegs), 0, side_of(pos[:, 0]))
     # Slots already promised to the other arm count as taken.
-    taken = jnp.where(delivering, op.dest[other, :2], jnp.array([1.0, 1.0]))
+    taken = jnp.where(delivering, o_dest[:2], jnp.array([1.0, 1.0]))
     dest_xy = slot_xy(loc, jnp.concatenate([pos[:, :2], taken[None]]), my_side)
     dest_side = side_of(dest_xy[0])
     mine = (ring_side == my_side) | ((ring_side == 0) & (dest_side != -my_side))
@@ -134,7 +151,7 @@ def choose_work(
     far = jnp.abs(dest_xy[0]) > FAR_X
     p_cross = jnp.where(loc < B.N_PEGS, reach_across * jnp.where(far, CROSS_FAR, 1.0), 0.0)
     my_peg = relay_pegs[arm]
-    peg_free = ~jnp.any(ring_loc == my_peg) & ~(delivering & (op.dest_loc[other] == my_peg))
+    peg_free = ~jnp.any(ring_loc == my_peg) & ~(delivering & (o_loc == my_peg))
     # Own rings only: a ring fetched from the other half (below) is always handed over.
     cross = give_r & mine & (u < p_cross)
     park = give_r & mine & ~cross & (u < p_cross + relay) & peg_free

@@ -36,10 +36,11 @@ from sims import vocab as V
     RECV_CLOSE,
     RECV_HOLD,
     PRE,
-) = range(19)
+    LOOK,
+) = range(20)
 MODES = (
     "idle reach descend close lift carry lower open retreat miss give_go give_wait "
-    "give_open give_back recv_go recv_in recv_close recv_hold pre"
+    "give_open give_back recv_go recv_in recv_close recv_hold pre look"
 ).split()
 N_MODES = len(MODES)
 
@@ -66,11 +67,12 @@ LABEL = np.array(
         (_G, 1),
         (_G, 1),
         (_R, 1),
+        (_R, 2),
     ],
     np.int32,
 )
 # Gripper command per mode (1 open, 0 closed).
-GRIP = np.array([1, 1, 1, 0, 0, 0, 0, 1, 1, 1, 0, 0, 1, 1, 1, 1, 0, 0, 1], np.float32)
+GRIP = np.array([1, 1, 1, 0, 0, 0, 0, 1, 1, 1, 0, 0, 1, 1, 1, 1, 0, 0, 1, 1], np.float32)
 
 # Transitions inside one labelled action (the hand does not stop to plan). Opening for the
 # receiver is not one of them: it is a new action and a reaction to the other hand's grasp.
@@ -86,11 +88,19 @@ for _a, _b in [
 ]:
     CHAINED[_a, _b] = True
 
+# A hand at rest: idle, or looking around (``LOOK``: the idle hand moves over or off the
+# board and back, no ring in it); either takes up work or a handover at once.
+RESTING = np.array([IDLE, LOOK], np.int32)
 # Modes after which a hand has at most one short action left: it can receive a handover.
-FREE_SOON = np.array([IDLE, CARRY, LOWER, OPEN, RETREAT, GIVE_BACK, PRE], np.int32)
+FREE_SOON = np.array([IDLE, CARRY, LOWER, OPEN, RETREAT, GIVE_BACK, PRE, LOOK], np.int32)
 # Modes of the other hand in which a hand with no work left in this phase pre-positions
 # over its ring of the next phase: the other hand is putting its (last) ring down or has none.
-ENDING = np.array([IDLE, LOWER, OPEN, RETREAT, GIVE_BACK], np.int32)
+ENDING = np.array([IDLE, LOWER, OPEN, RETREAT, GIVE_BACK, LOOK], np.int32)
+# A novice habit pending in the current mode (``OperatorState.quirk``): none; a reach that
+# will be broken off (back to rest); a reach set off for the wrong ring (``alt_ring`` is
+# the right one); a carry set off for a wrong peg (``alt_dest``, ``alt_loc``: the
+# destination).
+Q_NONE, Q_ABORT, Q_RETARGET, Q_WRONG_PEG = range(4)
 
 _LOC_TARGET = np.array(
     [V.T_PEG[c] for c in L.PEG_COLOURS] + [V.T_INSIDE, V.T_OUTSIDE, V.NULL_TARGET, V.NULL_TARGET],
@@ -118,6 +128,11 @@ class OperatorState:
     ring_prio: (6, 4) per-phase ring priorities. loc_prio: (6, 12). route_u: (6, 4) uniform
     draws per phase and ring that pick the route of a ring bound for the other half (across,
     relay or handover: ``sims.operator_choice.choose_work``). (episode constants)
+    quirk: int32 the novice habit pending (``Q_*`` above). quirk_t: int32 ticks of moving
+    left before it shows (a reach broken off or turned, a carry turned). alt_ring: int32 the
+    ring meant while a reach heads for another one. alt_dest: (2, 3), alt_loc: int32 the
+    destination while a carry heads for a wrong peg. regrasped: bool the current ring was
+    let go once and grasped again (at most once per piece of work).
     """
 
     mode: jax.Array
@@ -139,6 +154,12 @@ class OperatorState:
     par_u: jax.Array
     pre_u: jax.Array
     think: jax.Array
+    quirk: jax.Array
+    quirk_t: jax.Array
+    alt_ring: jax.Array
+    alt_dest: jax.Array
+    alt_loc: jax.Array
+    regrasped: jax.Array
 
 
 def init_operator(key: jax.Array) -> OperatorState:
@@ -168,6 +189,12 @@ def init_operator(key: jax.Array) -> OperatorState:
         par_u=jax.random.uniform(jax.random.fold_in(key, 3), (2,)),
         pre_u=jax.random.uniform(jax.random.fold_in(key, 4), (2,)),
         think=jnp.zeros((), jnp.int32),
+        quirk=jnp.zeros(2, jnp.int32),
+        quirk_t=jnp.zeros(2, jnp.int32),
+        alt_ring=-jnp.ones(2, jnp.int32),
+        alt_dest=jnp.zeros((2, 3)),
+        alt_loc=jnp.zeros(2, jnp.int32),
+        regrasped=jnp.zeros(2, bool),
     )
 
 

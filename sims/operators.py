@@ -56,6 +56,21 @@ pauses, the per-user pace, the board (distances, handovers, relays) and the miss
 retries make a phase's share of the episode vary between episodes, so that elapsed time
 alone does not tell the phase.
 
+Novice habits (per user, ``sims.users``: ``regrasp_p``, ``abort_p``, ``retarget_p``,
+``wrong_peg_p``, ``misplace_p``, ``idle_look_rate``, scaled by the population's ``sim.novice``;
+0: none of them, bit for bit the operator without them): a grasp that caught its ring is let
+go and made again (grasp, release, grasp <ring>); a new reach is broken off part way (reach
+<ring>, then null and a planning pause) or sets off for another ring and turns to the right
+one (reach <wrong ring>, reach <ring>; back to rest if the meant ring was taken meanwhile); a
+carry sets off for a peg of the hand's half that the phase does not use and turns to the
+destination (reach <wrong peg>, reach <dest>), or puts the ring down on such a peg (release
+<wrong peg>), from where it is moved again as a ring not yet in place (a ring moved twice);
+and while both hands rest, one looks around: it moves off the board, over the centre strip or
+over a peg of its half and back (reach <outside>, <inside> or <peg>, then null; ``LOOK``).
+The wrong ring and peg are drawn by :func:`sims.operator_arm.habit_targets`, the look's point
+by :func:`sims.operator_arm.look_point`; the draws come from folds of the tick's key of their
+own, so the other draws do not move.
+
 Human-like motion: speed per hand (dominant hand faster; the users' spread of
 speed and reaction time narrowed by ``PACE_SPREAD``, SPARTAN only), faster over long
 distances (movement time grows with the log of the distance, as in Fitts'
@@ -70,8 +85,8 @@ Labels come from the operator's intent, as an annotator would label them:
 each mode maps to a verb and a target (``LABEL``): reach <ring> while
 approaching, grasp <ring> while descending, closing and lifting, reach <dest>
 while carrying, release <dest> while lowering, opening and withdrawing,
-reach/release <other arm> in a handover, release <ring> after a missed grasp,
-and null when idle.
+reach/release <other arm> in a handover, release <ring> after a missed grasp (or a
+regrasp), reach <outside>/<inside>/<peg> while looking around, and null when idle.
 """
 
 from __future__ import annotations
@@ -87,6 +102,8 @@ from sims.operator_arm import (
     MODE_TREMOR,
     checks,
     goal_points,
+    habit_targets,
+    look_point,
     motion,
     pre_position,
     roll_rate,
@@ -114,6 +131,7 @@ from sims.operator_modes import (  # noqa: F401  (re-exported: every mode's name
     GRIP,
     IDLE,
     LIFT,
+    LOOK,
     LOWER,
     MISS,
     MODES,
@@ -163,7 +181,7 @@ from sims.operator_params import (  # noqa: F401  (re-exported: every constant)
     WAIT_MAX_S,
 )
 from sims.operator_transitions import TRANSITIONS, Draws, Tick, record_of
-from sims.users import UserParams, at_phase, compress_pace
+from sims.users import ABORT_AFTER_S, UserParams, at_phase, compress_pace
 
 # Older names (tests and the SARAS operators used them from here).
 _grasp_point, _move, _choose_work, _side, _slot_xy = (
@@ -235,6 +253,10 @@ def _draws(arm, user: UserParams, op: OperatorState, phase, key, ctrl_dt) -> Dra
     think_s = jax.random.gamma(k_think, 4.0) / 4.0 * user.think_s
     look = jax.random.uniform(k_look) < user.look_p
     think_s = think_s + jnp.where(look, jax.random.gamma(k_llen, 2.0) / 2.0 * user.look_s, 0.0)
+    # The novice habits' draws, from a fold of their own (none of the draws above moves).
+    k_rg, k_ru, k_cu, k_ht, k_lk, k_lp = jax.random.split(jax.random.fold_in(key, 9), 6)
+    look_at, look_loc = look_point(arm, jax.random.uniform(k_lp, (5,)))
+    habit_s = jax.random.uniform(k_ht, minval=ABORT_AFTER_S[0], maxval=ABORT_AFTER_S[1])
     return Draws(
         miss=miss,
         place_off=place_off,
@@ -246,6 +268,13 @@ def _draws(arm, user: UserParams, op: OperatorState, phase, key, ctrl_dt) -> Dra
         par_u=jax.random.uniform(k_par),
         pre_u=jax.random.uniform(k_pre),
         think_s=think_s * user.phase_think[jnp.clip(phase + 1, 0, 5)],
+        regrasp=jax.random.uniform(k_rg) < user.regrasp_p,
+        reach_u=jax.random.uniform(k_ru),
+        carry_u=jax.random.uniform(k_cu),
+        habit_t=(habit_s / ctrl_dt).astype(jnp.int32),
+        look=jax.random.uniform(k_lk) < user.idle_look_rate * ctrl_dt,
+        look_point=look_at,
+        look_loc=look_loc,
     )
 
 
@@ -292,6 +321,12 @@ def _commit(t: Tick, nxt, rec: dict) -> OperatorState:
         par_u=op.par_u.at[arm].set(jnp.where(free, d.par_u, op.par_u[arm])),
         pre_u=op.pre_u.at[arm].set(jnp.where(free, d.pre_u, op.pre_u[arm])),
         think=jnp.where(free, think, op.think),
+        quirk=put("quirk", rec["quirk"]),
+        quirk_t=put("quirk_t", rec["quirk_t"]),
+        alt_ring=put("alt_ring", rec["alt_ring"]),
+        alt_dest=put("alt_dest", rec["alt_dest"]),
+        alt_loc=put("alt_loc", rec["alt_loc"]),
+        regrasped=put("regrasped", rec["regrasped"]),
     )
 
 
@@ -304,6 +339,18 @@ def arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, k
     v, reached = motion(arm, user, op, g, ctrl_dt)
     work = take_work(arm, user, op, env, phase, ring_loc)
     work["pre"] = pre_position(arm, user, op, env, phase, ring_loc, work)
+    # The wrong ring and peg of the novice habits, by random priorities of their own fold.
+    k_ring, k_peg = jax.random.split(jax.random.fold_in(key, 10))
+    work["habit"] = habit_targets(
+        arm,
+        op,
+        env,
+        phase,
+        ring_loc,
+        work,
+        jax.random.uniform(k_ring, (4,)),
+        jax.random.uniform(k_peg, (B.N_PEGS,)),
+    )
     t = Tick(
         arm=arm,
         other=other,
@@ -320,6 +367,7 @@ def arm_update(arm, user: UserParams, op: OperatorState, env: EnvState, phase, k
         draws=_draws(arm, user, op, phase, key, ctrl_dt),
         op=op,
         ctrl_dt=ctrl_dt,
+        user=user,
     )
     nxt, _, rec = operator_table.step(TRANSITIONS, t.mode, t, record_of(arm, op))
     v = jnp.where(op.wait[arm] > 0, jnp.zeros(3), v) + jnp.asarray(MODE_TREMOR)[t.mode] * (

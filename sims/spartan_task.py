@@ -82,6 +82,7 @@ def users_of(cfg):
         pause_scale=cfg.sim.get("pause_scale", 1.0),
         phase_spread=cfg.sim.get("phase_spread", 1.0),
         pause_pace=cfg.sim.get("pause_pace", PAUSE_PACE),
+        novice=cfg.sim.get("novice", 0.0),
     )
 
 

@@ -47,6 +47,13 @@ class UserParams:
     # Uneven learning of the phases (SPARTAN only; ``at_phase``):
     phase_skill: jax.Array  # (6,) per-phase factor on the pace of the work towards that phase
     phase_miss: jax.Array  # (6,) per-phase factor on ``place_miss`` (a phase this user fumbles)
+    # Novice habits (SPARTAN only; ``sims.operator_transitions``), per user:
+    regrasp_p: jax.Array  # a grasp that caught the ring is let go and made again
+    abort_p: jax.Array  # a reach for a ring is broken off part way: back to rest, re-plan
+    retarget_p: jax.Array  # a reach sets off for the wrong ring, then turns to the right one
+    wrong_peg_p: jax.Array  # a carry sets off for a wrong peg, then turns to the destination
+    misplace_p: jax.Array  # a ring is put on a wrong peg (then moved again, a second time)
+    idle_look_rate: jax.Array  # per second of both hands at rest: one moves over/off the board
 
 
 # The drawn speed (m/s) and reaction (s) ranges (before ``speed_scale``) and their
@@ -125,6 +132,26 @@ PLACE_MISS_CAP = 0.75
 EPISODE_WORK_RANGE = (0.85, 1.18)
 EPISODE_MISS_RANGE = (0.5, 2.0)
 EPISODE_PHASE_MISS_RANGE = (0.5, 2.0)
+# Novice habits (the SPARTAN operator, ``sims.operator_transitions``). Per user, each chance
+# is uniform in its range times the population's ``novice`` level (``sim.novice``; 0: none,
+# the operator without them bit for bit), so users differ in what they fumble: per grasp
+# that caught its ring, REGRASP_RANGE (let go, grasp again: grasp, release, grasp <ring>);
+# per own reach for a ring, ABORT_RANGE (broken off after ABORT_AFTER_S of reaching: back
+# to rest, null, then a planning pause) and RETARGET_RANGE (the reach sets off for another
+# ring on top of its stack, then turns to the right one after ABORT_AFTER_S); per carry to a
+# peg or slot of the phase, WRONG_PEG_RANGE (it sets off for a peg of its own half that the
+# phase does not use, then turns to the destination after ABORT_AFTER_S) and
+# MISPLACE_RANGE (the ring is put down on such a peg, release <that peg>, and moved again
+# later); per second of both hands at rest (planning pauses and looks), IDLE_LOOK_RANGE
+# (one hand moves over the board, reach <inside>, or off it, reach <outside>, and back).
+REGRASP_RANGE = (0.0, 0.3)
+ABORT_RANGE = (0.0, 0.12)
+RETARGET_RANGE = (0.0, 0.2)
+WRONG_PEG_RANGE = (0.0, 0.5)
+MISPLACE_RANGE = (0.0, 0.08)
+IDLE_LOOK_RANGE = (0.05, 0.4)
+ABORT_AFTER_S = (0.6, 2.0)
+NOVICE_DEFAULT = 1.0
 
 
 def _log_uniform(key, lo, hi, shape=()):
@@ -139,6 +166,7 @@ def sample_user(
     pause_scale: float = 1.0,
     phase_spread: float = 1.0,
     pause_pace: float = PAUSE_PACE,
+    novice: float = 0.0,
 ) -> UserParams:
     """Draws one user from the population.
 
@@ -150,13 +178,18 @@ def sample_user(
     ``bimanual`` in [0, 1] is the population's level of two-handed overlap (above);
     ``pause_scale`` multiplies the planning pauses and looks (0: none); ``phase_spread``
     scales the log-widths of the per-phase skill and misses (from a fourth fold; 0: ones);
-    ``pause_pace`` ties the pauses to the user's pace (PAUSE_PACE above; 0: independent).
+    ``pause_pace`` ties the pauses to the user's pace (PAUSE_PACE above; 0: independent);
+    ``novice`` scales the chances of the novice habits (from a fifth fold; 0, the default
+    here: none; the SPARTAN task's is ``sim.novice``, NOVICE_DEFAULT).
     """
     k = jax.random.split(key, 10)
     kp = jax.random.split(jax.random.fold_in(key, 1), 2)
     kr = jax.random.split(jax.random.fold_in(key, 2), 2)
     kc = jax.random.split(jax.random.fold_in(key, 3), 6)
     kl = jax.random.split(jax.random.fold_in(key, 4), 2)
+    kn = jax.random.split(jax.random.fold_in(key, 5), 6)
+    nov = jnp.asarray(novice, jnp.float32)
+    habit = lambda i, r: jax.random.uniform(kn[i], (), minval=r[0], maxval=r[1]) * nov  # noqa: E731
     u = lambda i, lo, hi: jax.random.uniform(k[i], (), minval=lo, maxval=hi)
     level = jnp.clip(jnp.asarray(bimanual, jnp.float32), 0.0, 1.0)
     e_par = jax.random.uniform(kc[0], (), minval=PARALLEL_EXP[0], maxval=PARALLEL_EXP[1])
@@ -195,6 +228,12 @@ def sample_user(
         look_s=_log_uniform(kc[5], *LOOK_S_RANGE) * pauses,
         phase_skill=_log_uniform(kl[0], *PHASE_SKILL_RANGE, shape=(6,)) ** phase_spread,
         phase_miss=_mean_one_log_uniform(kl[1], *PHASE_MISS_RANGE, phase_spread, shape=(6,)),
+        regrasp_p=habit(0, REGRASP_RANGE),
+        abort_p=habit(1, ABORT_RANGE),
+        retarget_p=habit(2, RETARGET_RANGE),
+        wrong_peg_p=habit(3, WRONG_PEG_RANGE),
+        misplace_p=habit(4, MISPLACE_RANGE),
+        idle_look_rate=habit(5, IDLE_LOOK_RANGE),
     )
 
 
@@ -277,11 +316,19 @@ def sample_users(
     pause_scale: float = 1.0,
     phase_spread: float = 1.0,
     pause_pace: float = PAUSE_PACE,
+    novice: float = 0.0,
 ) -> UserParams:
     """``n`` users, stacked on a leading axis."""
     return jax.vmap(
         lambda k: sample_user(
-            k, speed_scale, place_miss_scale, bimanual, pause_scale, phase_spread, pause_pace
+            k,
+            speed_scale,
+            place_miss_scale,
+            bimanual,
+            pause_scale,
+            phase_spread,
+            pause_pace,
+            novice,
         )
     )(jax.random.split(key, n))
 

@@ -196,9 +196,11 @@ def _summary(a) -> list[float]:
 
 # The SPARTAN rollouts run with the settings the digests were recorded with: the per-phase
 # skill and misses off (``sims.users.at_phase`` with ones, which must leave every bit of the
-# recorded operators unchanged), the misaimed releases and pauses at scale 1 and the pauses
-# independent of the pace.
+# recorded operators unchanged), the misaimed releases and pauses at scale 1, the pauses
+# independent of the pace and the novice habits off (``sim.novice`` 0: none of their draws
+# fires, which must leave every bit unchanged too).
 _RECORDED_SETTINGS = (
+    "sim.novice=0.0",
     "sim.phase_spread=0.0",
     "sim.place_miss_scale=1.0",
     "sim.pause_scale=1.0",

@@ -146,10 +146,10 @@ EPISODE_PHASE_MISS_RANGE = (0.5, 2.0)
 # (one hand moves over the board, reach <inside>, or off it, reach <outside>, and back).
 REGRASP_RANGE = (0.0, 0.3)
 ABORT_RANGE = (0.0, 0.12)
-RETARGET_RANGE = (0.0, 0.2)
-WRONG_PEG_RANGE = (0.0, 0.5)
+RETARGET_RANGE = (0.0, 0.25)
+WRONG_PEG_RANGE = (0.1, 0.8)
 MISPLACE_RANGE = (0.0, 0.08)
-IDLE_LOOK_RANGE = (0.05, 0.4)
+IDLE_LOOK_RANGE = (0.1, 0.7)
 ABORT_AFTER_S = (0.6, 2.0)
 NOVICE_DEFAULT = 1.0
 

@@ -30,14 +30,15 @@ def sim_config() -> ml_collections.ConfigDict:
     # Operators' speed multiplier (demo episodes are faster).
     c.speed_scale = 1.2
     # Scales each user's chance of a misaimed release (0: none) and the planning pauses and
-    # looks between pieces of work (0: none). Misses and pauses 0.8 and speed 1.2 (1.0 before the
-    # novice habits): with the per-phase skill and misses (phase_spread) and the habits
-    # (novice) the default episodes last 5-7 minutes (docs/SIMULATOR.md).
+    # looks between pieces of work (0: none). Misses 0.8, pauses 1.0 and speed 1.2 (which also
+    # divides the pauses; 0.8 and 1.0 before the novice habits): with the per-phase skill and
+    # misses (phase_spread) and the habits (novice) the default episodes last 5-7 minutes
+    # (docs/SIMULATOR.md).
     c.place_miss_scale = 0.8
     # Two-handed overlap of the population in [0, 1] (sims.users): 0 one hand at a time but
     # for handovers, 1 every free hand takes work at once (the fully parallel operator).
     c.bimanual = users.BIMANUAL_DEFAULT
-    c.pause_scale = 0.8
+    c.pause_scale = 1.0
     # Slow movers deliberate longer: pauses times slowness ** pause_pace (sims.users.PAUSE_PACE;
     # 0: independent of pace).
     c.pause_pace = users.PAUSE_PACE

@@ -419,7 +419,8 @@ def test_the_habits_in_whole_rollouts_carry_their_labels(monkeypatch):
             held = out["held"][e, :end, a]
             for t in range(1, end - 1):
                 p, c = mode[t - 1], mode[t]
-                if p == O.CLOSE and c == O.MISS and held[t - 1] >= 0:
+                # (``held`` is stored before the tick's physics: the grasp shows at ``t``.)
+                if p == O.CLOSE and c == O.MISS and held[t] >= 0:
                     seen.add("regrasp")
                     r = target[t - 1]
                     assert (verb[t - 1], verb[t]) == (GRASP, RELEASE) and target[t] == r

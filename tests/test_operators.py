@@ -841,6 +841,7 @@ def test_the_bimanual_level_moves_both_arms_active_the_way_it_says():
             [
                 "sim.episode_s_max=40.0",
                 "sim.physics=mujoco",
+                "sim.novice=0.0",  # the habits' looks fill pauses: the levels alone
                 "sim.pause_scale=0.0",
                 f"sim.bimanual={level}",
             ],
@@ -869,6 +870,7 @@ def test_planning_pauses_lengthen_the_phases_the_way_they_say():
             [
                 "sim.episode_s_max=60.0",
                 "sim.physics=mujoco",
+                "sim.novice=0.0",  # the habits' looks fill pauses: the pauses alone
                 "sim.episode_spread=0.0",
                 f"sim.pause_scale={scale}",
             ],
@@ -1056,7 +1058,12 @@ def test_phase_skill_and_misses_move_the_phase_durations_the_way_they_say(monkey
 
     cfg = load_config(
         "spartan:tiny",
-        ["sim.episode_s_max=30.0", "sim.physics=mujoco", "sim.episode_spread=0.0"],
+        [
+            "sim.episode_s_max=30.0",
+            "sim.physics=mujoco",
+            "sim.episode_spread=0.0",
+            "sim.novice=0.0",  # the skill and misses alone
+        ],
     )
     real = spartan_task.episode_users
 

@@ -7,7 +7,8 @@ with ``jspartan stats``; the distributions in ``docs/SIMULATOR.md``, the levers 
 ``docs/bench/operator.md``). The
 SARAS operators (:mod:`sims.saras_operators`) draw from the same population; the
 SPARTAN operator narrows its spread of pace with :func:`compress_pace` and alone reads the
-placement fields (``place_miss``, ``place_err``: releases beside the peg, then retried).
+placement fields (``place_miss``, ``place_err``: releases beside the peg, then retried) and
+the novice habits (``regrasp_p`` ... ``idle_look_rate``, drawn only with ``novice`` > 0).
 """
 
 from __future__ import annotations

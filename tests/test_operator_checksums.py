@@ -13,6 +13,9 @@ Rollouts (CPU; MuJoCo C physics where the task has it, so the default test is qu
 * ``spartan_bimanual_mjc``: SPARTAN, two episodes of the ``tiny`` config for 25 s with
   ``sim.bimanual=1`` (handovers, relays, both hands at once) on the MuJoCo C path
   (:func:`sims.spartan_task.make_chunk_runner`);
+* ``spartan_novice_mjc``: the same two episodes with the config's own settings and the
+  novice habits three times as likely (``sim.novice=3``: regrasps, broken-off and turned
+  reaches, turned carries, misplaced rings, looks around), pinned when they were added;
 * ``saras_mjc``: SARAS, two recordings (the second adversarial) for 20 s, the operators
   driven through the env's MuJoCo C tick (:meth:`sims.env.PegRingEnv.tick_writes`), as
   :func:`sims.spartan_task.make_mjc_chunk_runner` does for SPARTAN;
@@ -42,7 +45,8 @@ from jspartan.config import load_config
 
 FLOAT_ATOL = 1e-4
 
-# Recorded before the rewrite (see the module docstring).
+# Recorded before the rewrite (see the module docstring); ``spartan_novice_mjc`` when the
+# novice habits were added (commit 9e063bb's operator).
 DIGESTS: dict[str, dict[str, str]] = {
     "saras_long_mjc": {
         "action": "e2b8b3dba9989644",
@@ -90,6 +94,19 @@ DIGESTS: dict[str, dict[str, str]] = {
         "tip": "2bbab1daad0e5639",
         "tip_vel": "2b0266a3f4295aa4",
         "verb": "5f390dc93aa7570c",
+    },
+    "spartan_novice_mjc": {
+        "end": "b28cd29bf4cb2e4d",
+        "grip": "11d4f4952f1ea880",
+        "held": "b723d0e71038ad62",
+        "mode": "78d498284fb4feb5",
+        "phase": "d6a0d1153e3f5fbf",
+        "ring_pos": "f662ab4c94532e65",
+        "ring_quat": "bd46b321520d5682",
+        "target": "d398b3c8b370ac5f",
+        "tip": "ebd92bdb33fff681",
+        "tip_vel": "d6c330d84eea75b3",
+        "verb": "701e13dda3a42d82",
     },
     "spartan_long_mjc": {
         "end": "588ad1e931d0703a",
@@ -158,6 +175,13 @@ SUMMARIES: dict[str, dict[str, list[float]]] = {
         "tip": [103.94682416145224, 1166.8476452546893],
         "tip_vel": [3.1278944339320205, 116.25929446907926],
     },
+    "spartan_novice_mjc": {
+        "grip": [726.0000059753656, 726.0000059753656],
+        "ring_pos": [-41.84976177714586, 115.00517622108191],
+        "ring_quat": [1280.380391971979, 2444.7692625198642],
+        "tip": [105.26368977432139, 1033.232475651137],
+        "tip_vel": [3.3717291673786747, 130.6673243723951],
+    },
     "spartan_long_mjc": {
         "grip": [3472.0000167042017, 3472.0000167042017],
         "ring_pos": [48.822816194621964, 674.9374163067032],
@@ -208,10 +232,13 @@ _RECORDED_SETTINGS = (
 )
 
 
-def spartan_mjc(seconds: float, episodes: int, bimanual: bool = False) -> dict:
+def spartan_mjc(seconds: float, episodes: int, bimanual: bool = False, novice=None) -> dict:
+    """``novice`` None: the recorded settings (the habits off); a number: the config's own
+    settings with ``sim.novice`` at that level."""
     from sims import spartan_task
 
-    sets = ["sim.physics=mujoco", f"sim.episode_s_max={seconds}", *_RECORDED_SETTINGS]
+    sets = ["sim.physics=mujoco", f"sim.episode_s_max={seconds}"]
+    sets += list(_RECORDED_SETTINGS) if novice is None else [f"sim.novice={novice}"]
     if bimanual:
         sets.append("sim.bimanual=1.0")
     cfg = load_config("spartan:tiny", sets)
@@ -302,6 +329,9 @@ def saras_mjc(seconds: float = 20.0) -> dict:
 
 RUNS = {
     "spartan_bimanual_mjc": lambda: spartan_mjc(25.0, 2, bimanual=True),
+    # The config's settings with the novice habits three times as likely (pinned when they
+    # were added; the same compiled program as the run above).
+    "spartan_novice_mjc": lambda: spartan_mjc(25.0, 2, bimanual=True, novice=3.0),
     "saras_mjc": saras_mjc,
     # slow
     "spartan_mjc": lambda: spartan_mjc(40.0, 3),
@@ -330,7 +360,7 @@ def _check(name: str) -> None:
         )
 
 
-@pytest.mark.parametrize("name", ["spartan_bimanual_mjc", "saras_mjc"])
+@pytest.mark.parametrize("name", ["spartan_bimanual_mjc", "spartan_novice_mjc", "saras_mjc"])
 def test_operator_rollouts_match_the_recorded_checksums(name):
     _check(name)
 

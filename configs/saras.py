@@ -29,6 +29,10 @@ def sim_config() -> ml_collections.ConfigDict:
     c.chunk = 15  # recordings per vmapped call (keep <= 16 on CPU: MJX deadlock, docs/bench/sim.md)
     c.balanced = True  # colour = index % 3 (5 per colour for 15 recordings)
     c.adversarial = False  # MS cuts into the AS path and dawdles at the exchange
+    # Scale of the operators' human variability (waypoint offsets, pace, idle drift, jaw rest,
+    # kinematic sensor bias and noise; sims.saras_operators.sample_variability, docs/SIMULATOR.md).
+    # 0: every recording performs the nominal task with exact sensors.
+    c.variability = 1.0
     # MJX's solver loops: loops, unrolled, scanned, or auto = unrolled on an accelerator, loops
     # on CPU (sims.env.solver_mode).
     c.solver = "auto"
@@ -54,9 +58,10 @@ def train_config() -> ml_collections.ConfigDict:
     c.lookahead_s = (0.0,)  # label shifts (s) of the EdSkResNet TCN (Table II: 0.5, 1.0)
     c.folds = 0  # leave-one-sample-out folds to run (0: one per recording)
     c.select_on = "val"  # checkpoint selection data: "val" (a training recording) or "test"
+    c.select_by = "edit"  # the paper's order: edit-score gains first, then accuracy ("accuracy")
     # The paper's "reloads these weights": a worse evaluation restarts from the best weights.
-    # Off by default: on the CPU demo it stalled stage 1 (every later step was reverted).
-    c.reload_best = False
+    c.reload_best = True
+    c.class_weight = "sqrt_inv"  # loss weight per action: 1/sqrt(frequency) ("none": ones)
     c.seed = 0
     # Stage 1: per-frame networks (kClass, ResNet, sResNet, skResNet), Adam, cross-entropy.
     c.steps = 1200
@@ -68,7 +73,14 @@ def train_config() -> ml_collections.ConfigDict:
     c.tcn_steps = 600
     c.tcn_batch_size = 16
     c.tcn_lr = 1e-3
+    c.tcn_schedule = "constant"  # or "cosine" (warm-up, then decay to 5 %)
     c.tcn_eval_every = 50
+    # Stage-2 training windows: noise on the frozen features (times each feature's std) and
+    # feature dropout, so that the frame evidence errs as on unseen recordings; loss weight
+    # ((t + 1) / L) ** tcn_late_power toward the newest position (the one evaluated).
+    c.tcn_feat_noise = 0.5
+    c.tcn_feat_drop = 0.2
+    c.tcn_late_power = 1.0
     c.eval_chunk = 256  # frames per forward pass at evaluation
     return c
 
@@ -115,7 +127,6 @@ def get_config(arg=None) -> ml_collections.ConfigDict:
         c.model.seq_len = 40
         c.model.mhi_window = 20
         c.model.kin_window = 20
-        c.model.tcn_kernel = 20
         c.train.steps = 300
         c.train.eval_every = 50
         c.train.batch_size = 16

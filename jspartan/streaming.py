@@ -41,7 +41,6 @@ import jax.numpy as jnp
 from jspartan.errors import UserError
 from jspartan.models import inputs, mhi
 from jspartan.models.fold import fold_batchnorm
-from jspartan.models.resnet import make_backbone
 from jspartan.models.saras import EdSkResNet
 from jspartan.models.spartan import SpartanNet
 
@@ -157,8 +156,7 @@ class SarasStreamer(_Streamer):
         m = self.model
         if m.variant == "kClass":
             return m.kclass_hidden
-        img = make_backbone(m.backbone, m.num_filters).out_features
-        return img + (m.kin_features if m.uses_kinematics else 0)
+        return m.image_feature_dim() + (m.kin_features if m.uses_kinematics else 0)
 
     def init(self, variables: Any, batch_size: int) -> SarasStreamState:
         """Empty state for ``batch_size`` streams, holding ``variables``."""
@@ -199,7 +197,9 @@ class SarasStreamer(_Streamer):
             v, frame, mhi.mhi_from_age(age, m.mhi_window), kin, method=EdSkResNet.frame_features
         )
         feats = _push(state.feats, f, first)
-        logits = self._run.apply(v, feats, method=EdSkResNet.temporal)[:, -1]
+        seen = jnp.minimum(state.count + 1, m.seq_len)  # real steps in the buffer
+        valid = jnp.arange(m.seq_len)[None] >= m.seq_len - seen[:, None]
+        logits = self._run.apply(v, feats, False, valid, method=EdSkResNet.temporal)[:, -1]
         probs = jax.nn.softmax(logits, axis=-1)
         out = {
             "logits": logits,

@@ -87,7 +87,9 @@ CUT_POINT = np.array([0.03, -0.028, 0.05], np.float32)  # adversarial MS cut-in 
 class TaskSpec:
     """One recording's task: ring index (into the 4 scene rings), its colour id
     (0 red, 1 green, 2 blue), the target plate orientation, adversarial MS,
-    extra MS dwell at the exchange (s) and camera-presentation time (s)."""
+    extra MS dwell at the exchange (s) and camera-presentation time (s).
+
+    The recording's human variability (:class:`Variability`; zeros: the nominal task)."""
 
     ring: jax.Array
     colour: jax.Array
@@ -95,9 +97,47 @@ class TaskSpec:
     adversarial: jax.Array
     dawdle_s: jax.Array
     show_s: jax.Array
+    var: Variability
 
 
-def make_spec(colour, orient, adversarial=False, dawdle_s=3.0, show_s=0.8) -> TaskSpec:
+@struct.dataclass
+class Variability:
+    """How one recording's operators depart from the nominal task (m, s; per arm on axis 0).
+
+    jitter: () scale of the per-movement draws (waypoint offsets ``MS_JIT``/``AS_JIT``, pace
+    factors). show, exchange: (3,) offsets of the surgeon's camera pose and exchange point.
+    home: (2, 3) offsets of each arm's rest point. carry: (3,) offset of the assistant's
+    carry waypoint. drift_amp: (2, 3) amplitude of each arm's sine-wave idle motion,
+    drift_hz: (2,) its frequency, drift_phase: (2, 3). grip_idle: (2,) the jaw opening an
+    idle arm keeps (forceps left half closed at rest)."""
+
+    jitter: jax.Array
+    show: jax.Array
+    exchange: jax.Array
+    home: jax.Array
+    carry: jax.Array
+    drift_amp: jax.Array
+    drift_hz: jax.Array
+    drift_phase: jax.Array
+    grip_idle: jax.Array
+
+
+def nominal_variability() -> Variability:
+    z3 = jnp.zeros(3)
+    return Variability(
+        jitter=jnp.zeros(()),
+        show=z3,
+        exchange=z3,
+        home=jnp.zeros((2, 3)),
+        carry=z3,
+        drift_amp=jnp.zeros((2, 3)),
+        drift_hz=jnp.zeros(2),
+        drift_phase=jnp.zeros((2, 3)),
+        grip_idle=jnp.ones(2),
+    )
+
+
+def make_spec(colour, orient, adversarial=False, dawdle_s=3.0, show_s=0.8, var=None) -> TaskSpec:
     f = lambda v: jnp.asarray(v, jnp.float32)
     return TaskSpec(
         ring=jnp.asarray(S.RING_OF_COLOUR)[colour].astype(jnp.int32),
@@ -106,6 +146,7 @@ def make_spec(colour, orient, adversarial=False, dawdle_s=3.0, show_s=0.8) -> Ta
         adversarial=jnp.asarray(adversarial, bool),
         dawdle_s=f(dawdle_s),
         show_s=f(show_s),
+        var=nominal_variability() if var is None else var,
     )
 
 
@@ -155,3 +196,57 @@ def action_of(ms_mode, as_mode):
 def phase_of(action):
     """Phase id 0..2 (surgeon, cooperation, execution) of action ids."""
     return jnp.asarray(PHASE_OF_ACTION)[action]
+
+
+# Per-movement waypoint jitter (std, m; z at half of it), drawn when a mode begins, times the
+# recording's ``Variability.jitter``: free-space waypoints only (grasps, the exchange hold and
+# the release stay where the task needs them).
+_MS_JIT = {MS_REACH: 0.003, MS_MISS: 0.004, MS_RETRY: 0.003, MS_LIFT: 0.004, MS_SHOW: 0.008,
+           MS_CUT: 0.010, MS_WITHDRAW: 0.008, MS_HOME: 0.008}  # fmt: skip
+_AS_JIT = {AS_GO: 0.003, AS_BACKOFF: 0.003, AS_CARRY: 0.008, AS_RETREAT: 0.008, AS_HOME: 0.008}
+MS_JIT = np.array([_MS_JIT.get(i, 0.0) for i in range(len(MS_MODES))], np.float32)
+AS_JIT = np.array([_AS_JIT.get(i, 0.0) for i in range(len(AS_MODES))], np.float32)
+# Modes in which an arm rests: it drifts around its rest point (sine-wave idle motion) and
+# keeps its jaws at ``Variability.grip_idle``.
+MS_IDLE = np.isin(np.arange(len(MS_MODES)), [MS_START, MS_HOME, MS_DONE])
+AS_IDLE = np.isin(np.arange(len(AS_MODES)), [AS_WAIT, AS_HOME, AS_DONE])
+
+# The distributions of :func:`sample_variability` (at variability 1; each std and range
+# times the variability): offsets are normal with these stds (m), clipped at 2.5 std.
+SHOW_SD = (0.012, 0.012, 0.008)
+EXCHANGE_SD = (0.008, 0.008, 0.005)
+HOME_SD = (0.008, 0.008, 0.006)
+CARRY_SD = (0.008, 0.008, 0.006)
+DRIFT_AMP_RANGE = (0.001, 0.006)  # per arm and axis, uniform (m)
+DRIFT_HZ_RANGE = (0.15, 0.5)  # per arm, uniform
+GRIP_IDLE_RANGE = (0.2, 1.0)  # per arm, uniform; nominal 1 (open)
+
+
+def sample_variability(key, scale=1.0) -> Variability:
+    """One recording's :class:`Variability` at ``scale`` (0: the nominal task)."""
+    k = jax.random.split(key, 8)
+    scale = jnp.asarray(scale, jnp.float32)
+
+    def offset(kk, sd, shape=(3,)):
+        return scale * jnp.asarray(sd) * jnp.clip(jax.random.normal(kk, shape), -2.5, 2.5)
+
+    u = lambda kk, r, shape: jax.random.uniform(kk, shape, minval=r[0], maxval=r[1])
+    return Variability(
+        jitter=scale,
+        show=offset(k[0], SHOW_SD),
+        exchange=offset(k[1], EXCHANGE_SD),
+        home=offset(k[2], HOME_SD, (2, 3)),
+        carry=offset(k[3], CARRY_SD),
+        drift_amp=scale * u(k[4], DRIFT_AMP_RANGE, (2, 3)),
+        drift_hz=u(k[5], DRIFT_HZ_RANGE, (2,)),
+        drift_phase=u(k[6], (0.0, 2 * np.pi), (2, 3)),
+        grip_idle=1.0 - scale * (1.0 - u(k[7], GRIP_IDLE_RANGE, (2,))),
+    )
+
+
+def idle_point(var: Variability, arm: int, home, t):
+    """Where a resting arm's tip is at time ``t`` (s): its rest point plus its sine drift."""
+    w = 2 * jnp.pi * var.drift_hz[arm] * t
+    return (
+        jnp.asarray(home) + var.home[arm] + var.drift_amp[arm] * jnp.sin(w + var.drift_phase[arm])
+    )

@@ -79,7 +79,9 @@ from sims.saras_operator_modes import (
     AS_GRIP,
     AS_HOLD,
     AS_HOME,
+    AS_IDLE,
     AS_IN,
+    AS_JIT,
     AS_LOWER,
     AS_MODES,
     AS_MOVING,
@@ -99,6 +101,8 @@ from sims.saras_operator_modes import (
     MS_DONE,
     MS_GRIP,
     MS_HOME,
+    MS_IDLE,
+    MS_JIT,
     MS_LIFT,
     MS_MISS,
     MS_MODES,
@@ -118,10 +122,14 @@ from sims.saras_operator_modes import (
     STANDOFF,
     Goals,
     TaskSpec,
+    Variability,
     action_of,
     goals,
+    idle_point,
     make_spec,
+    nominal_variability,
     phase_of,
+    sample_variability,
 )
 from sims.saras_operator_modes import MS_ACTION as MS_ACTION  # re-exported (jspartan.loop)
 from sims.users import UserParams
@@ -144,6 +152,7 @@ __all__ = (
         "ArmState",
         "Goals",
         "TaskSpec",
+        "Variability",
         "action_of",
         "assistant_step",
         "goals",
@@ -151,8 +160,10 @@ __all__ = (
         "init_assistant",
         "init_surgeon",
         "make_spec",
+        "nominal_variability",
         "operator_step",
         "phase_of",
+        "sample_variability",
         "surgeon_step",
     ]
     + [f"MS_{m.upper()}" for m in MS_MODES]
@@ -170,6 +181,8 @@ class _Machine(NamedTuple):
     fine, rolls: per mode (bool): the goal's fine tolerance; the jaws turn across the rim.
     moving, grip, react: per mode: hesitations may interrupt it, the jaw command, the
       reaction-time factor of its exit (``sims.saras_operator_modes``).
+    jit, idle: per mode: the std of its waypoint offset (m), the arm rests (jaws at the
+      recording's ``grip_idle``).
     """
 
     transitions: tuple[Transition, ...]
@@ -179,6 +192,8 @@ class _Machine(NamedTuple):
     moving: np.ndarray
     grip: np.ndarray
     react: np.ndarray
+    jit: np.ndarray
+    idle: np.ndarray
 
 
 def _mask(n, modes):
@@ -196,7 +211,8 @@ def _advance(m: _Machine, arm: ArmState, a, ctx: dict, env: EnvState, user, key,
     """
     k_tick, k_miss = jax.random.split(key)
     tip = ctx["tip"]
-    goal = jnp.stack([g(ctx) for g in m.goals])[arm.mode]
+    ctx = dict(ctx, start=arm.start)  # where the current movement began
+    goal = jnp.stack([g(ctx) for g in m.goals])[arm.mode] + arm.jit
     fine = jnp.asarray(m.fine)[arm.mode]
     draw = (jax.random.uniform(k_miss) < user.grasp_fail) & (arm.misses < 2)
     ctx = dict(ctx, reached=reached_goal(jnp.linalg.norm(goal - tip), fine), miss_draw=draw)
@@ -219,7 +235,11 @@ def _advance(m: _Machine, arm: ArmState, a, ctx: dict, env: EnvState, user, key,
         extra,
         k_tick,
         ctrl_dt,
+        m.jit,
+        ctx["var"].jitter,
     )
+    idle = jnp.asarray(m.idle)[arm.mode]
+    grip_cmd = jnp.where(idle, ctx["var"].grip_idle[a], grip_cmd)
     new = new.replace(
         **{k: jnp.where(fired, rec[k], getattr(arm, k)) for k in record if k != "extra"}
     )
@@ -248,14 +268,14 @@ def _ms_withdraws(c: dict) -> dict:
 
 _N_MS = len(MS_MODES)
 MS_GOALS = {
-    MS_START: lambda c: c["tip"],
+    MS_START: lambda c: c["rest"],
     MS_REACH: lambda c: c["hover"],
     MS_DESCEND: lambda c: c["gp"],
     MS_CLOSE: lambda c: c["tip"],
     MS_MISS: lambda c: c["anchor"],
     MS_RETRY: lambda c: c["hover"],
-    MS_LIFT: lambda c: jnp.append(c["tip"][:2], LIFT_Z - c["off"][2]),
-    MS_SHOW: lambda c: jnp.asarray(S.SHOW_POINT),
+    MS_LIFT: lambda c: jnp.append(c["start"][:2], LIFT_Z - c["off"][2]),
+    MS_SHOW: lambda c: jnp.asarray(S.SHOW_POINT) + c["var"].show,
     MS_PRESENT: lambda c: c["tip"],
     MS_CUT: lambda c: jnp.asarray(CUT_POINT),
     MS_TO_EXCH: lambda c: c["exch_tip"],
@@ -263,8 +283,8 @@ MS_GOALS = {
     MS_AT_EXCH: lambda c: c["exch_tip"] + jnp.where(c["adversarial"], 1.0, 0.0) * c["drift"],
     MS_OPEN: lambda c: c["tip"],
     MS_WITHDRAW: lambda c: c["anchor"],
-    MS_HOME: lambda c: jnp.asarray(S.MS_HOME),
-    MS_DONE: lambda c: c["tip"],
+    MS_HOME: lambda c: jnp.asarray(S.MS_HOME) + c["var"].home[S.MS_ARM],
+    MS_DONE: lambda c: c["rest"],
 }
 # Highest priority first; a mode without a row (DONE) stays.
 MS_TRANSITIONS = (
@@ -314,6 +334,8 @@ _SURGEON = _Machine(
     moving=MS_MOVING,
     grip=MS_GRIP,
     react=MS_REACT,
+    jit=MS_JIT,
+    idle=MS_IDLE,
 )
 
 
@@ -338,7 +360,9 @@ def surgeon_step(
         off=off,
         gp=gp,
         hover=gp + jnp.array([0.0, 0.0, HOVER_DZ]),
-        exch_tip=jnp.asarray(S.EXCHANGE_POINT) - off,
+        exch_tip=jnp.asarray(S.EXCHANGE_POINT) + spec.var.exchange - off,
+        rest=idle_point(spec.var, a, S.MS_HOME, t),
+        var=spec.var,
         drift=0.008 * jnp.array([jnp.sin(1.3 * t), jnp.sin(0.9 * t + 1.0), 0.0]),
         anchor=ms.anchor,
         misses=ms.misses,
@@ -365,18 +389,18 @@ def _as_withdraws(c: dict) -> dict:
 
 _N_AS = len(AS_MODES)
 AS_GOALS = {
-    AS_WAIT: lambda c: jnp.asarray(S.AS_HOME),
+    AS_WAIT: lambda c: c["rest"],
     AS_GO: lambda c: c["standoff"],
     AS_IN: lambda c: c["gp"],
     AS_CLOSE: lambda c: c["tip"],
     AS_BACKOFF: lambda c: c["standoff"],
     AS_HOLD: lambda c: c["tip"],
-    AS_CARRY: lambda c: jnp.append(c["square"], CARRY_Z) - c["off"],
+    AS_CARRY: lambda c: jnp.append(c["square"], CARRY_Z) + c["var"].carry - c["off"],
     AS_LOWER: lambda c: c["target"] - c["off"],
     AS_OPEN: lambda c: c["tip"],
     AS_RETREAT: lambda c: c["anchor"],
-    AS_HOME: lambda c: jnp.asarray(S.AS_HOME),
-    AS_DONE: lambda c: c["tip"],
+    AS_HOME: lambda c: jnp.asarray(S.AS_HOME) + c["var"].home[S.AS_ARM],
+    AS_DONE: lambda c: c["rest"],
     AS_REIN: lambda c: c["gp"],  # a second try after a miss: part of A05
 }
 AS_TRANSITIONS = (
@@ -413,6 +437,8 @@ _ASSISTANT = _Machine(
     moving=AS_MOVING,
     grip=AS_GRIP,
     react=AS_REACT,
+    jit=AS_JIT,
+    idle=AS_IDLE,
 )
 
 
@@ -457,6 +483,8 @@ def assistant_step(
         ms_mode=ms_mode,
         closed=grip < 0.08,
         opened=grip > 0.92,
+        rest=idle_point(spec.var, a, S.AS_HOME, env.tick.astype(jnp.float32) * ctrl_dt),
+        var=spec.var,
     )
     return _advance(_ASSISTANT, as_, a, ctx, env, user, key, ctrl_dt)
 

@@ -13,7 +13,9 @@ play; the other three are parked behind the board, out of view
 Stored per episode (frames on axis 0, 10 Hz): ``ring_pos (T,4,3)``,
 ``ring_quat (T,4,4)``, ``tip (T,2,4)`` (x, y, z, roll), ``tip_vel (T,2,4)``,
 ``grip (T,2)`` (opening), ``held (T,2)``, ``action (T,)`` (0..7 = A01..A08),
-``phase (T,)`` (0..2), ``mode (T,2)`` (operator modes); scalars ``ring``,
+``phase (T,)`` (0..2), ``mode (T,2)`` (operator modes), ``tip_meas (T,2,4)`` and
+``grip_meas (T,2)`` (the kinematics as the arms' sensors read them: :data:`SENSOR_BIAS_SD`
+...; what the networks see); scalars ``ring``,
 ``colour``, ``orient``, ``render_seed``, ``user``, ``complete`` (ring released
 on its square, the AS back home). The recording ends ``sim.hold_s`` after
 the AS is back home.
@@ -50,6 +52,54 @@ class SarasFrame:
     action: jax.Array  # () int32, 0..7
     phase: jax.Array  # () int32, 0..2
     mode: jax.Array  # (2,) int32 MS mode, AS mode
+    tip_meas: jax.Array  # (2, 4) the tip as the arms' encoders read it (bias + noise)
+    grip_meas: jax.Array  # (2,) the jaw opening as read (gain, offset, noise; in [0, 1])
+
+
+# The arms' kinematic sensors (per recording; times ``sim.variability``): a constant bias per
+# arm and axis (normal, m), white noise per frame (m), the jaw reading
+# ``clip(gain * opening + offset + noise, 0, 1)`` with gain and offset uniform per arm.
+SENSOR_BIAS_SD = 0.002
+SENSOR_NOISE_SD = 0.0007
+GRIP_GAIN_RANGE = (0.8, 1.1)
+GRIP_OFFSET_RANGE = (-0.15, 0.1)
+GRIP_NOISE_SD = 0.03
+
+
+@struct.dataclass
+class Sensor:
+    """One recording's kinematic sensors (see ``SENSOR_*``): bias (2, 3), noise (), grip
+    gain (2,), grip offset (2,), grip noise ()."""
+
+    bias: jax.Array
+    noise: jax.Array
+    grip_gain: jax.Array
+    grip_offset: jax.Array
+    grip_noise: jax.Array
+
+
+def sample_sensor(key, scale=1.0) -> Sensor:
+    k = jax.random.split(key, 3)
+    u = lambda kk, r: jax.random.uniform(kk, (2,), minval=r[0], maxval=r[1])
+    return Sensor(
+        bias=scale * SENSOR_BIAS_SD * jax.random.normal(k[0], (2, 3)),
+        noise=jnp.asarray(scale * SENSOR_NOISE_SD, jnp.float32),
+        grip_gain=1.0 + scale * (u(k[1], GRIP_GAIN_RANGE) - 1.0),
+        grip_offset=scale * u(k[2], GRIP_OFFSET_RANGE),
+        grip_noise=jnp.asarray(scale * GRIP_NOISE_SD, jnp.float32),
+    )
+
+
+def measure(sensor: Sensor, tip, grip, key):
+    """(tip_meas (2, 4), grip_meas (2,)) of the true ``tip`` (2, 4) and ``grip`` (2,)."""
+    k1, k2 = jax.random.split(key)
+    xyz = tip[:, :3] + sensor.bias + sensor.noise * jax.random.normal(k1, (2, 3))
+    g = (
+        sensor.grip_gain * grip
+        + sensor.grip_offset
+        + sensor.grip_noise * jax.random.normal(k2, (2,))
+    )
+    return jnp.concatenate([xyz, tip[:, 3:]], 1), jnp.clip(g, 0.0, 1.0)
 
 
 @functools.lru_cache(maxsize=8)
@@ -87,13 +137,20 @@ def initial_ring(key):
     return pos, jax.random.uniform(ky, (), maxval=2 * jnp.pi)
 
 
-def sample_task(key, index, balanced: bool, adversarial: bool = False):
-    """Per-recording randomisation: (TaskSpec, ring_pos (4,3), ring_yaw (4,), render_seed)."""
+def sample_task(key, index, balanced: bool, adversarial: bool = False, variability=1.0):
+    """Per-recording randomisation: (TaskSpec, ring_pos (4,3), ring_yaw (4,), render_seed).
+
+    ``variability`` scales the operators' departures from the nominal task
+    (:func:`sims.saras_operators.sample_variability`; 0: none)."""
     kc, ko, kr, ks, kshow = jax.random.split(key, 5)
     colour = jnp.where(balanced, index % 3, jax.random.randint(kc, (), 0, 3))
     orient = jax.random.randint(ko, (), 0, S.N_ORIENT)
     spec = O.make_spec(
-        colour, orient, adversarial, show_s=jax.random.uniform(kshow, (), minval=0.3, maxval=0.8)
+        colour,
+        orient,
+        adversarial,
+        show_s=jax.random.uniform(kshow, (), minval=0.3, maxval=0.8),
+        var=O.sample_variability(jax.random.fold_in(key, 7), variability),
     )
     pos, yaw = initial_ring(kr)
     park = jnp.concatenate([jnp.asarray(S.PARK_XY), jnp.full((4, 1), L.RING_TUBE + 1e-4)], 1)
@@ -114,15 +171,27 @@ def rollout(
     key,
     n: int,
     hold_s: float = 1.0,
+    sensor: Sensor | None = None,
 ):
-    """One recording with both arms scripted: (SarasFrame stacked over n ticks, end tick)."""
+    """One recording with both arms scripted: (SarasFrame stacked over n ticks, end tick).
+
+    Frame ``t`` holds the scene after tick ``t`` and the label of the modes the arms were in
+    during that tick (those that commanded its motion), so a label begins with the first
+    frame that shows its movement. ``sensor``: the kinematic sensors (None: exact readings).
+    """
     state = env.reset(ring_pos, ring_yaw)
+    sensor = sample_sensor(jax.random.PRNGKey(0), 0.0) if sensor is None else sensor
 
     def tick(carry, k):
         state, ms, as_ = carry
-        ms, as_, action, act = O.operator_step(
-            ms_user, as_user, ms, as_, state, spec, k, env.ctrl_dt
+        k_op, k_meas = jax.random.split(k)
+        act = O.action_of(ms.mode, as_.mode)
+        modes = jnp.stack([ms.mode, as_.mode])
+        ms, as_, action, _ = O.operator_step(
+            ms_user, as_user, ms, as_, state, spec, k_op, env.ctrl_dt
         )
+        state = env.step(state, action)
+        tip_meas, grip_meas = measure(sensor, state.tip, state.grip, k_meas)
         frame = SarasFrame(
             ring_pos=state.ring_pos,
             ring_quat=state.ring_quat,
@@ -132,9 +201,11 @@ def rollout(
             held=state.held,
             action=act,
             phase=O.phase_of(act),
-            mode=jnp.stack([ms.mode, as_.mode]),
+            mode=modes,
+            tip_meas=tip_meas,
+            grip_meas=grip_meas,
         )
-        return (env.step(state, action), ms, as_), frame
+        return (state, ms, as_), frame
 
     carry = (state, O.init_surgeon(), O.init_assistant())
     _, traj = jax.lax.scan(tick, carry, jax.random.split(key, n))
@@ -150,13 +221,15 @@ def make_chunk_runner(cfg):
     ms_users, as_users = users_of(cfg)
     n, hold = n_ticks(cfg), float(cfg.sim.hold_s)
     balanced, adv = bool(cfg.sim.balanced), bool(cfg.sim.adversarial)
+    var = float(cfg.sim.get("variability", 1.0))
 
     def one(i):
         pick = lambda u: jax.tree_util.tree_map(lambda a: a[i % cfg.users], u)
         k_task, k_run = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(cfg.seed), i))
-        spec, ring_pos, ring_yaw, seed = sample_task(k_task, i, balanced, adv)
+        spec, ring_pos, ring_yaw, seed = sample_task(k_task, i, balanced, adv, var)
+        sensor = sample_sensor(jax.random.fold_in(k_task, 11), var)
         traj, end = rollout(
-            env, pick(ms_users), pick(as_users), spec, ring_pos, ring_yaw, k_run, n, hold
+            env, pick(ms_users), pick(as_users), spec, ring_pos, ring_yaw, k_run, n, hold, sensor
         )
         return traj, end, spec, seed
 
@@ -266,6 +339,8 @@ def render_episode(ep: dict, render_cfg, height: int, width: int, chunk: int = 6
             action=None,
             phase=None,
             mode=None,
+            tip_meas=None,
+            grip_meas=None,
         )
         out.append(np.asarray(fn(frame, params, jnp.asarray(idx)))[: min(chunk, n - s)])
     return np.concatenate(out)

@@ -12,7 +12,7 @@ import pytest
 
 from jspartan.config import load_config
 from jspartan.data import dataset as D
-from jspartan.data.stats import saras_stats
+from jspartan.data.stats import knn_probe, saras_stats
 from sims import saras_layout as S
 from sims import saras_operators as O
 from sims import saras_scene, scene
@@ -158,3 +158,48 @@ def test_stats_count_the_files(tiny):
     a01 = [np.sum(ep["action"] == 0) / 10.0 for ep in eps]
     assert s["action_duration_s"]["A01"]["mean"] == pytest.approx(np.mean(a01))
     assert s["duration_s"]["mean"] == pytest.approx(np.mean([len(ep["action"]) / 10 for ep in eps]))
+
+
+def test_labels_begin_with_their_motion(tiny):
+    """Frame t holds the scene after tick t and the label of the modes that commanded that
+    tick: against the simulator's own velocity record, each frame's displacement is the
+    velocity applied during its tick (``tip[t] - tip[t-1] = dt * tip_vel[t]``), and the
+    assistant's jaws start closing on the first A05 frame (its close command), not one
+    or two frames before or after the label (the former bookkeeping stored the state before
+    the tick with the mode chosen during it: labels led the motion)."""
+    cfg, root, m = tiny
+    dt = 1.0 / float(m["fps"])
+    for e in m["episodes"]:
+        ep = D.read_episode(root, e["index"])
+        tip, vel = ep["tip"][:, :, :3].astype(np.float64), ep["tip_vel"][:, :, :3]
+        np.testing.assert_allclose(np.diff(tip, axis=0), dt * vel[1:], atol=2e-5)
+        b = int(np.argmax(ep["action"] == 4))  # first A05 frame
+        g = ep["grip"][:, 1]
+        assert g[b] < g[b - 1] - 1e-3, (b, g[b - 3 : b + 2])
+        assert abs(g[b - 1] - g[b - 2]) < 1e-6, (b, g[b - 3 : b + 2])
+
+
+def test_kinematics_probe_against_hand_worked_cases():
+    """The leave-one-recording-out k-NN probe: features that separate the labels give
+    100 %; the same recordings with one recording's labels swapped give 0 % (each one is
+    classified from the other); fewer than two recordings give None."""
+    x0 = np.array([[0.0], [1.0], [10.0], [11.0]])
+    x1 = np.array([[0.5], [10.5]])
+    y0, y1 = np.array([0, 0, 1, 1]), np.array([0, 1])
+    assert knn_probe([x0, x1], [y0, y1], k=1)["accuracy"] == 100.0
+    assert knn_probe([x0, x1], [y0, 1 - y1], k=1)["accuracy"] == 0.0
+    assert knn_probe([x0], [y0])["accuracy"] is None
+
+
+def test_stats_report_the_kinematics_probe(tiny):
+    """`jspartan stats` reports the probe on the networks' kinematics (the sensors' readings,
+    not the exact state): its figure is the probe run on ``kinematics_of`` of the files."""
+    from training.saras_data import kinematics_of
+
+    cfg, root, m = tiny
+    s = saras_stats(root, m)
+    eps = [D.read_episode(root, e["index"]) for e in m["episodes"]]
+    want = knn_probe([kinematics_of(ep) for ep in eps], [ep["action"] for ep in eps])
+    assert s["kinematics_knn"] == want
+    # The sensors' readings differ from the exact state (bias and noise at variability 1).
+    assert not np.allclose(eps[0]["tip_meas"][:, :, :3], eps[0]["tip"][:, :, :3], atol=5e-4)

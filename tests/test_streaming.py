@@ -64,8 +64,19 @@ def test_saras_stream_equals_full_window(variant, num_filters):
     frames = jnp.asarray(frames, jnp.float32)
     kin = jnp.asarray(rng.normal(size=(b, steps, 8)), jnp.float32)
     v = random_variables(model, frames[:, :1], kin[:, :1])
-    full = jax.jit(model.apply)(v, _windows(frames, steps, n), _windows(kin, steps, n))
-    ref = np.asarray(full["probs"][:, -1]).reshape(b, steps, -1)
+    # The full-window forward over the inputs seen so far (a prefix shorter than the window
+    # at the start: its missing steps are marked invalid, as the stream's partly filled buffer).
+    ref = np.stack(
+        [
+            np.asarray(
+                model.apply(
+                    v, frames[:, max(0, t + 1 - n) : t + 1], kin[:, max(0, t + 1 - n) : t + 1]
+                )["probs"][:, -1]
+            )
+            for t in range(steps)
+        ],
+        1,
+    )
     streamer = SarasStreamer(model)
     state = streamer.init(v, b)
     step = jax.jit(streamer.step)

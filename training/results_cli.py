@@ -438,6 +438,11 @@ def tables(results: dict, spartan_md: str) -> str:
                     f"{r[k]:.1f} ± {r['std'][k]:.1f}" for k in SARAS_KEYS[1:]
                 ]
                 lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        lines += [
+            "",
+            "results.json's `test_selected` is each fold's best test evaluation along training "
+            "(selected on the test recording itself): optimistic, not a held-out figure.",
+        ]
         look = [n for n in sar if n.startswith("EdSkResNet")]
         if len(look) > 1:
             lines += ["", "## SARAS Table II (look-ahead)", "", "| Row | Accuracy | Edit | F1@10 |"]

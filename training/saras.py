@@ -79,9 +79,27 @@ def _score(y, p):
     return s
 
 
-def _better(new, best):
-    """Edit-score gains first, then accuracy gains (the paper's validation strategy)."""
-    return (new["edit"], new["accuracy"]) > (best["edit"], best["accuracy"])
+SELECT_BY = ("edit", "accuracy")
+
+
+def _better(new, best, by="edit"):
+    """``by="edit"``: edit-score gains first, then accuracy gains (the paper's validation
+    strategy); ``"accuracy"``: accuracy first, then edit."""
+    keys = ("edit", "accuracy") if by == "edit" else ("accuracy", "edit")
+    return tuple(new[k] for k in keys) > tuple(best[k] for k in keys)
+
+
+def class_weights(labels, n_classes: int, mode: str) -> jnp.ndarray:
+    """Per-class loss weights (n_classes,) from training ``labels``: ``"none"`` ones;
+    ``"sqrt_inv"`` 1/sqrt(frequency), scaled to mean 1 over the frames."""
+    if mode == "none":
+        return jnp.ones(n_classes)
+    if mode != "sqrt_inv":
+        raise UserError(f"train.class_weight must be 'none' or 'sqrt_inv', got {mode!r}")
+    freq = np.bincount(np.asarray(labels), minlength=n_classes).astype(np.float64) + 1.0
+    w = 1.0 / np.sqrt(freq / freq.sum())
+    w = w / np.sum(w * freq / freq.sum())
+    return jnp.asarray(w, jnp.float32)
 
 
 def _where(mask, a, b):
@@ -94,8 +112,10 @@ def _where(mask, a, b):
 class _Selector:
     """Tracks per-fold best checkpoints under both selection protocols."""
 
-    def __init__(self, folds, data, truths):
-        self.folds, self.data, self.truths = folds, data, truths
+    def __init__(self, folds, data, truths, by="edit"):
+        if by not in SELECT_BY:
+            raise UserError(f"train.select_by must be one of {SELECT_BY}, got {by!r}")
+        self.folds, self.data, self.truths, self.by = folds, data, truths, by
         self.best_sel = [{"edit": -1.0, "accuracy": -1.0}] * len(folds)
         self.best_test = [{"edit": -1.0, "accuracy": -1.0}] * len(folds)
         self.pred_sel = [None] * len(folds)
@@ -108,11 +128,19 @@ class _Selector:
             pt = preds[f, 0, : self.data["lens"][te]]
             pv = preds[f, 1, : self.data["lens"][va]]
             st, sv = _score(self.truths[te], pt), _score(self.truths[va], pv)
-            if _better(sv, self.best_sel[f]):
+            if _better(sv, self.best_sel[f], self.by):
                 self.best_sel[f], self.pred_sel[f], improved[f] = sv, pt, True
-            if _better(st, self.best_test[f]):
+            if _better(st, self.best_test[f], self.by):
                 self.best_test[f], self.pred_test[f] = st, pt
         return improved
+
+
+def _fold_class_weights(folds, truths, n_classes, tc):
+    """(F, n_classes) loss weights from each fold's training recordings."""
+    mode = tc.get("class_weight", "none")
+    return jnp.stack(
+        [class_weights(np.concatenate([truths[r] for r in fo[2]]), n_classes, mode) for fo in folds]
+    )
 
 
 # ----------------------------------------------------------------------------- stage 1
@@ -148,6 +176,7 @@ def train_frame_model(variant, cfg, data, folds, truths, log=print):
     tx = optax.adam(tc.lr)
     opt = jax.vmap(tx.init)(params)
     bsz, shift = int(tc.batch_size), int(tc.augment_shift)
+    cw = _fold_class_weights(folds, truths, int(cfg.model.num_actions), tc)
 
     # The data arrays are jit arguments, not closure constants (hundreds of MB of HLO).
     arrays = (data["frames"], data["mhi"], data["kin"], data["label"])
@@ -155,7 +184,7 @@ def train_frame_model(variant, cfg, data, folds, truths, log=print):
     def gather(arr, idx):
         return arr[0][idx], arr[1][idx].astype(jnp.float32), arr[2][idx]
 
-    def step_one(params, stats, opt, idx_row, n, key, arr):
+    def step_one(params, stats, opt, idx_row, n, key, w, arr):
         kb, ka = jax.random.split(key)
         idx = idx_row[jax.random.randint(kb, (bsz,), 0, n)]
         f, m, k = gather(arr, idx)
@@ -167,8 +196,8 @@ def train_frame_model(variant, cfg, data, folds, truths, log=print):
             logits, upd = model.apply(
                 v, f, m, k, True, method=_frame_logits, mutable=["batch_stats"]
             )
-            loss = optax.softmax_cross_entropy_with_integer_labels(logits, y).mean()
-            return loss, upd.get("batch_stats", stats)
+            ce = optax.softmax_cross_entropy_with_integer_labels(logits, y)
+            return jnp.mean(ce * w[y]), upd.get("batch_stats", stats)
 
         (loss, new_stats), g = jax.value_and_grad(loss_fn, has_aux=True)(params)
         upd, opt = tx.update(g, opt, params)
@@ -177,8 +206,8 @@ def train_frame_model(variant, cfg, data, folds, truths, log=print):
     @jax.jit
     def train_step(params, stats, opt, step, arr):
         ks = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(tc.seed + 1), step), nf)
-        step_f = lambda p, s, o, i, n, k: step_one(p, s, o, i, n, k, arr)
-        return jax.vmap(step_f)(params, stats, opt, tr_idx, tr_n, ks)
+        step_f = lambda p, s, o, i, n, k, w: step_one(p, s, o, i, n, k, w, arr)
+        return jax.vmap(step_f)(params, stats, opt, tr_idx, tr_n, ks, cw)
 
     @jax.jit
     def predict(params, stats, idx, arr):  # idx (F, C) -> (F, C) argmax
@@ -197,7 +226,7 @@ def train_frame_model(variant, cfg, data, folds, truths, log=print):
         out = [predict(params, stats, flat[:, s : s + c], arrays) for s in range(0, n + pad, c)]
         return np.asarray(jnp.concatenate(out, 1)[:, :n]).reshape(etab.shape)
 
-    sel = _Selector(folds, data, truths)
+    sel = _Selector(folds, data, truths, tc.get("select_by", "edit"))
     best = (params, stats, opt)
     t0 = time.time()
     for step in range(int(tc.steps)):
@@ -222,11 +251,9 @@ def _temporal(module, x, train):
     return module.temporal(x, train)
 
 
-def train_tcn(cfg, data, folds, truths, stage1, model1, shift: int, log=print):
-    """Stage 2: the ED-TCN on frozen stage-1 features; returns (selector, full variables)."""
-    tc = cfg.train
-    model = EdSkResNet.from_config(cfg.model, variant="EdSkResNet")
-    nf, n_all = len(folds), int(data["label"].shape[0])
+def stage1_features(cfg, data, stage1, model1):
+    """Frozen stage-1 features (F, N, D) of every frame under each fold's stage-1 network."""
+    nf, n_all = jax.tree_util.tree_leaves(stage1)[0].shape[0], int(data["label"].shape[0])
     arrays = (data["frames"], data["mhi"], data["kin"])
     feat_fn = jax.jit(
         lambda v, i, a: jax.vmap(
@@ -235,12 +262,36 @@ def train_tcn(cfg, data, folds, truths, stage1, model1, shift: int, log=print):
             )
         )(v, i)
     )
-    c = int(tc.eval_chunk)
+    c = int(cfg.train.eval_chunk)
     chunks = []
     for s in range(0, n_all, c):
         i = jnp.minimum(jnp.arange(s, s + c), n_all - 1)
         chunks.append(feat_fn(stage1, jnp.broadcast_to(i, (nf, c)), arrays))
-    feats = jnp.concatenate(chunks, 1)[:, :n_all]  # (F, N, D)
+    return jnp.concatenate(chunks, 1)[:, :n_all]
+
+
+def _late_weights(L: int, power: float) -> jnp.ndarray:
+    """(L,) loss weight of each window position: ``((t + 1) / L) ** power`` (0: uniform),
+    normalised to mean 1 (the newest position is the one evaluated)."""
+    w = ((jnp.arange(L) + 1.0) / L) ** power
+    return w / jnp.mean(w)
+
+
+def train_tcn(cfg, data, folds, truths, stage1, model1, shift: int, log=print, feats=None):
+    """Stage 2: the ED-TCN on frozen stage-1 features; returns (selector, full variables).
+
+    Only the temporal stage's own parameters train; the frame classifier is stage 1's (the
+    residual design corrects its logits). Training windows see feature noise
+    (``train.tcn_feat_noise``: Gaussian, times each feature's std; ``tcn_feat_drop``:
+    dropout), which gives the TCN frame evidence as wrong as on unseen recordings; the loss
+    is weighted toward the newest positions (``tcn_late_power``) and by class
+    (``class_weight``). ``feats``: precomputed :func:`stage1_features`.
+    """
+    tc = cfg.train
+    model = EdSkResNet.from_config(cfg.model, variant="EdSkResNet")
+    nf, n_all = len(folds), int(data["label"].shape[0])
+    if feats is None:
+        feats = stage1_features(cfg, data, stage1, model1)  # (F, N, D)
     L = int(cfg.model.seq_len)
     rec_of = np.repeat(np.arange(len(data["lens"])), data["lens"])
     start_of = jnp.asarray(data["start"][rec_of])
@@ -248,6 +299,13 @@ def train_tcn(cfg, data, folds, truths, stage1, model1, shift: int, log=print):
     len_of = jnp.asarray(data["lens"][rec_of])
     tr_idx, tr_n = _index_table([fo[2] for fo in folds], data)
     labels = data["label"]
+    # Each fold's feature scale, over its training frames (for the feature noise).
+    fsd = jnp.stack(
+        [jnp.std(feats[f][tr_idx[f, : int(tr_n[f])]], axis=0) for f in range(nf)]
+    )  # (F, D)
+    cw = _fold_class_weights(folds, truths, int(cfg.model.num_actions), tc)
+    late = _late_weights(L, float(tc.get("tcn_late_power", 0.0)))
+    noise, drop = float(tc.get("tcn_feat_noise", 0.0)), float(tc.get("tcn_feat_drop", 0.0))
 
     def window(g, labels):
         """Feature indices (L,), target labels (L,), real-step mask (L,) of the window ending at g."""
@@ -259,21 +317,40 @@ def train_tcn(cfg, data, folds, truths, stage1, model1, shift: int, log=print):
     keys = jax.random.split(jax.random.PRNGKey(tc.seed + 2), nf)
     x0 = jnp.zeros((1, L, feats.shape[-1]))
     params = jax.jit(jax.vmap(lambda k: model.init(k, x0, False, method=_temporal)["params"]))(keys)
-    tx = optax.adam(tc.tcn_lr)
+    head = stage1["params"]["classifier"]  # (F, ...) the frame classifier, frozen
+    params = {k: v for k, v in params.items() if k != "classifier"}
+    steps = int(tc.tcn_steps)
+    lr = float(tc.tcn_lr)
+    if tc.get("tcn_schedule", "constant") == "cosine":
+        lr = optax.warmup_cosine_decay_schedule(0.0, lr, max(1, steps // 20), steps, lr * 0.05)
+    elif tc.get("tcn_schedule", "constant") != "constant":
+        raise UserError(
+            f"train.tcn_schedule must be 'constant' or 'cosine', got {tc.tcn_schedule!r}"
+        )
+    tx = optax.adam(lr)
     opt = jax.vmap(tx.init)(params)
     bsz = int(tc.tcn_batch_size)
 
-    def step_one(params, opt, fe, idx_row, n, key, labels):
-        kb, kd = jax.random.split(key)
+    def apply(p, hd, x, valid, train, rng=None):
+        v = {"params": {**p, "classifier": hd}}
+        rngs = {"dropout": rng} if rng is not None else None
+        return model.apply(v, x, train, valid, method=_temporal, rngs=rngs)
+
+    def step_one(params, opt, fe, hd, sd, w, idx_row, n, key, labels):
+        kb, kd, kn, kp = jax.random.split(key, 4)
         g = idx_row[jax.random.randint(kb, (bsz,), 0, n)]
         src, y, mask = jax.vmap(lambda gg: window(gg, labels))(g)
+        x = fe[src]
+        if noise > 0:
+            x = x + noise * sd * jax.random.normal(kn, x.shape)
+        if drop > 0:
+            x = x * jax.random.bernoulli(kp, 1.0 - drop, x.shape) / (1.0 - drop)
 
         def loss_fn(p):
-            logits = model.apply(
-                {"params": p}, fe[src], True, method=_temporal, rngs={"dropout": kd}
-            )
-            ce = optax.softmax_cross_entropy_with_integer_labels(logits, y)
-            return jnp.sum(ce * mask) / jnp.maximum(jnp.sum(mask), 1.0)
+            logits = apply(p, hd, x, mask, True, kd)
+            ce = optax.softmax_cross_entropy_with_integer_labels(logits, y) * w[y]
+            wt = mask * late
+            return jnp.sum(ce * wt) / jnp.maximum(jnp.sum(wt), 1e-6)
 
         loss, g_ = jax.value_and_grad(loss_fn)(params)
         upd, opt = tx.update(g_, opt, params)
@@ -282,21 +359,19 @@ def train_tcn(cfg, data, folds, truths, stage1, model1, shift: int, log=print):
     @jax.jit
     def train_step(params, opt, step, feats, labels):
         ks = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(tc.seed + 3), step), nf)
-        step_f = lambda p, o, fe, i, n, k: step_one(p, o, fe, i, n, k, labels)
-        return jax.vmap(step_f)(params, opt, feats, tr_idx, tr_n, ks)
+        step_f = lambda p, o, fe, hd, sd, w, i, n, k: step_one(p, o, fe, hd, sd, w, i, n, k, labels)
+        return jax.vmap(step_f)(params, opt, feats, head, fsd, cw, tr_idx, tr_n, ks)
 
     @jax.jit
     def predict(params, idx, feats, labels):  # (F, C) global frame ids -> last-step argmax
-        def one(p, fe, i):
-            src = jax.vmap(lambda gg: window(gg, labels))(i)[0]
-            return jnp.argmax(
-                model.apply({"params": p}, fe[src], False, method=_temporal)[:, -1], -1
-            )
+        def one(p, hd, fe, i):
+            src, _, mask = jax.vmap(lambda gg: window(gg, labels))(i)
+            return jnp.argmax(apply(p, hd, fe[src], mask, False)[:, -1], -1)
 
-        return jax.vmap(one)(params, feats, idx)
+        return jax.vmap(one)(params, head, feats, idx)
 
     etab = jnp.asarray(_eval_table(folds, data))
-    ce = max(1, min(c, 64))
+    ce = max(1, min(int(tc.eval_chunk), 64))
 
     def evaluate(params):
         flat = etab.reshape(nf, -1)
@@ -306,23 +381,22 @@ def train_tcn(cfg, data, folds, truths, stage1, model1, shift: int, log=print):
         out = [predict(params, flat[:, s : s + ce], feats, labels) for s in range(0, n + pad, ce)]
         return np.asarray(jnp.concatenate(out, 1)[:, :n]).reshape(etab.shape)
 
-    sel = _Selector(folds, data, truths)
+    sel = _Selector(folds, data, truths, tc.get("select_by", "edit"))
     best = (params, opt)
     t0 = time.time()
-    for step in range(int(tc.tcn_steps)):
+    for step in range(steps):
         params, opt, loss = train_step(params, opt, step, feats, labels)
-        if (step + 1) % int(tc.tcn_eval_every) == 0 or step + 1 == int(tc.tcn_steps):
+        if (step + 1) % int(tc.tcn_eval_every) == 0 or step + 1 == steps:
             imp = jnp.asarray(sel.update(evaluate(params)))
             best = _where(imp, (params, opt), best)
             if tc.reload_best:
                 params, opt = best
             log(
                 f"  EdSkResNet(+{shift}) step {step + 1}: loss {float(jnp.mean(loss)):.3f} sel-edit "
-                f"{np.mean([b['edit'] for b in sel.best_sel]):.1f} ({time.time() - t0:.0f} s)"
+                f"{np.mean([b['edit'] for b in sel.best_sel]):.1f} sel-acc "
+                f"{np.mean([b['accuracy'] for b in sel.best_sel]):.3f} ({time.time() - t0:.0f} s)"
             )
-    full = {
-        "params": {**{k: v for k, v in stage1["params"].items() if k != "classifier"}, **best[0]}
-    }
+    full = {"params": {**stage1["params"], **best[0]}}
     if "batch_stats" in stage1:
         full["batch_stats"] = stage1["batch_stats"]
     return sel, full
@@ -396,12 +470,13 @@ def train_and_evaluate(cfg, workdir: str, log=print) -> dict:
         kept[v] = (variables, model1)
     if "EdSkResNet" in tc.variants:
         stage1, model1 = kept["skResNet"]
+        feats = stage1_features(cfg, data, stage1, model1)
         for la in tc.lookahead_s:
             shift = int(round(la * fps))
             name = "EdSkResNet" if shift == 0 else f"EdSkResNet+{la:g}s"
             t1 = time.time()
             tr = [shifted(y, shift) for y in truths]
-            sel, full = train_tcn(cfg, data, folds, tr, stage1, model1, shift, log)
+            sel, full = train_tcn(cfg, data, folds, tr, stage1, model1, shift, log, feats)
             timing[name] = time.time() - t1 + timing.get("skResNet", 0.0) * (shift == 0)
             results[name] = _summary(sel, folds, tr, data)
             _save(workdir, name, full, results[name]["val_selected"]["median_fold"])

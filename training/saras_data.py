@@ -67,8 +67,11 @@ def load_recordings(cfg, workdir: str) -> list[dict]:
 
 
 def kinematics_of(ep: dict) -> np.ndarray:
-    """(T, 8) model kinematics: per arm (left, right) x, y, z, gripper opening, normalised."""
-    kin = np.concatenate([ep["tip"][:, :, :3], ep["grip"][:, :, None]], -1)  # (T, 2, 4)
+    """(T, 8) model kinematics: per arm (left, right) x, y, z, gripper opening, normalised, as
+    the arms' sensors read them (``tip_meas``, ``grip_meas``; exact state in datasets
+    without them)."""
+    tip, grip = ep.get("tip_meas", ep["tip"]), ep.get("grip_meas", ep["grip"])
+    kin = np.concatenate([tip[:, :, :3], grip[:, :, None]], -1)  # (T, 2, 4)
     return ((kin - _KIN_CENTRE) / _KIN_SCALE).reshape(len(kin), 8).astype(np.float32)
 
 

@@ -14,6 +14,7 @@ from jspartan.metrics.anticipation import anticipation_targets
 from jspartan.models.prior import clock_scores
 from sims import saras_layout, saras_operators, saras_task, vocab
 from sims.layout import WORKSPACE_HI, WORKSPACE_LO
+from training.saras_data import kinematics_of
 
 
 def add_arguments(p):
@@ -80,15 +81,41 @@ def clock_figures(labels: list, label_hz: float) -> dict:
     }
 
 
+# The kinematics-only probe: a KNN_K-nearest-neighbour vote on the current frame's eight
+# kinematic numbers (per arm x, y, z, jaw opening as the sensors read them, normalised as the
+# networks see them), each recording classified from the others (leave one out).
+KNN_K = 7
+
+
+def knn_probe(kins: list, labels: list, k: int = KNN_K) -> dict:
+    """Leave-one-recording-out ``k``-NN frame accuracy (%) of ``labels`` from ``kins``
+    (per recording (T, D) and (T,)); None with fewer than 2 recordings."""
+    if len(kins) < 2:
+        return {"k": k, "accuracy": None}
+    right = total = 0
+    for i in range(len(kins)):
+        train = np.concatenate([x for j, x in enumerate(kins) if j != i])
+        lab = np.concatenate([y for j, y in enumerate(labels) if j != i])
+        d = ((kins[i][:, None, :] - train[None]) ** 2).sum(-1)
+        near = np.argpartition(d, min(k, len(train) - 1) - 1, axis=1)[:, :k]
+        votes = np.apply_along_axis(np.bincount, 1, lab[near], minlength=int(lab.max()) + 1)
+        right += int(np.sum(votes.argmax(1) == labels[i]))
+        total += len(labels[i])
+    return {"k": k, "accuracy": 100.0 * right / total}
+
+
 def saras_stats(root: str, manifest: dict) -> dict:
     """What ``jspartan stats`` prints for a SARAS dataset."""
     fps_ = float(manifest["fps"])
     durs, per_action = [], {a: [] for a in saras_operators.ACTIONS}
     colours, orients, users = [0, 0, 0], [0] * saras_layout.N_ORIENT, set()
     in_order = phases_in_order = complete = 0
+    kins, labels = [], []
     for e in manifest["episodes"]:
         ep = D.read_episode(root, e["index"])
         act = ep["action"].astype(np.int32)
+        kins.append(kinematics_of(ep))
+        labels.append(act)
         durs.append(len(act) / fps_)
         labs, lens = saras_task.runs(act)
         in_order += list(labs) == list(range(saras_operators.N_ACTIONS))
@@ -113,6 +140,7 @@ def saras_stats(root: str, manifest: dict) -> dict:
         "phases_in_order": int(phases_in_order),
         "complete": int(complete),
         "action_duration_s": {k: summ(v) for k, v in per_action.items()},
+        "kinematics_knn": knn_probe(kins, labels),
     }
 
 

@@ -151,6 +151,20 @@ def test_parts_against_hand_worked_cases():
         TS._folds(2, tc)
     assert TS._better({"edit": 90.0, "accuracy": 50.0}, {"edit": 80.0, "accuracy": 99.0})
     assert not TS._better({"edit": 80.0, "accuracy": 60.0}, {"edit": 80.0, "accuracy": 61.0})
+    by_acc = lambda a, b: TS._better(a, b, "accuracy")  # noqa: E731
+    assert not by_acc({"edit": 90.0, "accuracy": 50.0}, {"edit": 80.0, "accuracy": 99.0})
+    assert by_acc({"edit": 81.0, "accuracy": 60.0}, {"edit": 80.0, "accuracy": 60.0})
+    # Class weights: 1/sqrt(frequency), mean 1 over the frames. Labels 0 x3, 1 x1 (+1 each):
+    # frequencies 4/6, 2/6 -> raw 1/sqrt(2/3), 1/sqrt(1/3), divided by their frame mean.
+    w = np.asarray(TS.class_weights(np.array([0, 0, 0, 1]), 2, "sqrt_inv"))
+    raw = np.array([1 / np.sqrt(4 / 6), 1 / np.sqrt(2 / 6)])
+    np.testing.assert_allclose(w, raw / (raw @ [4 / 6, 2 / 6]), rtol=1e-6)
+    np.testing.assert_array_equal(TS.class_weights(np.array([0, 1]), 3, "none"), np.ones(3))
+    with pytest.raises(UserError, match="class_weight"):
+        TS.class_weights(np.array([0]), 2, "inverse")
+    # Late-position weights ((t + 1) / L) ** power, mean 1: L = 4, power 1 -> 0.4 .. 1.6.
+    np.testing.assert_allclose(TS._late_weights(4, 1.0), [0.4, 0.8, 1.2, 1.6], rtol=1e-6)
+    np.testing.assert_allclose(TS._late_weights(3, 0.0), [1.0, 1.0, 1.0])
     rng = np.random.default_rng(0)
     y = [rng.integers(0, 8, 50) for _ in range(3)]
     p = [rng.integers(0, 8, 50) for _ in range(3)]

@@ -247,8 +247,8 @@ def train_frame_model(variant, cfg, data, folds, truths, log=print):
 
 
 # ----------------------------------------------------------------------------- stage 2
-def _temporal(module, x, train):
-    return module.temporal(x, train)
+def _temporal(module, x, train, valid=None):
+    return module.temporal(x, train, valid)
 
 
 def stage1_features(cfg, data, stage1, model1):

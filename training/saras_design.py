@@ -7,9 +7,10 @@
 * ``frames``: the image rows (ResNet, sResNet) with the image pooling and MHI threshold of
   the project before (global average pooling, threshold 0.05) and now (spatial pooling,
   0.12), each alone;
-* ``tcn``: the skResNet once, then the temporal stage on its frozen features under each
-  design of :data:`TCN_DESIGNS` (the default, the encoder-decoder as first coded, and the
-  default with one choice reverted at a time).
+* ``tcn``: the skResNet (``--stage1 kClass``: the kinematics-only network, which needs no
+  rendered frames) once, then the temporal stage on its frozen features under each design
+  of :data:`TCN_DESIGNS` (the default, the encoder-decoder as first coded, and the default
+  with one choice reverted at a time).
 
 It prints one markdown table (validation-selected LOSO means: accuracy, edit, F1@10) and
 writes ``WD/design.json``. The tables in docs/RESULTS.md come from this command.
@@ -93,6 +94,12 @@ def main(argv=None) -> int:
     p.add_argument("--config", default="configs/saras.py:cpu")
     p.add_argument("--folds", type=int, default=5, help="first N LOSO folds (0: all)")
     p.add_argument("--part", choices=("frames", "tcn", "all"), default="all")
+    p.add_argument(
+        "--stage1",
+        choices=("skResNet", "kClass"),
+        default="skResNet",
+        help="frame network under the temporal designs (kClass: kinematics only, no images)",
+    )
     a = p.parse_args(argv)
     if D.read_manifest(a.data) is None:
         raise UserError(f"--data '{a.data}' is not a dataset: make one with `jspartan generate`")
@@ -127,8 +134,8 @@ def main(argv=None) -> int:
     if a.part in ("tcn", "all"):
         data = data_for(cfg)
         t0 = time.time()
-        sel, stage1, model1 = TS.train_frame_model("skResNet", cfg, data, folds, truths, quiet)
-        report("skResNet (stage 1)", _row(sel, folds, truths, data, time.time() - t0))
+        sel, stage1, model1 = TS.train_frame_model(a.stage1, cfg, data, folds, truths, quiet)
+        report(f"{a.stage1} (stage 1)", _row(sel, folds, truths, data, time.time() - t0))
         feats = TS.stage1_features(cfg, data, stage1, model1)
         for name, mo, tr in TCN_DESIGNS:
             c = _with(cfg, mo, tr)

@@ -60,7 +60,10 @@ def train_config() -> ml_collections.ConfigDict:
     c.select_on = "val"  # checkpoint selection data: "val" (a training recording) or "test"
     c.select_by = "edit"  # the paper's order: edit-score gains first, then accuracy ("accuracy")
     # The paper's "reloads these weights": a worse evaluation restarts from the best weights.
-    c.reload_best = True
+    # Off by default: with selection on one held-out recording it pins training to an early
+    # evaluation (stage 1 on the CPU demo; the temporal stage stays at its first evaluation:
+    # docs/RESULTS.md, "SARAS design choices").
+    c.reload_best = False
     c.class_weight = "sqrt_inv"  # loss weight per action: 1/sqrt(frequency) ("none": ones)
     c.seed = 0
     # Stage 1: per-frame networks (kClass, ResNet, sResNet, skResNet), Adam, cross-entropy.

@@ -148,8 +148,9 @@ def _temporal_setup(cfg_over=None, seed=0):
     v = model.init(jax.random.PRNGKey(seed), x, False, method=model.temporal)
     # Random (not zero) correction weights: the check holds for a TCN that has learnt.
     p = jax.tree_util.tree_map(lambda a: a, v["params"])
-    kk = jax.random.normal(jax.random.PRNGKey(seed + 1), p["tcn_out"]["kernel"].shape)
-    p["tcn_out"]["kernel"] = 0.5 * kk
+    if "tcn_out" in p:
+        kk = jax.random.normal(jax.random.PRNGKey(seed + 1), p["tcn_out"]["kernel"].shape)
+        p["tcn_out"]["kernel"] = 0.5 * kk
     return model, {"params": p}, x
 
 

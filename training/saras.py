@@ -18,8 +18,10 @@ describes, on simulated recordings:
   (kClass, ResNet, sResNet, skResNet) are trained on single steps. EdSkResNet
   is trained in two stages, as the paper allows ("pre-train the
   Spatial-Kinematic network"): stage 1 is the skResNet; stage 2 trains the
-  ED-TCN and its classifier on the frozen stage-1 features over windows of
-  ``model.seq_len`` steps (loss summed over the window's real steps, eq. 1).
+  temporal stage on the frozen stage-1 features over windows of ``model.seq_len``
+  steps (loss over the window's real steps, weighted toward the newest ones, eq. 1);
+  in the residual design the frame classifier stays stage 1's and the TCN learns
+  a correction of its logits (:func:`train_tcn`).
   Both stages are exactly the model's ``frame_features`` and ``temporal``,
   so the kept variables are a complete :class:`jspartan.models.EdSkResNet`
   (its streaming predictor gives the same outputs as the evaluation here).
@@ -317,8 +319,10 @@ def train_tcn(cfg, data, folds, truths, stage1, model1, shift: int, log=print, f
     keys = jax.random.split(jax.random.PRNGKey(tc.seed + 2), nf)
     x0 = jnp.zeros((1, L, feats.shape[-1]))
     params = jax.jit(jax.vmap(lambda k: model.init(k, x0, False, method=_temporal)["params"]))(keys)
-    head = stage1["params"]["classifier"]  # (F, ...) the frame classifier, frozen
-    params = {k: v for k, v in params.items() if k != "classifier"}
+    resid = bool(model.tcn_residual)
+    # Residual: the frame classifier is stage 1's, frozen; else a new one reads the TCN.
+    head = stage1["params"]["classifier"] if resid else {}
+    params = {k: v for k, v in params.items() if k != "classifier" or not resid}
     steps = int(tc.tcn_steps)
     lr = float(tc.tcn_lr)
     if tc.get("tcn_schedule", "constant") == "cosine":
@@ -332,7 +336,7 @@ def train_tcn(cfg, data, folds, truths, stage1, model1, shift: int, log=print, f
     bsz = int(tc.tcn_batch_size)
 
     def apply(p, hd, x, valid, train, rng=None):
-        v = {"params": {**p, "classifier": hd}}
+        v = {"params": {**p, "classifier": hd} if resid else p}
         rngs = {"dropout": rng} if rng is not None else None
         return model.apply(v, x, train, valid, method=_temporal, rngs=rngs)
 

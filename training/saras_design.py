@@ -52,6 +52,11 @@ TCN_DESIGNS = (
     ("default, cosine schedule", {}, {"tcn_schedule": "cosine"}),
     ("default, accuracy-first selection", {}, {"select_by": "accuracy"}),
     ("default, no reload_best", {}, {"reload_best": False}),
+    (
+        "default, accuracy-first selection, no reload_best",
+        {},
+        {"select_by": "accuracy", "reload_best": False},
+    ),
 )
 # (name, variant, model overrides) of the image rows.
 FRAME_DESIGNS = (
@@ -95,6 +100,11 @@ def main(argv=None) -> int:
     p.add_argument("--folds", type=int, default=5, help="first N LOSO folds (0: all)")
     p.add_argument("--part", choices=("frames", "tcn", "all"), default="all")
     p.add_argument(
+        "--designs",
+        default="",
+        help="comma-separated indices into TCN_DESIGNS to run, in that order (default: all)",
+    )
+    p.add_argument(
         "--stage1",
         choices=("skResNet", "kClass"),
         default="skResNet",
@@ -137,7 +147,8 @@ def main(argv=None) -> int:
         sel, stage1, model1 = TS.train_frame_model(a.stage1, cfg, data, folds, truths, quiet)
         report(f"{a.stage1} (stage 1)", _row(sel, folds, truths, data, time.time() - t0))
         feats = TS.stage1_features(cfg, data, stage1, model1)
-        for name, mo, tr in TCN_DESIGNS:
+        pick = [int(i) for i in a.designs.split(",") if i.strip()] or range(len(TCN_DESIGNS))
+        for name, mo, tr in (TCN_DESIGNS[i] for i in pick):
             c = _with(cfg, mo, tr)
             t0 = time.time()
             sel, _ = TS.train_tcn(c, data, folds, truths, stage1, model1, 0, quiet, feats)

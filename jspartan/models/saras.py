@@ -209,8 +209,8 @@ class EdSkResNet(nn.Module):
             else:
                 self.tcn_in = nn.Dense(self.tcn_channels, **kw)
                 self.tcn = DilatedTCN(self.tcn_levels, self.tcn_kernel, self.dropout, **kw)
-            init = nn.initializers.zeros if self.tcn_residual else nn.initializers.lecun_normal()
-            self.tcn_out = nn.Dense(self.num_actions, kernel_init=init, **kw)
+            if self.tcn_residual:
+                self.tcn_out = nn.Dense(self.num_actions, kernel_init=nn.initializers.zeros, **kw)
         self.classifier = nn.Dense(self.num_actions, **kw)
 
     def frame_features(
@@ -250,9 +250,8 @@ class EdSkResNet(nn.Module):
         others' features are zeroed and the validity channel tells the TCN so.
         """
         x = feats.astype(self.dtype)
-        base = self.classifier(x).astype(jnp.float32)  # the frame evidence
         if self.variant != "EdSkResNet":
-            return base
+            return self.classifier(x).astype(jnp.float32)
         v = jnp.ones(x.shape[:2], x.dtype) if valid is None else valid.astype(x.dtype)
         if self.tcn_valid:
             x = jnp.concatenate([x * v[..., None], v[..., None]], axis=-1)
@@ -265,8 +264,10 @@ class EdSkResNet(nn.Module):
         else:
             x = self.tcn(self.tcn_in(x), train)
             x = nn.gelu(x)
-        out = self.tcn_out(x).astype(jnp.float32)
-        return base + out if self.tcn_residual else out
+        if not self.tcn_residual:  # the classifier reads the TCN's output instead
+            return self.classifier(x).astype(jnp.float32)
+        base = self.classifier(feats.astype(self.dtype)).astype(jnp.float32)  # frame evidence
+        return base + self.tcn_out(x).astype(jnp.float32)
 
     def __call__(
         self, frames: jax.Array, kinematics: jax.Array, train: bool = False

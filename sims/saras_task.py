@@ -14,8 +14,8 @@ Stored per episode (frames on axis 0, 10 Hz): ``ring_pos (T,4,3)``,
 ``ring_quat (T,4,4)``, ``tip (T,2,4)`` (x, y, z, roll), ``tip_vel (T,2,4)``,
 ``grip (T,2)`` (opening), ``held (T,2)``, ``action (T,)`` (0..7 = A01..A08),
 ``phase (T,)`` (0..2), ``mode (T,2)`` (operator modes), ``tip_meas (T,2,4)`` and
-``grip_meas (T,2)`` (the kinematics as the arms' sensors read them: :data:`SENSOR_BIAS_SD`
-...; what the networks see); scalars ``ring``,
+``grip_meas (T,2)`` (the kinematics as the arms' sensors read them, :class:`Sensor`: what
+the networks see); scalars ``ring``,
 ``colour``, ``orient``, ``render_seed``, ``user``, ``complete`` (ring released
 on its square, the AS back home). The recording ends ``sim.hold_s`` after
 the AS is back home.
@@ -52,8 +52,8 @@ class SarasFrame:
     action: jax.Array  # () int32, 0..7
     phase: jax.Array  # () int32, 0..2
     mode: jax.Array  # (2,) int32 MS mode, AS mode
-    tip_meas: jax.Array  # (2, 4) the tip as the arms' encoders read it (bias + noise)
-    grip_meas: jax.Array  # (2,) the jaw opening as read (gain, offset, noise; in [0, 1])
+    tip_meas: jax.Array = None  # (2, 4) the tip as the arms' encoders read it (bias + noise)
+    grip_meas: jax.Array = None  # (2,) the jaw opening as read (gain, offset, noise; in [0, 1])
 
 
 # The arms' kinematic sensors (per recording; times ``sim.variability``): a constant bias per

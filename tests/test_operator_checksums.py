@@ -45,42 +45,46 @@ from jspartan.config import load_config
 
 FLOAT_ATOL = 1e-4
 
-# Recorded before the rewrite (see the module docstring); ``spartan_novice_mjc`` when the
-# novice habits were added (commit 9e063bb's operator).
+# Recorded before the rewrite (see the module docstring); the SARAS entries re-recorded
+# when the SARAS operators gained their human variability (minimum-jerk motion, waypoint
+# offsets, idle drift, jaw rest openings, sensor readings; docs/SIMULATOR.md);
+# ``spartan_novice_mjc`` when the novice habits were added (commit 9e063bb's operator).
 DIGESTS: dict[str, dict[str, str]] = {
     "saras_long_mjc": {
-        "action": "e2b8b3dba9989644",
-        "grip": "9cc6303661b8d80a",
-        "held": "c9973d834a789326",
-        "mode": "5fa4c53af5055de3",
-        "ring_pos": "5d0beaf82f288884",
-        "ring_quat": "2b0c574424f6cd06",
-        "tip": "0e02c30731378d3e",
+        "action": "35aaf026fb3aa885",
+        "grip": "5d7f0aa82a65ea89",
+        "held": "1622390c9e9c0d3c",
+        "mode": "fef753fe90dd6a28",
+        "ring_pos": "46d8fc6c13179fdf",
+        "ring_quat": "a8a9dc053daeaa4a",
+        "tip": "31e23f280efdf5d0",
     },
     "saras_mjc": {
-        "action": "429e034775013f9f",
-        "grip": "25dd92f6ff61077c",
-        "held": "3b8740c0e80a03bc",
-        "mode": "4395ec9944a341fd",
-        "ring_pos": "a9d197d696be0228",
-        "ring_quat": "a38330e47cadefdb",
-        "tip": "b05e7db7a7ffd279",
+        "action": "1293d06fa5a3a114",
+        "grip": "47263174c31890ea",
+        "held": "16e83b86c7aaf642",
+        "mode": "7d441dda98417278",
+        "ring_pos": "15f8ae3af173fbd7",
+        "ring_quat": "7d446bded382ed7d",
+        "tip": "042245901fe2aa26",
     },
     "saras_mjx": {
-        "action": "b6a5b46404bf37be",
+        "action": "93a70d986cb5126b",
         "colour": "6ba049c298f5563f",
         "end": "2cdecb659a9925a5",
-        "grip": "c184b1c7a4df2a78",
-        "held": "f52e843cb8750a21",
-        "mode": "f7bdc6c8fe700c29",
+        "grip": "d848111d977932b1",
+        "grip_meas": "c56b9a6830c67090",
+        "held": "490ffccc4e0a558c",
+        "mode": "2ca024f14037a1d3",
         "orient": "3e8a617377519824",
         "phase": "ddcc79bdf23361c4",
         "render_seed": "17db26683c1fc2d6",
         "ring": "6ba049c298f5563f",
-        "ring_pos": "a5db4f5f44b956db",
-        "ring_quat": "ed49050bbedace78",
-        "tip": "5aca574c576ce840",
-        "tip_vel": "319a8a638b630e7e",
+        "ring_pos": "6331d31483172e39",
+        "ring_quat": "59337d0eff298398",
+        "tip": "83e63e80ae4201a7",
+        "tip_meas": "c899dfd8ce5ea0cc",
+        "tip_vel": "fec43173a472e5f3",
     },
     "spartan_bimanual_mjc": {
         "end": "b28cd29bf4cb2e4d",
@@ -150,23 +154,25 @@ DIGESTS: dict[str, dict[str, str]] = {
 }
 SUMMARIES: dict[str, dict[str, list[float]]] = {
     "saras_long_mjc": {
-        "grip": [1280.000006005168, 1280.000006005168],
-        "ring_pos": [1018.4828880649875, 1362.4761679071817],
-        "ring_quat": [2501.023513059747, 3291.1911801483884],
-        "tip": [70.48859266295335, 1633.384310702543],
+        "grip": [958.7586943954229, 958.7586943954229],
+        "ring_pos": [1015.8248928170651, 1366.9215362230316],
+        "ring_quat": [2501.0235132046623, 3291.191180230227],
+        "tip": [-126.36707579258291, 1494.4850235582671],
     },
     "saras_mjc": {
-        "grip": [481.5000068694353, 481.5000068694353],
-        "ring_pos": [503.3570761670708, 680.8699676491669],
-        "ring_quat": [1250.511756529951, 1645.5955899522396],
-        "tip": [-48.54931514699706, 710.6245742903382],
+        "grip": [400.5678569227457, 400.5678569227457],
+        "ring_pos": [500.4351896138396, 685.2416184179019],
+        "ring_quat": [1250.5117566710335, 1645.595589999579],
+        "tip": [-161.70472410560978, 619.6944671884521],
     },
     "saras_mjx": {
-        "grip": [128.0000039190054, 128.0000039190054],
-        "ring_pos": [95.56882877415046, 136.91644417634234],
-        "ring_quat": [244.78761222691375, 335.09833466082773],
-        "tip": [-56.89265012857504, 78.23202916164882],
-        "tip_vel": [-18.55327609005326, 24.05077614315087],
+        "grip": [109.97781172394753, 109.97781172394753],
+        "grip_meas": [100.03971351310611, 100.03971351310611],
+        "ring_pos": [95.40001083118841, 137.0447374987416],
+        "ring_quat": [244.66182300672637, 335.32421171245613],
+        "tip": [-58.08483356749639, 80.78399160923436],
+        "tip_meas": [-57.72596404206706, 80.6014554448775],
+        "tip_vel": [-18.2285549484659, 22.89396428084001],
     },
     "spartan_bimanual_mjc": {
         "grip": [710.5000048279762, 710.5000048279762],

@@ -42,8 +42,14 @@ def test_paper_sizes():
     assert p["pool_conv"]["kernel"].shape == (1, 1, 512, 32)
     assert p["tcn_in"]["kernel"].shape == (d + 1, 128)  # + the validity channel
     assert p["tcn"]["CausalConv1D_4"]["Conv_0"]["kernel"].shape == (3, 128, 128)
-    assert p["tcn_out"]["kernel"].shape == (128, 8)
-    assert p["classifier"]["kernel"].shape == (d, 8)  # the frame evidence, corrected
+    assert p["classifier"]["kernel"].shape == (128, 8)  # reads the TCN (tcn_residual off)
+    rc = cfg.copy_and_resolve_references()
+    rc.tcn_residual = True
+    pr = jax.eval_shape(
+        lambda: build_saras_model("EdSkResNet", rc).init(jax.random.PRNGKey(0), f, k)
+    )
+    assert pr["params"]["tcn_out"]["kernel"].shape == (128, 8)  # the correction
+    assert pr["params"]["classifier"]["kernel"].shape == (d, 8)  # the frame evidence
     ed = cfg.copy_and_resolve_references()
     ed.tcn_type, ed.tcn_kernel, ed.image_pool = "ed", 60, "gap"
     pe = jax.eval_shape(
@@ -204,15 +210,17 @@ def _newest_share(model, v, x):
 
 def test_tcn_output_depends_on_the_newest_frame():
     """Jacobian check: the newest step carries a real share of the last output's
-    sensitivity in the residual dilated TCN (the frame classifier reads it directly, the
-    short kernels weight recent steps), far more than in the k=60 encoder-decoder the
-    project started from (0.34 % at initialisation at full size)."""
+    sensitivity in the dilated TCN (short kernels weight recent steps; with
+    ``tcn_residual`` the frame classifier also reads it directly), far more than in the
+    k=60 encoder-decoder the project started from (0.34 % at initialisation at full size)."""
     model, v, x = _temporal_setup()
     share = _newest_share(model, v, x)
+    res, vr, _ = _temporal_setup({"tcn_residual": True})
+    share_res = _newest_share(res, vr, x)
     ed, ve, _ = _temporal_setup({"tcn_type": "ed", "tcn_kernel": 20, "tcn_residual": False})
     share_ed = _newest_share(ed, ve, x)
-    assert share > 0.2, share
-    assert share > 5 * share_ed, (share, share_ed)
+    assert share > 0.1 and share_res > 0.2, (share, share_res)  # measured 0.16, 0.23
+    assert share > 10 * share_ed, (share, share_ed)  # measured 0.0037
     # A perturbation of the newest step alone moves the last output.
     y0 = model.apply(v, x, False, method=model.temporal)[:, -1]
     y1 = model.apply(v, x.at[:, -1].add(1.0), False, method=model.temporal)[:, -1]

@@ -13,9 +13,11 @@ temporal stage and a per-step softmax over the 8 actions. ``tcn_type`` picks it:
 
 * ``"dilated"`` (default): a causal multi-scale TCN (``tcn_levels`` residual layers of
   kernel ``tcn_kernel`` = 3, dilations 1, 2, 4, ...: 63 steps of context at 5 levels)
-  whose output **corrects** the frame evidence: the logits are the per-frame
-  classifier's (the skResNet's, kept frozen in stage 2) plus the TCN's correction (a
-  zero-initialised dense layer, ``tcn_residual``), so an untrained TCN is the skResNet.
+  whose short kernels keep the newest frame's evidence in every layer, then the
+  classifier. With ``tcn_residual`` the TCN instead **corrects** the frame evidence: the
+  logits are the per-frame classifier's (the skResNet's, kept frozen in stage 2) plus the
+  TCN's correction (a zero-initialised dense layer), so an untrained TCN is the skResNet
+  (measured 2.2 accuracy points below the plain stack: docs/RESULTS.md).
 * ``"ed"``: the paper's encoder-decoder as first coded (one level: causal conv k=60
   stride 2 -> upsample x2 -> causal conv k=60), replacing the classifier's input.
 
@@ -82,7 +84,7 @@ def default_config() -> ml_collections.ConfigDict:
     c.tcn_channels = 128
     c.tcn_kernel = 3
     c.tcn_levels = 5  # dilated: dilations 1, 2, ..., 2**(levels - 1)
-    c.tcn_residual = True  # logits = frame classifier's + the TCN's correction
+    c.tcn_residual = False  # True: logits = frame classifier's + the TCN's correction
     c.tcn_valid = True  # validity channel for a partly filled buffer (else step 0 repeated)
     c.dropout = 0.1
     c.dtype = "float32"
@@ -128,7 +130,7 @@ class EdSkResNet(nn.Module):
     tcn_channels: int = 128
     tcn_kernel: int = 3
     tcn_levels: int = 5
-    tcn_residual: bool = True
+    tcn_residual: bool = False
     tcn_valid: bool = True
     dropout: float = 0.1
     fused_backbone: bool = False

@@ -51,13 +51,13 @@ import functools
 import jax
 import jax.numpy as jnp
 import ml_collections
-import numpy as np
 from flax import struct
 
 import mpc
 from configs import saras as saras_config
 from jspartan import perturb as PT
 from jspartan import supervisor as SV
+from jspartan.data.kinematics import KIN_CENTRE, KIN_SCALE
 from jspartan.models import EdSkResNet
 from jspartan.streaming import SarasStreamer, SarasStreamState
 from sims import layout as L
@@ -89,9 +89,6 @@ __all__ = [
 
 PERCEPTION_MODES = ("model", "oracle", "noisy")
 PATH_SAMPLES = 8  # sub-samples per control tick of the along-path distance
-# Kinematic normalisation of training.saras.kinematics_of (x, y, z, grip opening).
-KIN_CENTRE = np.array([0.0, 0.0, 0.05, 0.5], np.float32)
-KIN_SCALE = np.array([0.1, 0.1, 0.05, 0.5], np.float32)
 
 
 def default_config() -> ml_collections.ConfigDict:

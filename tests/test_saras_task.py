@@ -194,7 +194,7 @@ def test_kinematics_probe_against_hand_worked_cases():
 def test_stats_report_the_kinematics_probe(tiny):
     """`jspartan stats` reports the probe on the networks' kinematics (the sensors' readings,
     not the exact state): its figure is the probe run on ``kinematics_of`` of the files."""
-    from training.saras_data import kinematics_of
+    from jspartan.data.kinematics import kinematics_of
 
     cfg, root, m = tiny
     s = saras_stats(root, m)

@@ -18,12 +18,10 @@ import numpy as np
 
 from jspartan.data import dataset as D
 from jspartan.data.generate import generate
+from jspartan.data.kinematics import kinematics_of
 from jspartan.errors import UserError
 from jspartan.models.mhi import grayscale, motion_history
 from sims import saras_task as T
-
-_KIN_CENTRE = np.array([0.0, 0.0, 0.05, 0.5], np.float32)
-_KIN_SCALE = np.array([0.1, 0.1, 0.05, 0.5], np.float32)
 
 
 # ----------------------------------------------------------------------------- data
@@ -64,15 +62,6 @@ def load_recordings(cfg, workdir: str) -> list[dict]:
         np.savez(tmp, **cached)
         os.replace(tmp, cache)
     return recs
-
-
-def kinematics_of(ep: dict) -> np.ndarray:
-    """(T, 8) model kinematics: per arm (left, right) x, y, z, gripper opening, normalised, as
-    the arms' sensors read them (``tip_meas``, ``grip_meas``; exact state in datasets
-    without them)."""
-    tip, grip = ep.get("tip_meas", ep["tip"]), ep.get("grip_meas", ep["grip"])
-    kin = np.concatenate([tip[:, :, :3], grip[:, :, None]], -1)  # (T, 2, 4)
-    return ((kin - _KIN_CENTRE) / _KIN_SCALE).reshape(len(kin), 8).astype(np.float32)
 
 
 def stack_recordings(recs, mcfg):

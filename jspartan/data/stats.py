@@ -10,11 +10,11 @@ from jspartan import metrics
 from jspartan.data import dataset as D
 from jspartan.data import labels as LB
 from jspartan.data import splits as SP
+from jspartan.data.kinematics import kinematics_of
 from jspartan.metrics.anticipation import anticipation_targets
 from jspartan.models.prior import clock_scores
 from sims import saras_layout, saras_operators, saras_task, vocab
 from sims.layout import WORKSPACE_HI, WORKSPACE_LO
-from training.saras_data import kinematics_of
 
 
 def add_arguments(p):

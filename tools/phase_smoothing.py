@@ -21,15 +21,7 @@ from jspartan.data import dataset as D
 from jspartan.data.labels import label_stride
 from jspartan.data.windows import label_frames
 from jspartan.models.phase_filter import PhaseFilter, hysteresis, moving_average
-
-
-def load_predictions(path):
-    eps = {}
-    with np.load(path) as z:
-        for k in z.files:
-            ep, kind, name = k.split("_", 2)
-            eps.setdefault(int(ep[2:]), {}).setdefault(kind, {})[name] = z[k]
-    return eps
+from training.results import load_predictions
 
 
 def train_labels(data, exclude, train=None):

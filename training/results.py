@@ -78,7 +78,8 @@ def markdown(table: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _load_predictions(path: str) -> dict:
+def load_predictions(path: str) -> dict:
+    """``predictions.npz`` of an evaluation as {episode: {kind: {name: array}}}."""
     eps = {}
     with np.load(path) as z:
         for k in z.files:
@@ -100,7 +101,7 @@ def plots(out: str, runs: dict) -> list[str]:
         path = os.path.join(wd, "predictions.npz")
         if not os.path.exists(path):
             continue
-        eps = _load_predictions(path)
+        eps = load_predictions(path)
         ids = sorted(eps)
         fig, axes = plt.subplots(len(ids), 1, figsize=(10, 1.1 * len(ids) + 0.6), squeeze=False)
         for ax, i in zip(axes[:, 0], ids):

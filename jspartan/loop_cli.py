@@ -361,8 +361,45 @@ def plot_fig8(traj, ctrl_dt: float, u_max: float, path: str) -> None:
     plt.close(fig)
 
 
+VIDEO_FPS = 25  # the ray-cast fallback's frame rate (ticks subsampled to at most this)
+VIDEO_CHUNK = 32  # frames per ray-cast call: memory bounded whatever the episode length
+
+
+def video_ticks(n_ticks: int, ctrl_dt: float, fps: int = VIDEO_FPS) -> tuple[np.ndarray, float]:
+    """The ticks the ray-cast video shows and its frame rate: every ``stride``-th tick, the
+    stride the smallest that keeps the rate at most ``fps``."""
+    stride = max(1, int(np.ceil(1.0 / (ctrl_dt * fps) - 1e-9)))
+    return np.arange(0, n_ticks, stride), 1.0 / (ctrl_dt * stride)
+
+
+def raycast_frames(
+    frames, orient: int, ticks, height: int = 240, width: int = 320, chunk: int = VIDEO_CHUNK
+) -> np.ndarray:
+    """(len(ticks), H, W, 3) uint8 images of the recorded ``frames`` at ``ticks``, rendered
+    ``chunk`` at a time by one compiled program (the last chunk padded)."""  # fmt: skip
+    import jax
+
+    from sims import render as R
+    from sims import saras_scene
+
+    scene = saras_scene.render_scene(int(orient))
+    params = R.nominal_render_params(scene)
+    fn = jax.jit(jax.vmap(lambda f, p: R.render(f, p, height, width, scene=scene),
+                          in_axes=(0, None)))  # fmt: skip
+    ticks = np.asarray(ticks)
+    out = []
+    for s in range(0, len(ticks), chunk):
+        idx = ticks[s : s + chunk]
+        pad = np.concatenate([idx, np.repeat(idx[-1:], chunk - len(idx))])
+        sub = jax.tree_util.tree_map(lambda a, p=pad: np.asarray(a)[p], frames)
+        img = np.asarray(fn(sub, params))[: len(idx)]
+        out.append((np.clip(img, 0.0, 1.0) * 255.0).astype(np.uint8))
+    return np.concatenate(out)
+
+
 def write_video(traj, orient: int, ctrl_dt: float, path: str) -> str:
-    """MP4 of a recorded episode: MuJoCo's renderer when available, else the ray caster."""
+    """MP4 of a recorded episode: MuJoCo's renderer when available, else the ray caster
+    (:func:`raycast_frames` at :func:`video_ticks`)."""
     fr = traj.frame
     if orient == 0:  # sims/assets/saras.xml holds the plate at orientation 0
         try:
@@ -372,17 +409,10 @@ def write_video(traj, orient: int, ctrl_dt: float, path: str) -> str:
             return "mujoco"
         except Exception:  # no OpenGL backend here: fall back to the jittable renderer
             pass
-    import jax
-
-    from sims import render as R
-    from sims import saras_scene
     from sims.export_video import write_mp4
 
-    scene = saras_scene.render_scene(int(orient))
-    params = R.nominal_render_params(scene)
-    fn = jax.jit(jax.vmap(lambda f, p: R.render(f, p, 240, 320, scene=scene), in_axes=(0, None)))
-    imgs = np.asarray(fn(fr, params)) * 255.0
-    write_mp4(path, imgs.astype(np.uint8), fps=round(1 / ctrl_dt))
+    ticks, fps = video_ticks(int(np.shape(fr.tip)[0]), ctrl_dt)
+    write_mp4(path, raycast_frames(fr, orient, ticks), fps=fps)
     return "raycast"
 
 

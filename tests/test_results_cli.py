@@ -4,11 +4,11 @@
   (``spartan.<row>.<metric>``, ``saras.<row>.<metric>``,
   ``closed_loop.<row>.<metric>``, ``stages_s``, ``commit``, ``machine``),
   ``tables.md`` and the plots.
-* A second run of the SPARTAN task alone (``--tasks spartan``: the stages that
-  resume from their own checkpoints, and half the cost of a whole run),
-  SIGKILLed while a SPARTAN training stage runs, then started again, skips the
-  stages that had finished (their progress lines say so) and ends with the same
-  SPARTAN metrics as the uninterrupted run.
+* The SPARTAN task alone again (``--tasks spartan``) in a copy of that run whose
+  unified-network stage is undone: the finished stages are skipped (their progress lines
+  say so); the unified network, SIGKILLed once it has saved a checkpoint and started
+  again, resumes from it and the run ends with the uninterrupted run's SPARTAN metrics.
+* ``--scale ship`` (with the tiny configs) on the datasets of that run.
 * Bad input: an --out that exists and is not a results directory, or that holds
   a run of another scale, unknown --tasks or a --data that is not a dataset, is
   one line on stderr, exit status 2, nothing written.
@@ -16,6 +16,7 @@
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -55,20 +56,37 @@ def _metrics(path):
     return {s: _drop(r[s]) for s in SECTIONS}, r
 
 
+def _has_checkpoint(workdir):
+    folder = os.path.join(workdir, "checkpoints")
+    return os.path.isdir(folder) and any(n.isdigit() for n in os.listdir(folder))
+
+
 def _drop(x):
     if isinstance(x, dict):
         return {k: _drop(v) for k, v in x.items() if k not in VOLATILE}
     return x
 
 
-@pytest.mark.slow
-def test_tiny_run_resumes_after_sigkill_with_the_same_metrics(tmp_path):
-    ref = str(tmp_path / "ref")
+# One worker runs the module: the reference run (a module fixture) is made once and read by
+# the resume test and the ship-scale test.
+pytestmark = pytest.mark.xdist_group("results")
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """An uninterrupted ``jspartan results --scale tiny`` run of every task."""
+    ref = str(tmp_path_factory.mktemp("results") / "ref")
     p = subprocess.run(
         _cmd(ref), cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=2400
     )
     assert p.returncode == 0, p.stderr[-3000:]
-    want, full = _metrics(ref)
+    return ref
+
+
+@pytest.mark.slow
+def test_tiny_run_writes_every_result(reference):
+    ref = reference
+    _, full = _metrics(ref)
     for row in ("prior", "frame_only", "unified"):
         for k in ("phase_accuracy", "inMAE", "oMAE", "wMAE", "mAP_v", "mAP_t", "mAP_vt", "mAP_ivt"):
             assert k in full["spartan"][row]
@@ -89,27 +107,43 @@ def test_tiny_run_resumes_after_sigkill_with_the_same_metrics(tmp_path):
     assert "closed_loop_model_fig8.png" in plots
     assert os.path.exists(os.path.join(ref, "weights", "spartan.safetensors"))
 
-    # Kill while the unified network trains (the stages before it have finished).
+
+@pytest.mark.slow
+def test_tiny_run_resumes_after_sigkill_with_the_same_metrics(reference, tmp_path):
+    """The SPARTAN task of the reference run again (``--tasks spartan``) in a copy of it
+    whose unified-network stage has not run: the finished stages are skipped, and the
+    unified network, SIGKILLed once it has saved a checkpoint and then started again,
+    resumes and ends with the reference's SPARTAN metrics."""
+    want, _ = _metrics(reference)
     out = str(tmp_path / "killed")
+    shutil.copytree(reference, out)
+    os.remove(os.path.join(out, "results.json"))
+    os.remove(os.path.join(out, "stages", "spartan_spartan_s0.json"))
+    wd = os.path.join(out, "spartan", "runs", "spartan_s0")
+    shutil.rmtree(wd)
     only = ("--tasks", "spartan")
     proc = subprocess.Popen(
         _cmd(out, *only), cwd=ROOT, env=_env(), stdout=subprocess.PIPE, text=True
     )
-    marker = os.path.join(out, "stages", "spartan_frame_only_s0.json")
     t0 = time.time()
-    while not os.path.exists(marker) and proc.poll() is None and time.time() - t0 < 1200:
-        time.sleep(0.2)
+    while not _has_checkpoint(wd) and proc.poll() is None and time.time() - t0 < 1200:
+        time.sleep(0.05)
     assert proc.poll() is None, "the run ended before it could be killed"
-    time.sleep(3.0)  # inside the next stage
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
+    assert not os.path.exists(os.path.join(out, "stages", "spartan_spartan_s0.json"))
     assert not os.path.exists(os.path.join(out, "results.json"))
     p = subprocess.run(
         _cmd(out, *only), cwd=ROOT, env=_env(), capture_output=True, text=True, timeout=2400
     )
     assert p.returncode == 0, p.stderr[-3000:]
-    for stage in ("data_spartan", "spartan_prior_s0", "spartan_frame_only_s0"):
+    for stage in ("data_spartan", "spartan_prior_s0", "spartan_frame_only_s0", "spartan_users_s0"):
         assert any(stage in ln and "skipped" in ln for ln in p.stdout.splitlines()), p.stdout
+    assert any("spartan_spartan_s0" in ln and "done" in ln for ln in p.stdout.splitlines()), (
+        p.stdout
+    )
+    with open(os.path.join(out, "stages", "spartan_spartan_s0.json")) as f:
+        assert json.load(f)["result"]["train"]["resumed_from"] > 0
     with open(os.path.join(out, "results.json")) as f:
         got = _drop(json.load(f)["spartan"])
     assert got == want["spartan"]
@@ -147,9 +181,12 @@ def test_bad_out_is_one_line_exit_2_and_nothing_written(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_ship_scale_trains_both_shipped_models_and_writes_loadable_files(tmp_path, monkeypatch):
+def test_ship_scale_trains_both_shipped_models_and_writes_loadable_files(
+    reference, tmp_path, monkeypatch
+):
     """``--scale ship`` with the tiny configs in place of its own (the same stages and
-    code): it runs only the stages of the two shipped networks, and ``OUT/weights`` holds
+    code), on the reference run's SPARTAN and SARAS datasets (the same configs: its data
+    stages find them complete): it runs only the stages of the two shipped networks, and ``OUT/weights`` holds
     float16-stored files that load and rebuild their networks, the unified network's phase
     filter (fitted on its training split) and the evaluation set of its test split, which
     ``jspartan eval`` without a workdir scores."""
@@ -168,8 +205,16 @@ def test_ship_scale_trains_both_shipped_models_and_writes_loadable_files(tmp_pat
     )
     monkeypatch.setitem(RC.SCALES, "ship", ship)
     monkeypatch.setenv("JAX_PLATFORMS", "cpu")
+    configs = RC._configs
+
+    def on_reference_data(scale, out):
+        sp, sa = configs(scale, out)
+        sa.train.dataset = os.path.join(reference, "saras", "data")
+        return sp, sa
+
+    monkeypatch.setattr(RC, "_configs", on_reference_data)
     out = str(tmp_path / "ship")
-    res = RC.run_all("ship", out, quiet=True)
+    res = RC.run_all("ship", out, quiet=True, data=os.path.join(reference, "spartan", "data"))
     assert set(res["stages_s"]) == {
         "data_spartan", "data_saras", "frame_cache", "spartan_spartan_s0", "saras_edsk",
         "weights", "report",

@@ -64,11 +64,13 @@ from sims import layout as L
 from sims import render as sim_render
 from sims import rotations as R
 from sims import saras_layout as S
+from sims import saras_operator_arm as SOA
+from sims import saras_operator_modes as SOM
 from sims import saras_operators as O
 from sims import saras_scene
 from sims import saras_task as T
 from sims import tool_geometry as TG
-from sims.kinematic_env import KinematicEnv, KinState  # noqa: F401  (re-exported)
+from sims.kinematic_env import KinematicEnv
 from sims.saras_operator_modes import MS_ACTION
 from sims.users import sample_user
 
@@ -76,8 +78,6 @@ __all__ = [
     "default_config",
     "tiny_config",
     "ClosedLoop",
-    "KinematicEnv",
-    "KinState",
     "Carry",
     "TickOut",
     "true_stage",
@@ -147,7 +147,7 @@ def tiny_config() -> ml_collections.ConfigDict:
 
 
 # ------------------------------------------------------------------ ground truth
-def true_stage(stage, ms_mode, env, spec: O.TaskSpec, g: O.Goals):
+def true_stage(stage, ms_mode, env, spec: SOM.TaskSpec, g: SOM.Goals):
     """Ground-truth progress of the handover and the current action (0..7).
 
     ``stage`` is 0 while the surgeon works (the action is the surgeon's mode's:
@@ -164,7 +164,7 @@ def true_stage(stage, ms_mode, env, spec: O.TaskSpec, g: O.Goals):
     off_sq = jnp.linalg.norm(g.ring[:2] - g.square)
     near_grasp = jnp.linalg.norm(env.tip[S.AS_ARM, :3] - g.grasp) < 0.006
     s = stage
-    s = jnp.where((s == 0) & (ms_mode >= O.MS_AT_EXCH), 3, s)
+    s = jnp.where((s == 0) & (ms_mode >= SOM.MS_AT_EXCH), 3, s)
     s = jnp.where((s == 3) & (near_grasp | a_holds), 4, s)
     s = jnp.where((s == 4) & a_holds & ~m_holds, 5, s)
     s = jnp.where((s == 5) & a_holds & (off_sq < 0.003), 6, s)
@@ -175,7 +175,7 @@ def true_stage(stage, ms_mode, env, spec: O.TaskSpec, g: O.Goals):
     return s.astype(jnp.int32), action.astype(jnp.int32)
 
 
-def delivered(env, spec: O.TaskSpec, g: O.Goals):
+def delivered(env, spec: SOM.TaskSpec, g: SOM.Goals):
     """The ring rests inside the square of its colour and nobody holds it."""
     inside = jnp.all(jnp.abs(g.ring[:2] - g.square) < S.SQUARE_HALF)
     return inside & (g.ring[2] < 0.006) & jnp.all(env.held != spec.ring)
@@ -237,7 +237,7 @@ def render_frame(frame, params, bg, height: int, width: int, scene, key):
 class Task:
     """Per-episode constants: task spec, surgeon, render params (model mode)."""
 
-    spec: O.TaskSpec
+    spec: SOM.TaskSpec
     user: object
     render: object
 
@@ -247,7 +247,7 @@ class Carry:
     """Per-episode scan carry."""
 
     env: object
-    ms: O.ArmState
+    ms: SOA.ArmState
     sup: SV.SupervisorState
     mpc: mpc.MPCState
     perc: object  # noisy: (burst ticks, kind, offset, level); model: stream state + bg
@@ -385,7 +385,7 @@ class ClosedLoop:
         k_task, k_user, k_adv, k_render, k_run = jax.random.split(key, 5)
         adv = jax.random.uniform(k_adv) < self.cfg.adversarial
         spec, ring_pos, ring_yaw, _ = T.sample_task(k_task, 0, False, False)
-        spec = O.make_spec(spec.colour, spec.orient, adv, self.cfg.dawdle_s, spec.show_s)
+        spec = SOM.make_spec(spec.colour, spec.orient, adv, self.cfg.dawdle_s, spec.show_s)
         user = sample_user(k_user, float(self.cfg.speed_scale))
         env = self.env.reset(ring_pos, ring_yaw)
         render = None
@@ -438,7 +438,7 @@ class ClosedLoop:
         """
         key, k_frame = jax.random.split(carry.key)
         env, spec = carry.env, task.spec
-        g = O.goals(spec, env)
+        g = SOM.goals(spec, env)
         stage, true_action = true_stage(carry.stage, carry.ms.mode, env, spec, g)
         i = env.tick if index is None else index
         frame_args = (carry, task, true_action, variables, perturbation, i // self.k, k_frame)
@@ -478,7 +478,7 @@ class ClosedLoop:
         broken = carry.fast | (ms_speed > self.v_bar * (1 + 1e-3) + 1e-6)
         fast = broken & ~(info.feasible & (jnp.min(path) >= self.mpc.d_s))
         env = new_env
-        done = delivered(env, spec, O.goals(spec, env))
+        done = delivered(env, spec, SOM.goals(spec, env))
         success_tick = jnp.where((carry.success_tick < 0) & done, env.tick, carry.success_tick)
         success_tick = jnp.where(done, success_tick, -1)  # must still rest there
         frame = (
@@ -532,7 +532,7 @@ class ClosedLoop:
         ms, a_ms = O.surgeon_step(task.user, carry.ms, sg(seen), spec, key, dt)
         a_ms = sg(a_ms)
         rate = dt / PT.GATE_S
-        lifted = (carry.ms.mode >= O.MS_LIFT).astype(jnp.float32)
+        lifted = (carry.ms.mode >= SOM.MS_LIFT).astype(jnp.float32)
         gate = carry.gate + jnp.clip(lifted - carry.gate, -rate, rate)
         target = gate * (jnp.asarray(self.basis)[frame + 1] @ pert.ms_knots)
         v = (target - off) / dt

@@ -42,11 +42,11 @@ def render_frames(ep: dict, task: str, ticks: np.ndarray, size: int) -> np.ndarr
     import jax.numpy as jnp
 
     from sims import render as render_lib
-    from sims import saras_layout, saras_task
+    from sims import saras_scene, saras_task
 
     scene = None
     if task == "saras":
-        scene = saras_layout.render_scene(int(saras_task.scalar(ep["orient"])))
+        scene = saras_scene.render_scene(int(saras_task.scalar(ep["orient"])))
     params = render_lib.nominal_render_params(scene)
     fn = jax.jit(jax.vmap(lambda f: render_lib.render(f, params, size, size, scene=scene)))
     out = []

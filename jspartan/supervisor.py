@@ -50,7 +50,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from sims import saras_operators as O
+from sims import saras_operator_modes as SOM
 
 __all__ = [
     "IDLE",
@@ -214,7 +214,7 @@ def goal_of(mode: jax.Array, goals, tip: jax.Array, t: jax.Array, wiggle: float 
       (4,) goal; in Error/UserInput the current tip (the arm stops anyway).
     """
     sg = jax.lax.stop_gradient(tip)  # switching tests carry no gradient
-    dz = jnp.array([0.0, 0.0, O.CARRY_Z - O.DROP_Z])
+    dz = jnp.array([0.0, 0.0, SOM.CARRY_Z - SOM.DROP_Z])
     carry = goals.target_tip + dz
     near_xy = jnp.linalg.norm(sg[:2] - jax.lax.stop_gradient(goals.target_tip[:2])) < 0.003
     lift = jnp.concatenate([tip[:2], jnp.full((1,), 0.045)])

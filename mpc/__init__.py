@@ -19,14 +19,8 @@ from mpc.geometry import (
     safe_norm,
     segment_distance,
 )
-from mpc.qp import (
-    halfspace_violation,
-    objective,
-    project_velocity,
-    solve_convex,
-    solve_halfspaces,
-    tips,
-)
+from mpc.problem import project_velocity, tips
+from mpc.qp import halfspace_violation, objective, solve_convex, solve_halfspaces
 from mpc.solver import (
     FLAG_CONSTRAINT,
     FLAG_EVADING,

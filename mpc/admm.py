@@ -38,7 +38,7 @@ import jax
 import jax.numpy as jnp
 
 from mpc.geometry import safe_norm
-from mpc.problem import at_trace_time, concrete, project_velocity_axis, scaled_problem
+from mpc.problem import at_trace_time, project_velocity_axis, scaled_problem
 from mpc.types import MPCConfig, MPCParams
 
 __all__ = [
@@ -46,8 +46,6 @@ __all__ = [
     "admm_core",
     "admm_convex_batched",
     "batched_scaled",
-    "at_trace_time",
-    "concrete",
     "thomas_factors",
 ]
 

@@ -42,11 +42,9 @@ from mpc.types import MPCConfig, MPCParams
 
 __all__ = [
     "objective",
-    "project_velocity",
     "solve_halfspaces",
     "solve_convex",
     "halfspace_violation",
-    "tips",
 ]
 
 

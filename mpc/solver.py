@@ -60,7 +60,8 @@ from flax import struct
 
 from jspartan.shapes import check_shape
 from mpc.geometry import safe_norm, segment_distance
-from mpc.qp import halfspace_violation, objective, project_velocity, solve_halfspaces
+from mpc.problem import project_velocity
+from mpc.qp import halfspace_violation, objective, solve_halfspaces
 from mpc.types import MPCConfig, MPCParams, MPCState
 from mpc.waypoints import waypoint
 

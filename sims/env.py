@@ -44,12 +44,7 @@ from sims import layout as L
 from sims import rotations as R
 from sims import scene
 from sims.solver_unroll import masked_solver
-from sims.tool_geometry import (  # noqa: F401  (GRASP_* re-exported)
-    GRASP_CLOSE,
-    GRASP_OPEN,
-    ring_axis_distance,
-    tool_poses,
-)
+from sims.tool_geometry import GRASP_CLOSE, GRASP_OPEN, ring_axis_distance, tool_poses
 
 # ``reset`` called eagerly (outside jit) would run ``mjx.forward`` op by op: ~45 s on CPU.
 # Jitted here it compiles once per model shape; inside an outer jit it is simply inlined.

@@ -15,7 +15,7 @@ from flax import struct
 
 from sims import layout as L
 from sims import rotations as R
-from sims.env import GRASP_CLOSE, GRASP_OPEN, ring_axis_distance
+from sims.tool_geometry import GRASP_CLOSE, GRASP_OPEN, ring_axis_distance
 
 __all__ = ["KinState", "KinematicEnv"]
 

@@ -7,7 +7,7 @@ Pure and jittable; vmap over scenes at the edge. The modes and their labels live
 law in :mod:`sims.operator_motion`, each mode's goal, speed and tolerance and what an arm
 sees in :mod:`sims.operator_arm`, the state machine's table of named transitions (each
 with its condition, target mode and effect) in :mod:`sims.operator_transitions` and the
-constants in :mod:`sims.operator_params`; their names are re-exported here.
+constants in :mod:`sims.operator_params`; import each name from its module.
 
 How it works. Each arm runs a small state machine (``MODES``, ``TRANSITIONS``). An idle arm
 picks work for the *next* phase (the phase after the last configuration
@@ -109,119 +109,30 @@ from sims.operator_arm import (
     roll_rate,
     take_work,
 )
-from sims.operator_choice import (
-    PEG_DROP_Z,
-    SLOT_DROP_Z,
-    choose_work,
-    encircles,
-    placed,
-    side_of,
-    slot_xy,
-)
-from sims.operator_modes import (  # noqa: F401  (re-exported: every mode's name)
-    CARRY,
+from sims.operator_modes import (
     CHAINED,
-    CLOSE,
-    DESCEND,
-    ENDING,
-    GIVE_BACK,
-    GIVE_GO,
-    GIVE_OPEN,
-    GIVE_WAIT,
     GRIP,
     IDLE,
-    LIFT,
-    LOOK,
-    LOWER,
-    MISS,
-    MODES,
-    N_MODES,
-    OPEN,
-    PRE,
-    REACH,
-    RECV_CLOSE,
-    RECV_GO,
-    RECV_HOLD,
-    RECV_IN,
-    RETREAT,
     OperatorState,
-    init_operator,
     labels_of,
 )
-from sims.operator_modes import LABEL as LABEL  # re-exported (tests read the label table here)
-from sims.operator_motion import (
-    FITTS_D,
-    HOVER_DZ,
-    MISS_OFFSET,
-    TOL_COARSE,
-    TOL_FINE,
-    grasp_point,
-    move_velocity,
-)
-from sims.operator_params import (  # noqa: F401  (re-exported: every constant)
-    CARRY_Z,
+from sims.operator_params import (
     CHAIN_REACT,
     GRASP_FAIL_SCALE,
-    HANDOFF_S,
-    LIFT_SLACK,
-    MISS_UP,
-    MISS_UP_RECV,
-    NEAR_FLOOR,
-    NEAR_SPEED,
     PACE_SPREAD,
     PLACE_DEPTH_X,
     PLACE_MISS_MAX,
     REACT_SCALE,
     REACT_SHAPE,
-    RECV_STANDOFF,
-    REST_TREMOR,
-    RETREAT_UP,
-    TOL_RECV,
-    TRANSPORT_SPEED,
     WAIT_MAX_S,
 )
 from sims.operator_transitions import TRANSITIONS, Draws, Tick, record_of
 from sims.users import ABORT_AFTER_S, UserParams, at_phase, compress_pace
 
-# Older names (tests and the SARAS operators used them from here).
-_grasp_point, _move, _choose_work, _side, _slot_xy = (
-    grasp_point,
-    move_velocity,
-    choose_work,
-    side_of,
-    slot_xy,
-)
-
 __all__ = [
-    "CARRY_Z",
-    "FITTS_D",
-    "HOVER_DZ",
-    "MISS_OFFSET",
-    "MODES",
-    "NEAR_FLOOR",
-    "NEAR_SPEED",
-    "HANDOFF_S",
-    "PACE_SPREAD",
-    "TRANSPORT_SPEED",
-    "N_MODES",
-    "OperatorState",
-    "PEG_DROP_Z",
-    "SLOT_DROP_Z",
-    "TOL_COARSE",
-    "TOL_FINE",
-    "TOL_RECV",
-    "RECV_STANDOFF",
-    "PLACE_MISS_MAX",
     "arm_update",
-    "choose_work",
-    "encircles",
-    "grasp_point",
-    "init_operator",
-    "labels_of",
-    "move_velocity",
     "operator_step",
-    "placed",
-] + [m.upper() for m in MODES]
+]
 
 
 def _draws(arm, user: UserParams, op: OperatorState, phase, key, ctrl_dt) -> Draws:

@@ -23,7 +23,8 @@ from flax import struct
 from sims import board_state as B
 from sims import layout as L
 from sims.env import PegRingEnv
-from sims.operators import init_operator, operator_step
+from sims.operator_modes import init_operator
+from sims.operators import operator_step
 from sims.users import UserParams
 
 

@@ -24,8 +24,6 @@ camera view even under the 20 degree camera cone, where they rest untouched.
 
 from __future__ import annotations
 
-import importlib
-
 import jax.numpy as jnp
 import numpy as np
 
@@ -94,11 +92,3 @@ def extra_geoms_xml(orient: int = 0) -> str:
             f'contype="0" conaffinity="0" rgba="{rgba}"/>'
         )
     return "\n".join(lines)
-
-
-def __getattr__(name: str):
-    """``model_xml`` and ``render_scene`` moved to :mod:`sims.saras_scene` (which builds on
-    this module); the old names resolve there for one release."""
-    if name in ("model_xml", "render_scene"):
-        return getattr(importlib.import_module("sims.saras_scene"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -70,7 +70,6 @@ from sims.operator_motion import grasp_point as _grasp_point
 from sims.operator_table import Transition
 from sims.saras_operator_arm import ArmState, arm_tick, init_arm, reached_goal, roll_rate
 from sims.saras_operator_modes import (
-    ACTIONS,
     AS_BACKOFF,
     AS_CARRY,
     AS_CLOSE,
@@ -92,7 +91,6 @@ from sims.saras_operator_modes import (
     AS_WAIT,
     CARRY_Z,
     CUT_POINT,
-    DROP_Z,
     LIFT_Z,
     MS_AT_EXCH,
     MS_CLOSE,
@@ -116,59 +114,23 @@ from sims.saras_operator_modes import (
     MS_START,
     MS_TO_EXCH,
     MS_WITHDRAW,
-    N_ACTIONS,
-    PHASE_OF_ACTION,
-    PHASES,
     STANDOFF,
-    Goals,
     TaskSpec,
-    Variability,
     action_of,
     goals,
     idle_point,
-    make_spec,
-    nominal_variability,
-    phase_of,
-    sample_variability,
 )
-from sims.saras_operator_modes import MS_ACTION as MS_ACTION  # re-exported (jspartan.loop)
 from sims.users import UserParams
 
-__all__ = (
-    [
-        "ACTIONS",
-        "AS_MODES",
-        "AS_TRANSITIONS",
-        "CARRY_Z",
-        "CUT_POINT",
-        "DROP_Z",
-        "LIFT_Z",
-        "MS_MODES",
-        "MS_TRANSITIONS",
-        "N_ACTIONS",
-        "PHASES",
-        "PHASE_OF_ACTION",
-        "STANDOFF",
-        "ArmState",
-        "Goals",
-        "TaskSpec",
-        "Variability",
-        "action_of",
-        "assistant_step",
-        "goals",
-        "init_arm",
-        "init_assistant",
-        "init_surgeon",
-        "make_spec",
-        "nominal_variability",
-        "operator_step",
-        "phase_of",
-        "sample_variability",
-        "surgeon_step",
-    ]
-    + [f"MS_{m.upper()}" for m in MS_MODES]
-    + [f"AS_{m.upper()}" for m in AS_MODES]
-)
+__all__ = [
+    "AS_TRANSITIONS",
+    "MS_TRANSITIONS",
+    "assistant_step",
+    "init_assistant",
+    "init_surgeon",
+    "operator_step",
+    "surgeon_step",
+]
 
 
 # ----------------------------------------------------------------- one scripted arm

@@ -33,6 +33,7 @@ from flax import struct
 from sims import layout as L
 from sims import render as R
 from sims import saras_layout as S
+from sims import saras_operator_modes as SOM
 from sims import saras_operators as O
 from sims import saras_scene
 from sims.env import PegRingEnv, solver_mode
@@ -145,12 +146,12 @@ def sample_task(key, index, balanced: bool, adversarial: bool = False, variabili
     kc, ko, kr, ks, kshow = jax.random.split(key, 5)
     colour = jnp.where(balanced, index % 3, jax.random.randint(kc, (), 0, 3))
     orient = jax.random.randint(ko, (), 0, S.N_ORIENT)
-    spec = O.make_spec(
+    spec = SOM.make_spec(
         colour,
         orient,
         adversarial,
         show_s=jax.random.uniform(kshow, (), minval=0.3, maxval=0.8),
-        var=O.sample_variability(jax.random.fold_in(key, 7), variability),
+        var=SOM.sample_variability(jax.random.fold_in(key, 7), variability),
     )
     pos, yaw = initial_ring(kr)
     park = jnp.concatenate([jnp.asarray(S.PARK_XY), jnp.full((4, 1), L.RING_TUBE + 1e-4)], 1)
@@ -165,7 +166,7 @@ def rollout(
     env: PegRingEnv,
     ms_user,
     as_user,
-    spec: O.TaskSpec,
+    spec: SOM.TaskSpec,
     ring_pos,
     ring_yaw,
     key,
@@ -185,7 +186,7 @@ def rollout(
     def tick(carry, k):
         state, ms, as_ = carry
         k_op, k_meas = jax.random.split(k)
-        act = O.action_of(ms.mode, as_.mode)
+        act = SOM.action_of(ms.mode, as_.mode)
         modes = jnp.stack([ms.mode, as_.mode])
         ms, as_, action, _ = O.operator_step(
             ms_user, as_user, ms, as_, state, spec, k_op, env.ctrl_dt
@@ -200,7 +201,7 @@ def rollout(
             grip=state.grip,
             held=state.held,
             action=act,
-            phase=O.phase_of(act),
+            phase=SOM.phase_of(act),
             mode=modes,
             tip_meas=tip_meas,
             grip_meas=grip_meas,
@@ -209,7 +210,7 @@ def rollout(
 
     carry = (state, O.init_surgeon(), O.init_assistant())
     _, traj = jax.lax.scan(tick, carry, jax.random.split(key, n))
-    done = traj.mode[:, 1] == O.AS_DONE
+    done = traj.mode[:, 1] == SOM.AS_DONE
     end = jnp.where(jnp.any(done), jnp.argmax(done) + int(round(hold_s / env.ctrl_dt)), n)
     return traj, jnp.minimum(end, n).astype(jnp.int32)
 
@@ -269,7 +270,7 @@ def finish_episode(cfg, i, arrays):
         out[k] = v[:end].astype(_DTYPES.get(k, np.float32))
     out["user"] = np.int32(i % cfg.users)
     last = out["ring_pos"][-1, int(out["ring"])]
-    done = out["mode"][-1, 1] == O.AS_DONE
+    done = out["mode"][-1, 1] == SOM.AS_DONE
     out["complete"] = np.bool_(done and on_target(last, out["colour"], out["orient"]))
     return out
 
@@ -285,8 +286,8 @@ def episode_summary(arrays):
 def dataset_meta(cfg):
     return {
         "fps": fps(cfg),
-        "actions": list(O.ACTIONS),
-        "phases": list(O.PHASES),
+        "actions": list(SOM.ACTIONS),
+        "phases": list(SOM.PHASES),
         "colours": list(S.COLOURS),
     }
 

@@ -23,7 +23,7 @@ from jspartan.errors import UserError
 from sims import vocab
 from sims.env import PegRingEnv, solver_mode
 from sims.mjc_physics import MjcScenes, home_tip, host_state, physics_mode, ring_qpos0
-from sims.operators import init_operator
+from sims.operator_modes import init_operator
 from sims.rollout import (
     episode_end,
     initial_rings,

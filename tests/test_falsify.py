@@ -7,6 +7,7 @@ searches, and, for a saved scenario, its own summary replayed through
 ``jspartan closed-loop --scenario`` bit for bit.
 """
 
+import argparse
 import json
 import os
 
@@ -235,7 +236,7 @@ def test_model_mode_search_saves_scenarios_that_replay_bit_exactly(tmp_path, cap
     assert res["gradient"]["evaluations"] == res["random"]["evaluations"] == 2
     assert res["velocity_violations"] == 0
     loop = _model_loop(None, "random")
-    ns = loop_cli.argparse.Namespace(
+    ns = argparse.Namespace(
         perception="model", physics="kinematic", adversarial=1.0, yield_alpha=0.0,
         episode_s=1.0, config="saras", workdir="", random_weights=True, image_size=32, seed=0,
     )  # fmt: skip
@@ -255,7 +256,7 @@ def test_within_v_bar_surgeons_are_capped_and_fast_ones_are_not():
     v_bar; ``fast`` moves the offset at the surgeon's own speed (0.2 m/s, uncapped). The
     bound is the config's (configs/saras.py), also the MPC's v_obstacle."""
     from configs.saras import sim_config
-    from sims import saras_operators as O
+    from sims import saras_operator_modes as SOM
 
     pert = PT.from_unit(PT.Perturbation(ms_knots=jnp.tile(jnp.array([[1.0, 0.0, 0.0]]),
                                                           (PT.N_KNOTS, 1)),
@@ -264,7 +265,7 @@ def test_within_v_bar_surgeons_are_capped_and_fast_ones_are_not():
         cl = F.make_loop("oracle", episode_s=2.0, surgeon=surgeon)
         assert cl.v_bar == cl.mpc.v_obstacle == sim_config().surgeon_speed_max
         carry, task = cl.reset(jax.random.PRNGKey(0))
-        carry = carry.replace(gate=jnp.ones(()), ms=carry.ms.replace(mode=jnp.int32(O.MS_LIFT)))
+        carry = carry.replace(gate=jnp.ones(()), ms=carry.ms.replace(mode=jnp.int32(SOM.MS_LIFT)))
         task = task.replace(user=task.user.replace(speed=jnp.float32(0.2)))
         _, a_ms, off, _ = cl._perturbed_surgeon(carry, task, pert, jax.random.PRNGKey(1), 3)
         speed = float(jnp.linalg.norm(a_ms[:3]))

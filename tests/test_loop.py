@@ -19,9 +19,10 @@ from jspartan import loop_cli
 from jspartan import supervisor as SV
 from sims import layout as L
 from sims import saras_layout as S
-from sims import saras_operators as O
+from sims import saras_operator_modes as SOM
 from sims import saras_scene
 from sims import saras_task as T
+from sims.kinematic_env import KinematicEnv
 
 # The module fixture is built once, on one worker (conftest.py).
 pytestmark = pytest.mark.xdist_group("loop")
@@ -83,28 +84,28 @@ def test_success_matches_numpy_on_target(oracle_run):
 def test_true_stage_hand_built():
     """Labeller on hand-built scenes: surgeon actions before the exchange, A04 when the MS
     waits there, A05 at the grasp point, A06 when the AS alone holds, A08 after release."""
-    spec = O.make_spec(0, 0)
+    spec = SOM.make_spec(0, 0)
     ring = int(spec.ring)
-    env = LP.KinematicEnv(50).reset(jnp.zeros((4, 3)).at[ring].set(jnp.array([0.0, 0, 0.045])),
+    env = KinematicEnv(50).reset(jnp.zeros((4, 3)).at[ring].set(jnp.array([0.0, 0, 0.045])),
                                     jnp.zeros(4))  # fmt: skip
-    g = O.goals(spec, env)
-    s, a = LP.true_stage(jnp.asarray(0), jnp.asarray(O.MS_LIFT), env, spec, g)
+    g = SOM.goals(spec, env)
+    s, a = LP.true_stage(jnp.asarray(0), jnp.asarray(SOM.MS_LIFT), env, spec, g)
     assert (int(s), int(a)) == (0, 1)
-    s, a = LP.true_stage(s, jnp.asarray(O.MS_AT_EXCH), env, spec, g)
+    s, a = LP.true_stage(s, jnp.asarray(SOM.MS_AT_EXCH), env, spec, g)
     assert (int(s), int(a)) == (3, 3)
     env = env.replace(tip=env.tip.at[1, :3].set(g.grasp))
-    s, a = LP.true_stage(s, jnp.asarray(O.MS_AT_EXCH), env, spec, g)
+    s, a = LP.true_stage(s, jnp.asarray(SOM.MS_AT_EXCH), env, spec, g)
     assert int(a) == 4
     env = env.replace(held=jnp.array([-1, ring], jnp.int32))
-    s, a = LP.true_stage(s, jnp.asarray(O.MS_OPEN), env, spec, g)
+    s, a = LP.true_stage(s, jnp.asarray(SOM.MS_OPEN), env, spec, g)
     assert int(a) == 5
     sq = S.square_xy(0)[0]
     env = env.replace(ring_pos=env.ring_pos.at[ring].set(jnp.append(sq, 0.005)))
-    g = O.goals(spec, env)
-    s, a = LP.true_stage(s, jnp.asarray(O.MS_HOME), env, spec, g)
+    g = SOM.goals(spec, env)
+    s, a = LP.true_stage(s, jnp.asarray(SOM.MS_HOME), env, spec, g)
     assert int(a) == 6
     env = env.replace(held=jnp.array([-1, -1], jnp.int32))
-    s, a = LP.true_stage(s, jnp.asarray(O.MS_HOME), env, spec, g)
+    s, a = LP.true_stage(s, jnp.asarray(SOM.MS_HOME), env, spec, g)
     assert int(a) == 7 and bool(LP.delivered(env, spec, g))
 
 
@@ -141,7 +142,7 @@ def test_render_frame_matches_renderer():
 
     scene = saras_scene.render_scene(1)
     params = R.sample_render_params(jax.random.PRNGKey(1), None, scene).replace(noise_std=0.0)
-    env = LP.KinematicEnv().reset(jnp.asarray(np.c_[S.PARK_XY, np.full(4, 0.002)]), jnp.zeros(4))
+    env = KinematicEnv().reset(jnp.asarray(np.c_[S.PARK_XY, np.full(4, 0.002)]), jnp.zeros(4))
     env = env.replace(ring_pos=env.ring_pos.at[0].set(jnp.array([0.0, 0.0, 0.03])))
     fr = R.Frame(env.ring_pos, env.ring_quat, env.tip, env.grip)
     bg = R.background(params, 32, 32, scene)

@@ -16,6 +16,7 @@ from jspartan import loop as LP
 from sims import render as sim_render
 from sims import saras_layout as S
 from sims import saras_scene
+from sims.kinematic_env import KinematicEnv
 
 # (plate orientation of the background, image size) -> SHA-256 of the uint8 frame.
 EXPECTED = {
@@ -33,7 +34,7 @@ def test_loop_frames_are_unchanged(i, orient, size):
         pytest.skip("checksums taken on CPU")
     scene = saras_scene.render_scene(orient)
     params = sim_render.sample_render_params(jax.random.PRNGKey(10 + i), None, scene)
-    env = LP.KinematicEnv().reset(jnp.asarray(np.c_[S.PARK_XY, np.full(4, 0.002)]), jnp.zeros(4))
+    env = KinematicEnv().reset(jnp.asarray(np.c_[S.PARK_XY, np.full(4, 0.002)]), jnp.zeros(4))
     env = env.replace(ring_pos=env.ring_pos.at[i].set(jnp.array([0.01 * i, 0.0, 0.03])))
     frame = sim_render.Frame(env.ring_pos, env.ring_quat, env.tip, env.grip)
     bg = sim_render.background(params, size, size, scene)

@@ -17,6 +17,10 @@ import numpy as np
 
 from sims import board_state as B
 from sims import layout as L
+from sims import operator_choice as OC
+from sims import operator_modes as OM
+from sims import operator_motion as OMO
+from sims import operator_params as OPR
 from sims import operators as O
 from sims import users as U
 from sims import vocab as V
@@ -72,7 +76,7 @@ def _near(count, p, what):
 
 
 def _labels(op, arm):
-    verb, target = O.labels_of(op)
+    verb, target = OM.labels_of(op)
     return int(verb[arm]), int(target[arm])
 
 
@@ -83,7 +87,7 @@ def _grasp_env():
     pos = jnp.array(
         [(-0.075, 0.0, z), (0.075, 0.0, z), (0.036, -0.048, z), (0.03, 0.0, z)], jnp.float32
     )
-    gp = O.grasp_point(0, pos[0], False)
+    gp = OMO.grasp_point(0, pos[0], False)
     tip = jnp.stack([gp, jnp.asarray(L.TIP_HOME[1])])
     return SimpleNamespace(
         ring_pos=pos,
@@ -104,17 +108,17 @@ def test_a_regrasp_lets_go_of_a_caught_ring_and_grasps_it_again_at_its_rate():
     env = _grasp_env()
     green = L.PEG_OF_COLOUR["green"]
     op = _ops(
-        [O.CLOSE, O.IDLE],
+        [OM.CLOSE, OM.IDLE],
         ring=jnp.array([0, -1], jnp.int32),
         dest_loc=jnp.array([green, 0], jnp.int32),
-        dest=jnp.array([(*L.PEG_XY[green], O.PEG_DROP_Z), (0, 0, 0)], jnp.float32),
+        dest=jnp.array([(*L.PEG_XY[green], OC.PEG_DROP_Z), (0, 0, 0)], jnp.float32),
     )
     assert _labels(op, 0) == (GRASP, V.T_RING["red"])
     out = _ticks(0, _habits(regrasp_p=0.3), op, env, 0)
     mode = np.asarray(out.mode[:, 0])
-    assert set(np.unique(mode)) <= {O.MISS, O.LIFT}
-    _near(int(np.sum(mode == O.MISS)), 0.3, "regrasp")
-    regr = mode == O.MISS
+    assert set(np.unique(mode)) <= {OM.MISS, OM.LIFT}
+    _near(int(np.sum(mode == OM.MISS)), 0.3, "regrasp")
+    regr = mode == OM.MISS
     assert np.all(np.asarray(out.regrasped[:, 0]) == regr)
     assert np.all(np.asarray(out.misses[:, 0]) == 0)  # a regrasp is not a missed grasp
     i = int(np.argmax(regr))
@@ -124,16 +128,16 @@ def test_a_regrasp_lets_go_of_a_caught_ring_and_grasps_it_again_at_its_rate():
     again = _ticks(
         0, _habits(regrasp_p=0.9), op.replace(regrasped=jnp.array([True, False])), env, 0
     )
-    assert np.all(np.asarray(again.mode[:, 0]) == O.LIFT)
-    assert np.all(np.asarray(_ticks(0, _habits(), op, env, 0).mode[:, 0]) == O.LIFT)
+    assert np.all(np.asarray(again.mode[:, 0]) == OM.LIFT)
+    assert np.all(np.asarray(_ticks(0, _habits(), op, env, 0).mode[:, 0]) == OM.LIFT)
     # Backed off (at its anchor, jaws open, the ring released): down again onto the same ring.
     env_open = SimpleNamespace(
         **{**vars(env), "held": -jnp.ones(2, jnp.int32), "grip": jnp.ones(2)}
     )
-    env_up = SimpleNamespace(**{**vars(env_open), "tip": env.tip.at[0, 2].add(O.MISS_UP)})
+    env_up = SimpleNamespace(**{**vars(env_open), "tip": env.tip.at[0, 2].add(OPR.MISS_UP)})
     back = after.replace(wait=jnp.zeros(2, jnp.int32))
     op2, _, _ = O.arm_update(0, _habits(), back, env_up, jnp.int32(0), jax.random.PRNGKey(1), 0.1)
-    assert int(op2.mode[0]) == O.DESCEND and _labels(op2, 0) == (GRASP, V.T_RING["red"])
+    assert int(op2.mode[0]) == OM.DESCEND and _labels(op2, 0) == (GRASP, V.T_RING["red"])
 
 
 def test_a_new_reach_is_broken_off_or_heads_for_the_wrong_ring_at_its_rates():
@@ -143,13 +147,13 @@ def test_a_new_reach_is_broken_off_or_heads_for_the_wrong_ring_at_its_rates():
     ring>, the ring on offer kept as ``alt_ring``), each with ABORT_AFTER_S of moving left;
     both zero: plain reaches."""
     env = _phase4_board()
-    op = _ops([O.IDLE, O.IDLE], par_u=jnp.array([0.0, 0.0]))
+    op = _ops([OM.IDLE, OM.IDLE], par_u=jnp.array([0.0, 0.0]))
     plain = _ticks(0, _habits(), op, env, 4)
-    assert np.all(np.asarray(plain.mode[:, 0]) == O.REACH)
+    assert np.all(np.asarray(plain.mode[:, 0]) == OM.REACH)
     assert np.all(np.asarray(plain.quirk[:, 0]) == Q_NONE)
     ring = int(plain.ring[0, 0])
     out = _ticks(0, _habits(abort_p=0.2, retarget_p=0.25), op, env, 4)
-    assert np.all(np.asarray(out.mode[:, 0]) == O.REACH)
+    assert np.all(np.asarray(out.mode[:, 0]) == OM.REACH)
     q = np.asarray(out.quirk[:, 0])
     _near(int(np.sum(q == Q_ABORT)), 0.2, "abort")
     _near(int(np.sum(q == Q_RETARGET)), 0.25, "retarget")
@@ -160,7 +164,7 @@ def test_a_new_reach_is_broken_off_or_heads_for_the_wrong_ring_at_its_rates():
     t = np.asarray(out.quirk_t[:, 0]) * 0.1
     lo, hi = U.ABORT_AFTER_S
     assert t.min() >= lo - 0.1 and t.max() <= hi
-    verb, target = jax.vmap(O.labels_of)(out)
+    verb, target = jax.vmap(OM.labels_of)(out)
     colours = np.asarray([V.T_RING[c] for c in L.RING_COLOURS])
     assert np.all(np.asarray(verb[:, 0]) == REACH)
     assert np.all(np.asarray(target[:, 0]) == colours[rings])
@@ -169,7 +173,7 @@ def test_a_new_reach_is_broken_off_or_heads_for_the_wrong_ring_at_its_rates():
 def _reaching(quirk, quirk_t, ring, alt_ring):
     env = _phase4_board()
     op = _ops(
-        [O.REACH, O.IDLE],
+        [OM.REACH, OM.IDLE],
         ring=jnp.array([ring, -1], jnp.int32),
         alt_ring=jnp.array([alt_ring, -1], jnp.int32),
         quirk=jnp.array([quirk, 0], jnp.int32),
@@ -189,41 +193,41 @@ def test_a_broken_off_reach_goes_back_to_rest_and_a_wrong_ring_is_turned_from():
     key = jax.random.PRNGKey(3)
     env, op = _reaching(Q_ABORT, 5, 0, 0)
     op1, _, _ = O.arm_update(0, user, op, env, jnp.int32(4), key, 0.1)
-    assert int(op1.mode[0]) == O.REACH and int(op1.quirk_t[0]) == 4
+    assert int(op1.mode[0]) == OM.REACH and int(op1.quirk_t[0]) == 4
     assert _labels(op1, 0) == (REACH, V.T_RING["red"])
     env, op = _reaching(Q_ABORT, 0, 0, 0)
     op1, _, _ = O.arm_update(0, user, op, env, jnp.int32(4), key, 0.1)
-    assert int(op1.mode[0]) == O.IDLE and int(op1.quirk[0]) == Q_NONE
+    assert int(op1.mode[0]) == OM.IDLE and int(op1.quirk[0]) == Q_NONE
     assert _labels(op1, 0) == (V.NULL_VERB, V.NULL_TARGET) and int(op1.think) > 0
     env, op = _reaching(Q_RETARGET, 0, 1, 0)
     assert _labels(op, 0) == (REACH, V.T_RING["green"])
     op1, _, _ = O.arm_update(0, user, op, env, jnp.int32(4), key, 0.1)
-    assert int(op1.mode[0]) == O.REACH and int(op1.ring[0]) == 0
+    assert int(op1.mode[0]) == OM.REACH and int(op1.ring[0]) == 0
     assert _labels(op1, 0) == (REACH, V.T_RING["red"]) and int(op1.quirk[0]) == Q_NONE
     gone = SimpleNamespace(**{**vars(env), "held": jnp.array([-1, 0], jnp.int32)})
     op1, _, _ = O.arm_update(0, user, op, gone, jnp.int32(4), key, 0.1)
-    assert int(op1.mode[0]) == O.IDLE
+    assert int(op1.mode[0]) == OM.IDLE
     # While the right hand reaches for the wrong ring (3) meaning ring 2 (the left half's
     # green-peg ring, first by the priorities), the left hand sees ring 2 as taken.
     loc = B.ring_location(env.ring_pos)
     prio = jnp.tile(jnp.array([1.0, 2.0, 0.0, 3.0]), (6, 1))
     for quirk, want in ((Q_RETARGET, 0), (Q_NONE, 2)):
         right = _ops(
-            [O.IDLE, O.REACH],
+            [OM.IDLE, OM.REACH],
             ring=jnp.array([-1, 3], jnp.int32),
             alt_ring=jnp.array([-1, 2], jnp.int32),
             quirk=jnp.array([0, quirk], jnp.int32),
             ring_prio=prio,
         )
-        ring, *_ = O.choose_work(0, right, env, jnp.int32(4), loc)
+        ring, *_ = OC.choose_work(0, right, env, jnp.int32(4), loc)
         assert int(ring) == want, quirk
 
 
 def _lifted_env():
     """Ring 0 (red) lifted by the left arm to the carry height, over the yellow peg."""
     env = _phase4_board()
-    tip = jnp.array([(*L.PEG_XY[0], O.CARRY_Z), tuple(L.TIP_HOME[1])], jnp.float32)
-    pos = env.ring_pos.at[0].set(jnp.array([L.PEG_XY[0][0] + 0.008, L.PEG_XY[0][1], O.CARRY_Z]))
+    tip = jnp.array([(*L.PEG_XY[0], OPR.CARRY_Z), tuple(L.TIP_HOME[1])], jnp.float32)
+    pos = env.ring_pos.at[0].set(jnp.array([L.PEG_XY[0][0] + 0.008, L.PEG_XY[0][1], OPR.CARRY_Z]))
     return SimpleNamespace(
         **{
             **vars(env),
@@ -243,15 +247,15 @@ def test_a_carry_heads_for_a_wrong_peg_or_ends_on_one_at_its_rates():
     outside. A carry heading for the wrong peg turns to the destination (reach <outside>)
     when its time is up. A ring left on a peg that the phase does not use is taken again."""
     env = _lifted_env()
-    dest = jnp.array([(-0.115, 0.025, O.SLOT_DROP_Z), (0, 0, 0)], jnp.float32)
+    dest = jnp.array([(-0.115, 0.025, OC.SLOT_DROP_Z), (0, 0, 0)], jnp.float32)
     op = _ops(
-        [O.LIFT, O.IDLE],
+        [OM.LIFT, OM.IDLE],
         ring=jnp.array([0, -1], jnp.int32),
         dest_loc=jnp.array([B.LOC_OUTSIDE, 0], jnp.int32),
         dest=dest,
     )
     out = _ticks(0, _habits(wrong_peg_p=0.2, misplace_p=0.15), op, env, 4)
-    assert np.all(np.asarray(out.mode[:, 0]) == O.CARRY)
+    assert np.all(np.asarray(out.mode[:, 0]) == OM.CARRY)
     q, loc = np.asarray(out.quirk[:, 0]), np.asarray(out.dest_loc[:, 0])
     left = [i for i in range(B.N_PEGS) if L.PEG_XY[i, 0] < 0]
     wrong_way, misplaced = q == Q_WRONG_PEG, (q == Q_NONE) & (loc < B.N_PEGS)
@@ -261,7 +265,7 @@ def test_a_carry_heads_for_a_wrong_peg_or_ends_on_one_at_its_rates():
     assert len(np.unique(loc[wrong_way])) >= 3  # any peg of the half (phase 5 uses none)
     assert np.all(loc[~(wrong_way | misplaced)] == B.LOC_OUTSIDE)
     assert np.all(np.asarray(out.alt_loc[:, 0]) == B.LOC_OUTSIDE)
-    _, target = jax.vmap(O.labels_of)(out)
+    _, target = jax.vmap(OM.labels_of)(out)
     peg_t = np.asarray(_LOC_TARGET)
     assert np.all(np.asarray(target[:, 0]) == peg_t[loc])
     # Heading for the wrong peg, its time up: turns to the destination in the same carry.
@@ -270,7 +274,7 @@ def test_a_carry_heads_for_a_wrong_peg_or_ends_on_one_at_its_rates():
         wait=jnp.zeros(2, jnp.int32), quirk_t=jnp.zeros(2, jnp.int32)
     )
     op1, _, _ = O.arm_update(0, _habits(), turning, env, jnp.int32(4), jax.random.PRNGKey(2), 0.1)
-    assert int(op1.mode[0]) == O.CARRY and int(op1.dest_loc[0]) == B.LOC_OUTSIDE
+    assert int(op1.mode[0]) == OM.CARRY and int(op1.dest_loc[0]) == B.LOC_OUTSIDE
     assert _labels(op1, 0) == (REACH, V.T_OUTSIDE) and int(op1.quirk[0]) == Q_NONE
     # No habit of the carry at 0.
     plain = _ticks(0, _habits(), op, env, 4)
@@ -283,7 +287,7 @@ def test_a_carry_heads_for_a_wrong_peg_or_ends_on_one_at_its_rates():
     loc0 = B.ring_location(board.ring_pos)
     assert int(loc0[0]) == black
     rings = {
-        int(O.choose_work(0, _ops([O.IDLE, O.IDLE], ring_prio=p), board, jnp.int32(4), loc0)[0])
+        int(OC.choose_work(0, _ops([OM.IDLE, OM.IDLE], ring_prio=p), board, jnp.int32(4), loc0)[0])
         for p in (jnp.tile(jnp.arange(4.0), (6, 1)), jnp.tile(jnp.arange(4.0)[::-1], (6, 1)))
     }
     assert 0 in rings
@@ -298,10 +302,10 @@ def test_a_hand_at_rest_looks_around_at_its_rate_only_while_the_other_rests():
     to rest (null) at its point, or as soon as the other hand starts work; it takes up work
     of its own from there."""
     env = _phase4_board()
-    op = _ops([O.IDLE, O.IDLE], think=jnp.int32(50))
+    op = _ops([OM.IDLE, OM.IDLE], think=jnp.int32(50))
     out = _ticks(1, _habits(idle_look_rate=1.5), op, env, 4)
-    looking = np.asarray(out.mode[:, 1]) == O.LOOK
-    assert set(np.unique(np.asarray(out.mode[:, 1]))) <= {O.IDLE, O.LOOK}
+    looking = np.asarray(out.mode[:, 1]) == OM.LOOK
+    assert set(np.unique(np.asarray(out.mode[:, 1]))) <= {OM.IDLE, OM.LOOK}
     _near(int(looking.sum()), 0.15, "look around")
     loc = np.asarray(out.dest_loc[looking, 1])
     pt = np.asarray(out.anchor[looking, 1])
@@ -314,26 +318,26 @@ def test_a_hand_at_rest_looks_around_at_its_rate_only_while_the_other_rests():
     assert np.all(pt[off, 0] > L.BOARD_HALF[0])
     assert np.all(np.abs(pt[centre, :2]) < np.asarray(L.CENTRE_HALF))
     np.testing.assert_allclose(pt[peg, :2], L.PEG_XY[loc[peg]], atol=1e-6)
-    _, target = jax.vmap(O.labels_of)(out)
+    _, target = jax.vmap(OM.labels_of)(out)
     want = {V.T_INSIDE, V.T_OUTSIDE} | {V.T_PEG[c] for c in ("blue", "black", "red")}
     assert set(np.asarray(target[looking, 1])) == want
-    busy = op.replace(mode=jnp.array([O.REACH, O.IDLE]), ring=jnp.array([0, -1], jnp.int32))
+    busy = op.replace(mode=jnp.array([OM.REACH, OM.IDLE]), ring=jnp.array([0, -1], jnp.int32))
     assert not np.any(np.asarray(_ticks(1, _habits(idle_look_rate=1.5), busy, env, 4).mode[:, 1]))
     assert not np.any(np.asarray(_ticks(1, _habits(), op, env, 4).mode[:, 1]))
     i = int(np.argmax(looking))
     look = jax.tree_util.tree_map(lambda a: a[i], out).replace(wait=jnp.zeros(2, jnp.int32))
     key = jax.random.PRNGKey(4)
     op1, _, _ = O.arm_update(1, _habits(), look, env, jnp.int32(4), key, 0.1)
-    assert int(op1.mode[1]) == O.LOOK  # not there yet, the other at rest
+    assert int(op1.mode[1]) == OM.LOOK  # not there yet, the other at rest
     there = SimpleNamespace(**{**vars(env), "tip": env.tip.at[1, :3].set(look.anchor[1])})
     op1, _, _ = O.arm_update(1, _habits(), look, there, jnp.int32(4), key, 0.1)
-    assert int(op1.mode[1]) == O.IDLE and _labels(op1, 1) == (V.NULL_VERB, V.NULL_TARGET)
-    other_goes = look.replace(mode=look.mode.at[0].set(O.REACH), ring=look.ring.at[0].set(0))
+    assert int(op1.mode[1]) == OM.IDLE and _labels(op1, 1) == (V.NULL_VERB, V.NULL_TARGET)
+    other_goes = look.replace(mode=look.mode.at[0].set(OM.REACH), ring=look.ring.at[0].set(0))
     op1, _, _ = O.arm_update(1, _habits(), other_goes, env, jnp.int32(4), key, 0.1)
-    assert int(op1.mode[1]) == O.IDLE
+    assert int(op1.mode[1]) == OM.IDLE
     free = look.replace(think=jnp.int32(0))
     op1, _, _ = O.arm_update(1, _habits(), free, env, jnp.int32(4), key, 0.1)
-    assert int(op1.mode[1]) == O.REACH
+    assert int(op1.mode[1]) == OM.REACH
 
 
 def test_habits_are_per_user_in_their_ranges_and_novice_0_turns_them_off():
@@ -420,29 +424,29 @@ def test_the_habits_in_whole_rollouts_carry_their_labels(monkeypatch):
             for t in range(1, end - 1):
                 p, c = mode[t - 1], mode[t]
                 # (``held`` is stored before the tick's physics: the grasp shows at ``t``.)
-                if p == O.CLOSE and c == O.MISS and held[t] >= 0:
+                if p == OM.CLOSE and c == OM.MISS and held[t] >= 0:
                     seen.add("regrasp")
                     r = target[t - 1]
                     assert (verb[t - 1], verb[t]) == (GRASP, RELEASE) and target[t] == r
-                    nxt = t + int(np.argmax(mode[t:] != O.MISS))
+                    nxt = t + int(np.argmax(mode[t:] != OM.MISS))
                     assert verb[nxt] == GRASP and target[nxt] == r
-                elif p == O.REACH and c == O.IDLE:
+                elif p == OM.REACH and c == OM.IDLE:
                     seen.add("abort")
                     assert verb[t - 1] == REACH and target[t - 1] in rings
                     assert (verb[t], target[t]) == (V.NULL_VERB, V.NULL_TARGET)
-                elif p == c == O.REACH and target[t] != target[t - 1]:
+                elif p == c == OM.REACH and target[t] != target[t - 1]:
                     seen.add("retarget")
                     assert verb[t] == verb[t - 1] == REACH
                     assert {target[t - 1], target[t]} <= rings
-                elif p == c == O.CARRY and target[t] != target[t - 1]:
+                elif p == c == OM.CARRY and target[t] != target[t - 1]:
                     seen.add("wrong peg")
                     pegs = {V.T_PEG[c] for c in V.T_PEG}
                     assert verb[t] == verb[t - 1] == REACH and target[t - 1] in pegs
-                elif c == O.LOOK and p != O.LOOK:
+                elif c == OM.LOOK and p != OM.LOOK:
                     seen.add("look")
                     assert verb[t] == REACH and target[t] not in rings
-                    nxt = t + int(np.argmax(mode[t:] != O.LOOK))
-                    if mode[nxt] == O.IDLE:
+                    nxt = t + int(np.argmax(mode[t:] != OM.LOOK))
+                    if mode[nxt] == OM.IDLE:
                         assert (verb[nxt], target[nxt]) == (V.NULL_VERB, V.NULL_TARGET)
             # A release on a coloured peg that the phase worked towards does not use (relay
             # parks are on black pegs): a misplaced ring.

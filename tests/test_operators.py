@@ -13,7 +13,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from sims import board_state as B
 from sims import layout as L
+from sims import operator_choice as C
+from sims import operator_modes as OM
+from sims import operator_motion as OMO
+from sims import operator_params as OPR
 from sims import operators as O
 from sims import vocab as V
 
@@ -21,11 +26,11 @@ from sims import vocab as V
 def _travel_time(d0, d1, speed, dt=1e-3):
     """Euler-integrates a straight, unbowed movement from distance d0 until it is within d1."""
     goal = jnp.array([d0, 0.0, 0.0])
-    move = jax.jit(O._move, static_argnames="fitts_d")
+    move = jax.jit(OMO.move_velocity, static_argnames="fitts_d")
     t = 0.0
     tip = np.zeros(3)
     while np.linalg.norm(np.asarray(goal) - tip) > d1:
-        v, _ = move(jnp.asarray(tip), goal, speed, jnp.zeros(3), 0.0, fitts_d=O.FITTS_D)
+        v, _ = move(jnp.asarray(tip), goal, speed, jnp.zeros(3), 0.0, fitts_d=OMO.FITTS_D)
         tip = tip + dt * np.asarray(v)
         t += dt
     return t
@@ -35,7 +40,7 @@ def test_far_movement_time_follows_the_log_law():
     """Outside the slow-down radius the travel time matches the closed form within 1 %."""
     s, r = 0.015, 0.008
     for d0 in (0.03, 0.12):
-        want = O.FITTS_D / s * np.log((O.FITTS_D + d0) / (O.FITTS_D + r))
+        want = OMO.FITTS_D / s * np.log((OMO.FITTS_D + d0) / (OMO.FITTS_D + r))
         got = _travel_time(d0, r, s)
         assert abs(got - want) / want < 0.01, (d0, got, want)
     # A reach five times longer takes 3x, not 5x, as long (log law, not constant speed).
@@ -49,21 +54,23 @@ def test_without_fitts_d_the_speed_is_constant_far_from_the_goal():
     operator's ``NEAR_FLOOR`` sets that fraction (1 mm from the goal: the floor, 4 mm: half)."""
     goal = jnp.array([0.1, 0.0, 0.0])
     for x, want in ((0.0, 0.015), (0.05, 0.015), (0.099, 0.015 * 0.25)):
-        v, _ = O._move(jnp.array([x, 0.0, 0.0]), goal, 0.015, jnp.zeros(3), 0.0)
+        v, _ = OMO.move_velocity(jnp.array([x, 0.0, 0.0]), goal, 0.015, jnp.zeros(3), 0.0)
         assert abs(float(jnp.linalg.norm(v)) - want) < 1e-6
-    for x, want in ((0.099, 0.015 * O.NEAR_FLOOR), (0.096, 0.015 * 0.5)):
-        v, _ = O._move(jnp.array([x, 0.0, 0.0]), goal, 0.015, jnp.zeros(3), 0.0, floor=O.NEAR_FLOOR)
+    for x, want in ((0.099, 0.015 * OPR.NEAR_FLOOR), (0.096, 0.015 * 0.5)):
+        v, _ = OMO.move_velocity(
+            jnp.array([x, 0.0, 0.0]), goal, 0.015, jnp.zeros(3), 0.0, floor=OPR.NEAR_FLOOR
+        )
         assert abs(float(jnp.linalg.norm(v)) - want) < 1e-6
 
 
 def test_chained_sub_movements_belong_to_one_labelled_action():
     """Short pauses only between modes with the same (verb, target kind) label."""
-    pairs = np.argwhere(O.CHAINED)
+    pairs = np.argwhere(OM.CHAINED)
     assert len(pairs) == 7
     for a, b in pairs:
-        assert tuple(O.LABEL[a]) == tuple(O.LABEL[b]), (O.MODES[a], O.MODES[b])
+        assert tuple(OM.LABEL[a]) == tuple(OM.LABEL[b]), (OM.MODES[a], OM.MODES[b])
     # Action boundaries keep the full reaction time.
-    assert not O.CHAINED[O.LIFT, O.CARRY] and not O.CHAINED[O.GIVE_WAIT, O.GIVE_OPEN]
+    assert not OM.CHAINED[OM.LIFT, OM.CARRY] and not OM.CHAINED[OM.GIVE_WAIT, OM.GIVE_OPEN]
 
 
 def _left_only_board():
@@ -78,13 +85,13 @@ def _left_only_board():
 
 
 def _op(other_mode):
-    op = O.init_operator(jnp.array([0, 1], jnp.uint32))
+    op = OM.init_operator(jnp.array([0, 1], jnp.uint32))
     return op.replace(mode=op.mode.at[1].set(other_mode), dest_loc=op.dest_loc.at[1].set(9))
 
 
 def _ops(modes, **fields):
     """Operator state of users 0 and 1 with both arms' modes and the given fields set."""
-    op = O.init_operator(jnp.array([0, 1], jnp.uint32))
+    op = OM.init_operator(jnp.array([0, 1], jnp.uint32))
     return op.replace(mode=jnp.array(modes, jnp.int32), **fields)
 
 
@@ -93,18 +100,18 @@ def test_handover_waits_for_a_free_receiver():
     left arm can only hand over. It starts when the right arm is idle or carrying or putting
     a ring down, not while the right arm is still picking one up or receiving one."""
     env = _left_only_board()
-    ring_loc = O.B.ring_location(env.ring_pos)
+    ring_loc = B.ring_location(env.ring_pos)
     phase = jnp.int32(1)
     pegs = (L.PEG_OF_COLOUR["red"], L.PEG_OF_COLOUR["blue"])
-    for free in (O.IDLE, O.CARRY, O.LOWER, O.RETREAT):
-        ring, loc, _, give = O._choose_work(0, _op(free), env, phase, ring_loc)
+    for free in (OM.IDLE, OM.CARRY, OM.LOWER, OM.RETREAT):
+        ring, loc, _, give = C.choose_work(0, _op(free), env, phase, ring_loc)
         assert int(ring) >= 0 and bool(give) and int(loc) in pegs
-    for busy in (O.REACH, O.DESCEND, O.LIFT, O.RECV_GO, O.RECV_HOLD):
-        ring, *_ = O._choose_work(0, _op(busy), env, phase, ring_loc)
-        assert int(ring) == -1, O.MODES[busy]
+    for busy in (OM.REACH, OM.DESCEND, OM.LIFT, OM.RECV_GO, OM.RECV_HOLD):
+        ring, *_ = C.choose_work(0, _op(busy), env, phase, ring_loc)
+        assert int(ring) == -1, OM.MODES[busy]
     # The right arm has nothing of its own on this board either way.
-    op = _op(O.IDLE).replace(mode=jnp.zeros(2, jnp.int32))
-    ring, *_ = O._choose_work(1, op, env, phase, ring_loc)
+    op = _op(OM.IDLE).replace(mode=jnp.zeros(2, jnp.int32))
+    ring, *_ = C.choose_work(1, op, env, phase, ring_loc)
     assert int(ring) == -1
 
 
@@ -115,22 +122,22 @@ def test_a_hand_with_nothing_of_its_own_fetches_for_the_other_hand():
     withdrawing), not while it is idle (it takes the ring itself) or still picking one up."""
     env = _left_only_board()
     env = SimpleNamespace(**{**vars(env), "ring_pos": env.ring_pos * jnp.array([-1.0, 1.0, 1.0])})
-    ring_loc = O.B.ring_location(env.ring_pos)
+    ring_loc = B.ring_location(env.ring_pos)
     phase = jnp.int32(1)
     pegs = (L.PEG_OF_COLOUR["red"], L.PEG_OF_COLOUR["blue"])
-    for finishing in (O.CARRY, O.LOWER, O.RETREAT):
-        ring, loc, _, give = O._choose_work(0, _op(finishing), env, phase, ring_loc)
-        assert int(ring) >= 0 and bool(give) and int(loc) in pegs, O.MODES[finishing]
+    for finishing in (OM.CARRY, OM.LOWER, OM.RETREAT):
+        ring, loc, _, give = C.choose_work(0, _op(finishing), env, phase, ring_loc)
+        assert int(ring) >= 0 and bool(give) and int(loc) in pegs, OM.MODES[finishing]
         assert float(env.ring_pos[int(ring), 0]) > 0.015  # from the other half
         # A fetched ring is handed over whatever the user's routes (they route own rings).
-        ring, loc, _, give = O._choose_work(0, _op(finishing), env, phase, ring_loc, 1.0, 1.0)
-        assert int(ring) >= 0 and bool(give) and int(loc) in pegs, O.MODES[finishing]
-    for other in (O.IDLE, O.REACH, O.DESCEND, O.LIFT, O.RECV_GO):
-        ring, *_ = O._choose_work(0, _op(other), env, phase, ring_loc)
-        assert int(ring) == -1, O.MODES[other]
+        ring, loc, _, give = C.choose_work(0, _op(finishing), env, phase, ring_loc, 1.0, 1.0)
+        assert int(ring) >= 0 and bool(give) and int(loc) in pegs, OM.MODES[finishing]
+    for other in (OM.IDLE, OM.REACH, OM.DESCEND, OM.LIFT, OM.RECV_GO):
+        ring, *_ = C.choose_work(0, _op(other), env, phase, ring_loc)
+        assert int(ring) == -1, OM.MODES[other]
     # The right arm takes its own rings, no handover.
-    op = _op(O.IDLE).replace(mode=jnp.zeros(2, jnp.int32))
-    ring, _, _, give = O._choose_work(1, op, env, phase, ring_loc)
+    op = _op(OM.IDLE).replace(mode=jnp.zeros(2, jnp.int32))
+    ring, _, _, give = C.choose_work(1, op, env, phase, ring_loc)
     assert int(ring) >= 0 and not bool(give)
 
 
@@ -142,27 +149,26 @@ def test_a_ring_for_the_other_half_is_carried_across_or_relayed_on_a_black_peg()
     ``relay`` band after it, it parks the ring on its inner black peg (peg 1: destination
     that peg's axis at release height), unless a ring is already there. Hand-worked against
     ``layout`` and the route rule of ``choose_work``."""
-    from sims import operator_choice as C
 
     env = _left_only_board()
-    ring_loc = O.B.ring_location(env.ring_pos)
+    ring_loc = B.ring_location(env.ring_pos)
     phase = jnp.int32(1)
     blue, red = L.PEG_OF_COLOUR["blue"], L.PEG_OF_COLOUR["red"]
     wp = int(phase) + 1
     for target, far in ((blue, False), (red, True)):
-        prio = jnp.ones((6, O.B.N_LOC)).at[wp, target].set(0.0)
-        for other, other_free in ((O.REACH, False), (O.IDLE, True)):
+        prio = jnp.ones((6, B.N_LOC)).at[wp, target].set(0.0)
+        for other, other_free in ((OM.REACH, False), (OM.IDLE, True)):
             op = _op(other).replace(loc_prio=prio, route_u=jnp.full((6, 4), 0.3))
             # No route: a handover once the right arm is free, else nothing.
-            ring, loc, _, give = O._choose_work(0, op, env, phase, ring_loc)
+            ring, loc, _, give = C.choose_work(0, op, env, phase, ring_loc)
             assert (int(ring) >= 0 and bool(give)) if other_free else int(ring) == -1
-            ring, loc, dest, give = O._choose_work(0, op, env, phase, ring_loc, 0.5, 0.0)
+            ring, loc, dest, give = C.choose_work(0, op, env, phase, ring_loc, 0.5, 0.0)
             # u = 0.3 < 0.5 to the inner peg; to the far one 0.3 > 0.5 * CROSS_FAR.
             if far:
                 assert (int(ring) >= 0 and bool(give)) if other_free else int(ring) == -1
             else:
                 assert int(ring) >= 0 and not bool(give) and int(loc) == blue
-            ring, loc, dest, give = O._choose_work(0, op, env, phase, ring_loc, 0.1, 0.4)
+            ring, loc, dest, give = C.choose_work(0, op, env, phase, ring_loc, 0.1, 0.4)
             assert int(ring) >= 0 and not bool(give) and int(loc) == C.RELAY_PEGS[0] == 1
             np.testing.assert_allclose(np.asarray(dest), [*L.PEG_XY[1], C.PEG_DROP_Z], atol=1e-7)
     # The right arm's relay peg is its own (peg 6), mirrored through the middle.
@@ -172,15 +178,15 @@ def test_a_ring_for_the_other_half_is_carried_across_or_relayed_on_a_black_peg()
     # left arm leaves it.
     t = L.RING_TUBE + 1e-4
     env2 = SimpleNamespace(**{**vars(env), "ring_pos": env.ring_pos.at[1].set([*L.PEG_XY[1], t])})
-    loc2 = O.B.ring_location(env2.ring_pos)
+    loc2 = B.ring_location(env2.ring_pos)
     assert int(loc2[1]) == 1
-    op = _op(O.REACH).replace(route_u=jnp.full((6, 4), 0.3))
-    ring, loc, _, give = O._choose_work(0, op, env2, phase, loc2, 0.0, 1.0)
+    op = _op(OM.REACH).replace(route_u=jnp.full((6, 4), 0.3))
+    ring, loc, _, give = C.choose_work(0, op, env2, phase, loc2, 0.0, 1.0)
     assert int(ring) == -1
-    op_r = _op(O.IDLE).replace(mode=jnp.zeros(2, jnp.int32))
-    ring, loc, _, give = O._choose_work(1, op_r, env2, phase, loc2)
+    op_r = _op(OM.IDLE).replace(mode=jnp.zeros(2, jnp.int32))
+    ring, loc, _, give = C.choose_work(1, op_r, env2, phase, loc2)
     assert int(ring) == 1 and not bool(give) and int(loc) in (blue, red)
-    ring, *_ = O._choose_work(0, op_r, env2, phase, loc2)
+    ring, *_ = C.choose_work(0, op_r, env2, phase, loc2)
     assert int(ring) != 1
 
 
@@ -190,8 +196,8 @@ def test_grasp_point_lies_on_the_rim_of_a_tilted_ring():
     up to 30 degrees (a point on the horizontal circle through the centre would be 3 mm off
     at 17 degrees, beyond ``grasp_tol``), a miss point is ``MISS_OFFSET`` outside it, and for a flat ring it is
     the hand-worked point centre + r * (horizontal unit vector toward the trocar)."""
-    from sims import env as E
     from sims import rotations as R
+    from sims.tool_geometry import ring_axis_distance
 
     centre = jnp.array([0.0, 0.0, 0.045])
     for tilt in (0.0, 0.3, 0.52):
@@ -201,14 +207,14 @@ def test_grasp_point_lies_on_the_rim_of_a_tilted_ring():
             pos = jnp.tile(centre, (4, 1))
             n = R.rotate(q, jnp.array([0.0, 0.0, 1.0]))
             for arm in (0, 1):
-                gp = O._grasp_point(arm, centre, False, n)
-                assert float(E.ring_axis_distance(gp, pos, quats)[0]) < 1e-5
-                miss = O._grasp_point(arm, centre, True, n)
-                assert abs(float(E.ring_axis_distance(miss, pos, quats)[0]) - O.MISS_OFFSET) < 1e-5
+                gp = OMO.grasp_point(arm, centre, False, n)
+                assert float(ring_axis_distance(gp, pos, quats)[0]) < 1e-5
+                miss = OMO.grasp_point(arm, centre, True, n)
+                assert abs(float(ring_axis_distance(miss, pos, quats)[0]) - OMO.MISS_OFFSET) < 1e-5
     tro = L.TROCARS[1]
     u = (tro[:2] - np.asarray(centre[:2])) / np.linalg.norm(tro[:2] - np.asarray(centre[:2]))
     want = np.append(np.asarray(centre[:2]) + L.RING_RADIUS * u, 0.045)
-    np.testing.assert_allclose(np.asarray(O._grasp_point(1, centre, False)), want, atol=1e-7)
+    np.testing.assert_allclose(np.asarray(OMO.grasp_point(1, centre, False)), want, atol=1e-7)
 
 
 def _handover_env(recv_grip, tip):
@@ -254,20 +260,20 @@ def test_a_receivers_missed_grasp_is_retried_from_above_and_counted():
     exch = jnp.asarray(L.EXCHANGE_POINT)
     tip = jnp.stack([exch + jnp.array([-0.012, 0.0, 0.0]), exch + jnp.array([0.008, 0.0, 0.0])])
     op = _ops(
-        [O.RECV_CLOSE, O.GIVE_WAIT],
+        [OM.RECV_CLOSE, OM.GIVE_WAIT],
         ring=jnp.array([0, 0], jnp.int32),
         give=jnp.array([False, True]),
         anchor=tip,
     )
     phase, key = jnp.int32(1), jax.random.PRNGKey(1)
     op1, _, _ = O.arm_update(0, user, op, _handover_env(0.0, tip), phase, key, 0.1)
-    assert int(op1.mode[0]) == O.MISS and int(op1.misses[0]) == 1
-    assert tuple(O.LABEL[O.MISS]) == (V.VERBS.index("release"), 1)  # release <ring>
+    assert int(op1.mode[0]) == OM.MISS and int(op1.misses[0]) == 1
+    assert tuple(OM.LABEL[OM.MISS]) == (V.VERBS.index("release"), 1)  # release <ring>
     # Backed off above the ring, jaws open, the delay over: back in for the ring.
     op2 = op1.replace(wait=jnp.zeros(2, jnp.int32))
     tip2 = tip.at[0].set(op1.anchor[0])
     op3, _, _ = O.arm_update(0, user, op2, _handover_env(1.0, tip2), phase, key, 0.1)
-    assert int(op3.mode[0]) == O.RECV_IN and int(op3.ring[0]) == 0
+    assert int(op3.mode[0]) == OM.RECV_IN and int(op3.ring[0]) == 0
 
 
 def test_the_giver_holds_the_ring_still_while_waiting():
@@ -278,7 +284,7 @@ def test_the_giver_holds_the_ring_still_while_waiting():
     anchor = jnp.stack([exch + jnp.array([-0.03, 0.0, 0.0]), exch + jnp.array([0.008, 0.0, 0.0])])
     tip = anchor.at[1].add(jnp.array([0.0, 0.002, 0.0]))
     op = _ops(
-        [O.RECV_GO, O.GIVE_WAIT],
+        [OM.RECV_GO, OM.GIVE_WAIT],
         ring=jnp.array([0, 0], jnp.int32),
         give=jnp.array([False, True]),
         anchor=anchor,
@@ -304,15 +310,15 @@ def test_the_receiver_sets_off_when_the_giver_lifts_the_ring():
         grip=jnp.ones(2),
         tip=jnp.concatenate([jnp.asarray(L.TIP_HOME), jnp.zeros((2, 1))], 1),
     )
-    for giver_mode, want in ((O.LIFT, O.RECV_GO), (O.DESCEND, O.IDLE), (O.REACH, O.IDLE)):
+    for giver_mode, want in ((OM.LIFT, OM.RECV_GO), (OM.DESCEND, OM.IDLE), (OM.REACH, OM.IDLE)):
         op = _ops(
-            [giver_mode, O.IDLE],
+            [giver_mode, OM.IDLE],
             ring=jnp.array([1, -1], jnp.int32),
             give=jnp.array([True, False]),
             dest_loc=jnp.array([L.PEG_OF_COLOUR["red"], 0], jnp.int32),
         )
         op1, _, _ = O.arm_update(1, user, op, env, jnp.int32(1), jax.random.PRNGKey(3), 0.1)
-        assert int(op1.mode[1]) == want, O.MODES[giver_mode]
+        assert int(op1.mode[1]) == want, OM.MODES[giver_mode]
 
 
 def test_a_free_hand_pre_positions_over_its_next_ring_while_the_other_finishes():
@@ -334,16 +340,16 @@ def test_a_free_hand_pre_positions_over_its_next_ring_while_the_other_finishes()
         grip=jnp.array([0.0, 1.0]),
         tip=jnp.concatenate([jnp.asarray(L.TIP_HOME), jnp.zeros((2, 1))], 1),
     )
-    assert tuple(O.LABEL[O.PRE]) == tuple(O.LABEL[O.REACH])
-    for other_mode, want in ((O.LOWER, O.PRE), (O.CARRY, O.IDLE)):
+    assert tuple(OM.LABEL[OM.PRE]) == tuple(OM.LABEL[OM.REACH])
+    for other_mode, want in ((OM.LOWER, OM.PRE), (OM.CARRY, OM.IDLE)):
         op = _ops(
-            [other_mode, O.IDLE],
+            [other_mode, OM.IDLE],
             ring=jnp.array([3, -1], jnp.int32),
             dest_loc=jnp.array([L.PEG_OF_COLOUR["blue"], 0], jnp.int32),
         )
         op1, _, _ = O.arm_update(1, user, op, env, jnp.int32(1), jax.random.PRNGKey(4), 0.1)
-        assert int(op1.mode[1]) == want, O.MODES[other_mode]
-        if want == O.PRE:
+        assert int(op1.mode[1]) == want, OM.MODES[other_mode]
+        if want == OM.PRE:
             assert int(op1.ring[1]) == 1
 
 
@@ -356,7 +362,7 @@ def test_the_receivers_closing_tolerance_is_inside_the_envs_grasp_tolerance():
     from sims import env as E
 
     grasp_tol = inspect.signature(E.PegRingEnv.__init__).parameters["grasp_tol"].default
-    assert O.TOL_FINE < O.TOL_RECV <= grasp_tol - 0.001
+    assert OMO.TOL_FINE < OPR.TOL_RECV <= grasp_tol - 0.001
 
 
 def test_a_receiver_waiting_at_the_stand_off_closes_in_after_a_short_pause():
@@ -368,7 +374,7 @@ def test_a_receiver_waiting_at_the_stand_off_closes_in_after_a_short_pause():
     of integer rounding."""
     user = _still_user()
     exch = jnp.asarray(L.EXCHANGE_POINT)
-    rim = O._grasp_point(0, exch, False)
+    rim = OMO.grasp_point(0, exch, False)
     out = np.asarray(rim[:2] - exch[:2]) / np.linalg.norm(np.asarray(rim[:2] - exch[:2]))
     giver_tip = exch + jnp.array([0.008, 0.0, 0.0])
     phase = jnp.int32(1)
@@ -376,27 +382,30 @@ def test_a_receiver_waiting_at_the_stand_off_closes_in_after_a_short_pause():
         key = jax.random.PRNGKey(10 + i)
         waits = {}
         for dist, giver_mode in (
-            (O.RECV_STANDOFF, O.GIVE_WAIT),
-            (O.RECV_STANDOFF + 0.01, O.GIVE_WAIT),
+            (OPR.RECV_STANDOFF, OM.GIVE_WAIT),
+            (OPR.RECV_STANDOFF + 0.01, OM.GIVE_WAIT),
         ):
             tip = jnp.stack([rim + dist * jnp.append(jnp.asarray(out), 0.0), giver_tip])
             op = _ops(
-                [O.RECV_GO, giver_mode],
+                [OM.RECV_GO, giver_mode],
                 ring=jnp.array([0, 0], jnp.int32),
                 give=jnp.array([False, True]),
                 anchor=tip,
             )
             op1, _, _ = O.arm_update(0, user, op, _handover_env(1.0, tip), phase, key, 0.1)
-            want = O.RECV_IN if dist == O.RECV_STANDOFF else O.RECV_GO
+            want = OM.RECV_IN if dist == OPR.RECV_STANDOFF else OM.RECV_GO
             assert int(op1.mode[0]) == want, dist
             waits[dist] = int(op1.wait[0])
         # Same key, the giver no longer giving: the receiver stands down after a full delay.
-        tip = jnp.stack([rim + O.RECV_STANDOFF * jnp.append(jnp.asarray(out), 0.0), giver_tip])
-        op = _ops([O.RECV_GO, O.IDLE], ring=jnp.array([0, -1], jnp.int32), anchor=tip)
+        tip = jnp.stack([rim + OPR.RECV_STANDOFF * jnp.append(jnp.asarray(out), 0.0), giver_tip])
+        op = _ops([OM.RECV_GO, OM.IDLE], ring=jnp.array([0, -1], jnp.int32), anchor=tip)
         op1, _, _ = O.arm_update(0, user, op, _handover_env(1.0, tip), phase, key, 0.1)
-        assert int(op1.mode[0]) == O.IDLE
+        assert int(op1.mode[0]) == OM.IDLE
         full = int(op1.wait[0])
-        assert full > 3 and abs(waits[O.RECV_STANDOFF] - O.CHAIN_REACT * full) <= 1, (full, waits)
+        assert full > 3 and abs(waits[OPR.RECV_STANDOFF] - OPR.CHAIN_REACT * full) <= 1, (
+            full,
+            waits,
+        )
 
 
 def test_compress_pace_pulls_the_pace_toward_the_midpoint_in_log_space():
@@ -457,18 +466,18 @@ def test_the_giver_lets_go_handoff_s_after_its_reaction_to_the_receivers_grasp()
     for i in range(4):
         key = jax.random.PRNGKey(20 + i)
         waits = {}
-        for mode, want in ((O.GIVE_WAIT, O.GIVE_OPEN), (O.GIVE_GO, O.GIVE_WAIT)):
+        for mode, want in ((OM.GIVE_WAIT, OM.GIVE_OPEN), (OM.GIVE_GO, OM.GIVE_WAIT)):
             op = _ops(
-                [O.RECV_HOLD, mode],
+                [OM.RECV_HOLD, mode],
                 ring=jnp.array([0, 0], jnp.int32),
                 give=jnp.array([False, True]),
                 anchor=tip,
             )
             op1, _, _ = O.arm_update(1, user, op, env, phase, key, 0.1)
-            assert int(op1.mode[1]) == want, O.MODES[mode]
+            assert int(op1.mode[1]) == want, OM.MODES[mode]
             waits[mode] = int(op1.wait[1])
-        assert waits[O.GIVE_GO] + O.HANDOFF_S / 0.1 < O.WAIT_MAX_S / 0.1  # not clipped
-        assert abs(waits[O.GIVE_WAIT] - waits[O.GIVE_GO] - O.HANDOFF_S / 0.1) <= 1, waits
+        assert waits[OM.GIVE_GO] + OPR.HANDOFF_S / 0.1 < OPR.WAIT_MAX_S / 0.1  # not clipped
+        assert abs(waits[OM.GIVE_WAIT] - waits[OM.GIVE_GO] - OPR.HANDOFF_S / 0.1) <= 1, waits
 
 
 def test_no_pre_positioning_while_a_ring_other_than_the_last_one_is_out_of_place():
@@ -490,12 +499,12 @@ def test_no_pre_positioning_while_a_ring_other_than_the_last_one_is_out_of_place
         tip=jnp.concatenate([jnp.asarray(L.TIP_HOME), jnp.zeros((2, 1))], 1),
     )
     op = _ops(
-        [O.LOWER, O.IDLE],
+        [OM.LOWER, OM.IDLE],
         ring=jnp.array([3, -1], jnp.int32),
         dest_loc=jnp.array([L.PEG_OF_COLOUR["blue"], 0], jnp.int32),
     )
     op1, _, _ = O.arm_update(1, user, op, env, jnp.int32(1), jax.random.PRNGKey(4), 0.1)
-    assert int(op1.mode[1]) == O.IDLE
+    assert int(op1.mode[1]) == OM.IDLE
     # With ring 2 back on the blue peg the same hand pre-positions (as in the test above).
     env2 = SimpleNamespace(
         **{
@@ -505,7 +514,7 @@ def test_no_pre_positioning_while_a_ring_other_than_the_last_one_is_out_of_place
         }
     )
     op2, _, _ = O.arm_update(1, user, op, env2, jnp.int32(1), jax.random.PRNGKey(4), 0.1)
-    assert int(op2.mode[1]) == O.PRE
+    assert int(op2.mode[1]) == OM.PRE
 
 
 def test_encircles_is_the_peg_axis_through_the_rings_hole():
@@ -534,7 +543,7 @@ def test_encircles_is_the_peg_axis_through_the_rings_hole():
         (jnp.append(g + jnp.array([0.0019, 0.0]), 0.0238), tilt(75), False),
     ]
     for pos, q, want in cases:
-        assert bool(O.encircles(pos, q, g)) == want, (pos, q)
+        assert bool(C.encircles(pos, q, g)) == want, (pos, q)
 
 
 def _placement_env(ring0, moving=False):
@@ -567,39 +576,39 @@ def test_a_ring_that_missed_its_peg_is_seen_from_the_board_and_taken_again():
     t = L.RING_TUBE + 1e-4
     beside = (g[0] + 0.016, g[1] + 0.012, t)  # 20 mm from the axis (the stack is higher)
     boards = [
-        ((*g, 7.15 * t), False, O.IDLE),
-        (beside, False, O.REACH),
-        ((g[0] + 0.002, g[1], L.PEG_HEIGHT + t), False, O.REACH),
-        (beside, True, O.RETREAT),
+        ((*g, 7.15 * t), False, OM.IDLE),
+        (beside, False, OM.REACH),
+        ((g[0] + 0.002, g[1], L.PEG_HEIGHT + t), False, OM.REACH),
+        (beside, True, OM.RETREAT),
     ]
     for ring0, moving, want in boards:
         env = _placement_env(ring0, moving)
         op = _ops(
-            [O.RETREAT, O.IDLE],
+            [OM.RETREAT, OM.IDLE],
             ring=jnp.array([0, -1], jnp.int32),
             dest_loc=jnp.array([green, 0], jnp.int32),
-            dest=jnp.array([(g[0], g[1], O.PEG_DROP_Z), (0.0, 0.0, 0.0)], jnp.float32),
+            dest=jnp.array([(g[0], g[1], C.PEG_DROP_Z), (0.0, 0.0, 0.0)], jnp.float32),
             anchor=env.tip[:, :3],
         )
         op1, _, _ = O.arm_update(0, user, op, env, jnp.int32(0), jax.random.PRNGKey(6), 0.1)
         assert int(op1.mode[0]) == want, (ring0, moving)
-        if want == O.REACH:
-            verb, target = O.labels_of(op1)
+        if want == OM.REACH:
+            verb, target = OM.labels_of(op1)
             assert int(verb[0]) == V.VERBS.index("reach") and int(target[0]) == V.T_RING["red"]
             assert int(op1.dest_loc[0]) == green and int(op1.place_misses[0]) == 1
     # The same missed ring while the right arm brings the left one a ring (a handover under
     # way): the left hand takes that first and leaves the missed ring for later (idle).
-    for giver_mode in (O.DESCEND, O.GIVE_WAIT):
+    for giver_mode in (OM.DESCEND, OM.GIVE_WAIT):
         env = _placement_env(beside)
         op = _ops(
-            [O.RETREAT, giver_mode],
+            [OM.RETREAT, giver_mode],
             ring=jnp.array([0, 2], jnp.int32),
             give=jnp.array([False, True]),
             dest_loc=jnp.array([green, 0], jnp.int32),
             anchor=env.tip[:, :3],
         )
         op1, _, _ = O.arm_update(0, user, op, env, jnp.int32(0), jax.random.PRNGKey(6), 0.1)
-        assert int(op1.mode[0]) == O.IDLE, O.MODES[giver_mode]
+        assert int(op1.mode[0]) == OM.IDLE, OM.MODES[giver_mode]
 
 
 def test_a_ring_beside_a_stack_is_not_covered_by_the_stacks_tilted_top_ring():
@@ -610,7 +619,6 @@ def test_a_ring_beside_a_stack_is_not_covered_by_the_stacks_tilted_top_ring():
     missed goes back for it (``reach``); otherwise both hands idle to the episode cap. Controls:
     a ring lying across ring 0 on the board covers it, and in a stack the lower rings are
     covered."""
-    from sims import board_state as B
 
     g = L.PEG_XY[L.PEG_OF_COLOUR["green"]]
     t = L.RING_TUBE + 1e-4
@@ -631,14 +639,14 @@ def test_a_ring_beside_a_stack_is_not_covered_by_the_stacks_tilted_top_ring():
     env = _placement_env(fallen)
     env.ring_pos = board
     op = _ops(
-        [O.RETREAT, O.IDLE],
+        [OM.RETREAT, OM.IDLE],
         ring=jnp.array([0, -1], jnp.int32),
         dest_loc=jnp.array([L.PEG_OF_COLOUR["green"], 0], jnp.int32),
-        dest=jnp.array([(g[0], g[1], O.PEG_DROP_Z), (0.0, 0.0, 0.0)], jnp.float32),
+        dest=jnp.array([(g[0], g[1], C.PEG_DROP_Z), (0.0, 0.0, 0.0)], jnp.float32),
         anchor=env.tip[:, :3],
     )
     op1, _, _ = O.arm_update(0, _still_user(), op, env, jnp.int32(0), jax.random.PRNGKey(6), 0.1)
-    assert int(op1.mode[0]) == O.REACH
+    assert int(op1.mode[0]) == OM.REACH
 
 
 def test_a_forced_placement_miss_is_recovered_in_mjx(monkeypatch):
@@ -651,7 +659,6 @@ def test_a_forced_placement_miss_is_recovered_in_mjx(monkeypatch):
     release <green peg> twice over; the phase turns 1 only after the second release (at the
     latest attempt the physics lets the ring slide on), and then ring 0 lies round the peg
     (within 4 mm of its axis, plus contact, within 40 degrees of flat), below its top."""
-    from sims import board_state as B
     from sims.env import PegRingEnv
     from sims.users import sample_user
 
@@ -684,7 +691,7 @@ def test_a_forced_placement_miss_is_recovered_in_mjx(monkeypatch):
             done = B.configuration_holds(s.ring_pos, sp, s.held >= 0, ph + 1) & (ph < 1)
             return (s, op, ph + done), out
 
-        c0 = (s, O.init_operator(key), jnp.int32(0))
+        c0 = (s, OM.init_operator(key), jnp.int32(0))
         return jax.lax.scan(tick, c0, jax.random.split(key, 400))[1]
 
     mode, verb, target, rp, rq, tip, ph = map(np.asarray, jax.jit(run)(jax.random.PRNGKey(3)))
@@ -696,11 +703,11 @@ def test_a_forced_placement_miss_is_recovered_in_mjx(monkeypatch):
     ring, peg = V.T_RING["red"], V.T_PEG["green"]
     once = [(vi("reach"), ring), (vi("grasp"), ring), (vi("reach"), peg), (vi("release"), peg)]
     assert segs[:8] == once + once, segs
-    opens = np.flatnonzero(mode == O.OPEN)
+    opens = np.flatnonzero(mode == OM.OPEN)
     # The first release is aimed beside: the ring's centre (the hand holds the rim) over
     # 5 mm from the peg's axis as the jaws open.
     assert np.linalg.norm(rp[opens[0], :2] - g) > 0.005
-    retry = np.flatnonzero((mode[:-1] == O.RETREAT) & (mode[1:] == O.REACH))[0] + 1
+    retry = np.flatnonzero((mode[:-1] == OM.RETREAT) & (mode[1:] == OM.REACH))[0] + 1
     assert int(B.ring_location(jnp.asarray(rp[retry : retry + 1].repeat(4, 0)))[0]) != 5
     assert ph[retry] == 0
     turn = int(np.argmax(ph == 1))
@@ -757,25 +764,25 @@ def test_a_waiting_arm_stays_idle_and_still_while_the_other_works():
     env = _phase4_board()
     phase = jnp.int32(4)
     for arm in (0, 1):  # both arms have work on this board
-        ring, *_ = O._choose_work(
-            arm, _ops([O.IDLE, O.IDLE]), env, phase, O.B.ring_location(env.ring_pos)
+        ring, *_ = C.choose_work(
+            arm, _ops([OM.IDLE, OM.IDLE]), env, phase, B.ring_location(env.ring_pos)
         )
         assert int(ring) >= 0
     key = jax.random.PRNGKey(5)
-    for left in (O.REACH, O.CARRY, O.LOWER):
-        op = _ops([left, O.IDLE], ring=jnp.array([0, -1], jnp.int32), par_u=jnp.array([0.5, 0.5]))
+    for left in (OM.REACH, OM.CARRY, OM.LOWER):
+        op = _ops([left, OM.IDLE], ring=jnp.array([0, -1], jnp.int32), par_u=jnp.array([0.5, 0.5]))
         op1, vel, _ = O.arm_update(1, _coordinated_user(0.0), op, env, phase, key, 0.1)
-        assert int(op1.mode[1]) == O.IDLE, O.MODES[left]
+        assert int(op1.mode[1]) == OM.IDLE, OM.MODES[left]
         assert float(jnp.linalg.norm(vel[:3])) < 1e-6
         op1, _, _ = O.arm_update(1, _coordinated_user(0.6), op, env, phase, key, 0.1)
-        assert int(op1.mode[1]) == O.REACH, O.MODES[left]  # 0.5 < 0.6: this spell overlaps
-    op = _ops([O.IDLE, O.IDLE], par_u=jnp.array([0.5, 0.5]))
+        assert int(op1.mode[1]) == OM.REACH, OM.MODES[left]  # 0.5 < 0.6: this spell overlaps
+    op = _ops([OM.IDLE, OM.IDLE], par_u=jnp.array([0.5, 0.5]))
     op1, _, _ = O.arm_update(1, _coordinated_user(0.0), op, env, phase, key, 0.1)
-    assert int(op1.mode[1]) == O.REACH
+    assert int(op1.mode[1]) == OM.REACH
     op1, _, _ = O.arm_update(
         1, _coordinated_user(0.0), op.replace(think=jnp.int32(3)), env, phase, key, 0.1
     )
-    assert int(op1.mode[1]) == O.IDLE
+    assert int(op1.mode[1]) == OM.IDLE
 
 
 def test_a_handover_still_overlaps_for_a_one_hand_at_a_time_user():
@@ -790,16 +797,16 @@ def test_a_handover_still_overlaps_for_a_one_hand_at_a_time_user():
         grip=jnp.ones(2),
         tip=jnp.concatenate([jnp.asarray(L.TIP_HOME), jnp.zeros((2, 1))], 1),
     )
-    for giver_mode in (O.GIVE_GO, O.GIVE_WAIT):
+    for giver_mode in (OM.GIVE_GO, OM.GIVE_WAIT):
         op = _ops(
-            [giver_mode, O.IDLE],
+            [giver_mode, OM.IDLE],
             ring=jnp.array([1, -1], jnp.int32),
             give=jnp.array([True, False]),
             dest_loc=jnp.array([L.PEG_OF_COLOUR["red"], 0], jnp.int32),
             par_u=jnp.array([0.9, 0.9]),
         )
         op1, _, _ = O.arm_update(1, user, op, env, jnp.int32(1), jax.random.PRNGKey(3), 0.1)
-        assert int(op1.mode[1]) == O.RECV_GO, O.MODES[giver_mode]
+        assert int(op1.mode[1]) == OM.RECV_GO, OM.MODES[giver_mode]
 
 
 def test_becoming_free_starts_a_planning_pause_and_redraws_the_overlap():
@@ -810,9 +817,9 @@ def test_becoming_free_starts_a_planning_pause_and_redraws_the_overlap():
     user = _coordinated_user(0.0).replace(think_s=jnp.float32(2.0), phase_think=jnp.ones(6))
     env = _phase4_board()
     op = _ops(
-        [O.RETREAT, O.IDLE],
+        [OM.RETREAT, OM.IDLE],
         ring=jnp.array([0, -1], jnp.int32),
-        dest_loc=jnp.array([O.B.LOC_OUTSIDE, 0], jnp.int32),
+        dest_loc=jnp.array([B.LOC_OUTSIDE, 0], jnp.int32),
         anchor=jnp.asarray(env.tip[:, :3]),
         par_u=jnp.array([0.123, 0.5]),
     )
@@ -820,7 +827,7 @@ def test_becoming_free_starts_a_planning_pause_and_redraws_the_overlap():
         **{**vars(env), "ring_pos": env.ring_pos.at[0].set(jnp.array([-0.14, 0.0, L.RING_TUBE]))}
     )
     op1, _, _ = O.arm_update(0, user, op, env, jnp.int32(4), jax.random.PRNGKey(2), 0.1)
-    assert int(op1.mode[0]) == O.IDLE
+    assert int(op1.mode[0]) == OM.IDLE
     assert 0 < int(op1.think) < 60
     assert float(op1.par_u[0]) != 0.123
 

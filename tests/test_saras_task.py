@@ -14,7 +14,7 @@ from jspartan.config import load_config
 from jspartan.data import dataset as D
 from jspartan.data.stats import knn_probe, saras_stats
 from sims import saras_layout as S
-from sims import saras_operators as O
+from sims import saras_operator_modes as SOM
 from sims import saras_scene, scene
 from sims import saras_task as T
 
@@ -101,23 +101,23 @@ def test_render_shows_squares_where_the_camera_projects_them():
 def test_action_table_matches_the_paper():
     """Hand-worked (MS mode, AS mode) -> action cases and the paper's three phases."""
     cases = [
-        (O.MS_START, O.AS_WAIT, 0),
-        (O.MS_REACH, O.AS_WAIT, 0),
-        (O.MS_DESCEND, O.AS_WAIT, 1),
-        (O.MS_PRESENT, O.AS_WAIT, 1),
-        (O.MS_TO_EXCH, O.AS_WAIT, 2),
-        (O.MS_AT_EXCH, O.AS_WAIT, 2),
-        (O.MS_AT_EXCH, O.AS_GO, 3),
-        (O.MS_AT_EXCH, O.AS_CLOSE, 4),
-        (O.MS_OPEN, O.AS_HOLD, 4),
-        (O.MS_AT_EXCH, O.AS_REIN, 4),
-        (O.MS_HOME, O.AS_CARRY, 5),
-        (O.MS_DONE, O.AS_OPEN, 6),
-        (O.MS_DONE, O.AS_HOME, 7),
+        (SOM.MS_START, SOM.AS_WAIT, 0),
+        (SOM.MS_REACH, SOM.AS_WAIT, 0),
+        (SOM.MS_DESCEND, SOM.AS_WAIT, 1),
+        (SOM.MS_PRESENT, SOM.AS_WAIT, 1),
+        (SOM.MS_TO_EXCH, SOM.AS_WAIT, 2),
+        (SOM.MS_AT_EXCH, SOM.AS_WAIT, 2),
+        (SOM.MS_AT_EXCH, SOM.AS_GO, 3),
+        (SOM.MS_AT_EXCH, SOM.AS_CLOSE, 4),
+        (SOM.MS_OPEN, SOM.AS_HOLD, 4),
+        (SOM.MS_AT_EXCH, SOM.AS_REIN, 4),
+        (SOM.MS_HOME, SOM.AS_CARRY, 5),
+        (SOM.MS_DONE, SOM.AS_OPEN, 6),
+        (SOM.MS_DONE, SOM.AS_HOME, 7),
     ]
     for ms, as_, want in cases:
-        assert int(O.action_of(ms, as_)) == want, (O.MS_MODES[ms], O.AS_MODES[as_])
-    assert [int(O.phase_of(a)) for a in range(8)] == [0, 0, 1, 1, 1, 2, 2, 2]
+        assert int(SOM.action_of(ms, as_)) == want, (SOM.MS_MODES[ms], SOM.AS_MODES[as_])
+    assert [int(SOM.phase_of(a)) for a in range(8)] == [0, 0, 1, 1, 1, 2, 2, 2]
 
 
 def test_recordings_follow_the_task(tiny):
@@ -132,7 +132,7 @@ def test_recordings_follow_the_task(tiny):
         labs, _ = T.runs(act)
         assert list(labs) == list(range(8))
         assert list(T.runs(ep["phase"])[0]) == [0, 1, 2]
-        np.testing.assert_array_equal(ep["phase"], O.PHASE_OF_ACTION[act])
+        np.testing.assert_array_equal(ep["phase"], SOM.PHASE_OF_ACTION[act])
         assert np.all(held[act == 0] == -1)
         assert np.all(held[act == 2, 0] == ring)
         assert np.all((held[act == 5, 1] == ring) & (held[act == 5, 0] != ring))

@@ -19,12 +19,15 @@ import pytest
 
 from jspartan.config import load_config
 from jspartan.data import dataset as D
+from jspartan.data.kinematics import kinematics_of
 from jspartan.errors import UserError
 from jspartan.models import EdSkResNet
 from jspartan.models.inputs import causal_window
 from sims import saras_layout as S
-from sims import saras_operators as O
+from sims import saras_operator_modes as SOM
 from training import saras as TS
+from training import saras_data as SD
+from training.saras_plots import confusion
 
 # The module fixture is built once, on one worker (conftest.py).
 pytestmark = pytest.mark.xdist_group("saras-training")
@@ -51,7 +54,7 @@ def _synthetic_dataset(root):
             "grip": np.where(action[:, None] % 2, 0.2, 1.0).repeat(2, 1),
             "held": -np.ones((T_LEN, 2), np.int8),
             "action": action,
-            "phase": O.PHASE_OF_ACTION[action].astype(np.int8),
+            "phase": SOM.PHASE_OF_ACTION[action].astype(np.int8),
             "mode": np.zeros((T_LEN, 2), np.int8),
             "ring": np.int32(0),
             "colour": np.int32(0),
@@ -125,7 +128,7 @@ def test_kept_model_reproduces_its_scored_predictions(trained):
     (cache,) = glob.glob(os.path.join(work, "frames_*.npz"))
     frames = np.load(cache)[f"ep{rec}"]
     ep = D.read_episode(cfg.train.dataset, rec)
-    kin = TS.kinematics_of(ep)
+    kin = kinematics_of(ep)
     n = model.seq_len + model.history
     fw = jnp.stack([causal_window(frames, t, n) for t in range(T_LEN)])
     kw = jnp.stack([causal_window(kin, t, n) for t in range(T_LEN)])
@@ -144,11 +147,11 @@ def test_parts_against_hand_worked_cases():
     and the confusion matrix against sklearn's normalize='true'."""
     from sklearn.metrics import confusion_matrix
 
-    np.testing.assert_array_equal(TS.shifted(np.array([0, 0, 1, 1, 2]), 2), [1, 1, 2, 2, 2])
+    np.testing.assert_array_equal(SD.shifted(np.array([0, 0, 1, 1, 2]), 2), [1, 1, 2, 2, 2])
     tc = load_config("configs/saras.py:tiny", ["train.select_on=val", "train.folds=0"]).train
-    assert TS._folds(3, tc) == [(0, 1, [2]), (1, 2, [0]), (2, 0, [1])]
+    assert SD.folds(3, tc) == [(0, 1, [2]), (1, 2, [0]), (2, 0, [1])]
     with pytest.raises(UserError):
-        TS._folds(2, tc)
+        SD.folds(2, tc)
     assert TS._better({"edit": 90.0, "accuracy": 50.0}, {"edit": 80.0, "accuracy": 99.0})
     assert not TS._better({"edit": 80.0, "accuracy": 60.0}, {"edit": 80.0, "accuracy": 61.0})
     by_acc = lambda a, b: TS._better(a, b, "accuracy")  # noqa: E731
@@ -169,4 +172,4 @@ def test_parts_against_hand_worked_cases():
     y = [rng.integers(0, 8, 50) for _ in range(3)]
     p = [rng.integers(0, 8, 50) for _ in range(3)]
     ref = confusion_matrix(np.concatenate(y), np.concatenate(p), labels=range(8), normalize="true")
-    np.testing.assert_allclose(TS.confusion(y, p), ref, atol=1e-12)
+    np.testing.assert_allclose(confusion(y, p), ref, atol=1e-12)

@@ -20,6 +20,7 @@ from jspartan.data import labels as LB
 from jspartan.data.generate import chunk_size, generate
 from jspartan.data.stats import dataset_stats
 from jspartan.errors import UserError
+from jspartan.files import atomic_write_bytes
 from sims import board_state as B
 from sims import vocab
 
@@ -91,7 +92,7 @@ def test_same_seed_same_bytes_and_resume(tiny, tmp_path):
     os.makedirs(os.path.join(other, "episodes"))
     m = D.read_manifest(out)
     with open(os.path.join(out, m["episodes"][0]["file"]), "rb") as f:
-        D.atomic_write_bytes(os.path.join(other, m["episodes"][0]["file"]), f.read())
+        atomic_write_bytes(os.path.join(other, m["episodes"][0]["file"]), f.read())
     partial = dict(m, episodes=m["episodes"][:1])
     D.write_manifest(other, partial)
     # A half-written temporary file from the killed run must not matter.

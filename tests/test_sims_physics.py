@@ -20,7 +20,8 @@ from mujoco import mjx
 
 from sims import layout as L
 from sims import scene
-from sims.env import PegRingEnv, _guard, ring_axis_distance
+from sims.env import PegRingEnv, _guard
+from sims.tool_geometry import ring_axis_distance
 
 GREEN = L.PEG_XY[L.PEG_OF_COLOUR["green"]]
 

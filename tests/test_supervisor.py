@@ -73,9 +73,9 @@ def test_error_below_t_low_and_nan():
 def test_goals_and_grip_per_state():
     """Goals: home in Idle, the grasp point in GoToRing/Grasp, above the target in
     GoToTarget, the current tip when stopped; grip open/closed per the table."""
-    from sims import saras_operators as O
+    from sims import saras_operator_modes as SOM
 
-    g = O.Goals(ring=jnp.zeros(3), grasp=jnp.array([0.01, 0.0, 0.04]),
+    g = SOM.Goals(ring=jnp.zeros(3), grasp=jnp.array([0.01, 0.0, 0.04]),
                 target=jnp.array([0.07, 0.0, 0.0055]), target_tip=jnp.array([0.06, 0.0, 0.0055]),
                 square=jnp.array([0.07, 0.0]), exchange=jnp.zeros(3),
                 home=jnp.array([0.05, -0.02, 0.05]))  # fmt: skip

@@ -4,8 +4,8 @@ MAE 0, AP 1, edit 100) and the elapsed-time prior on a fixed schedule (exact).""
 import numpy as np
 
 from jspartan import metrics as M
+from jspartan.models.prior import PhasePrior
 from sims import vocab
-from training.baselines import PhasePrior
 from training.evaluate import compute_metrics
 
 

@@ -4,7 +4,7 @@
   same heads, applied to the current frame's embedding alone: no temporal
   branch, so whatever it gains over the prior comes from vision, and whatever
   the unified network gains over it comes from time.
-* :class:`PhasePrior` (:mod:`jspartan.models.prior`, re-exported here): no image at
+* :class:`PhasePrior` (:mod:`jspartan.models.prior`): no image at
   all: per elapsed-time bin, the training frequency of each phase, verb and target
   and the mean anticipation target. It is what "knowing the clock" is worth on a
   task with a fixed phase order.
@@ -22,7 +22,6 @@ import jax
 import jax.numpy as jnp
 
 from jspartan.models.layers import MLP, SpatialAttentionPool
-from jspartan.models.prior import PhasePrior
 from jspartan.models.resnet import make_backbone
 from jspartan.models.spartan import embed_frames
 
@@ -91,4 +90,4 @@ class FrameOnlyNet(nn.Module):
         return self.temporal(emb, train)
 
 
-__all__ = ["FrameOnlyNet", "PhasePrior"]
+__all__ = ["FrameOnlyNet"]

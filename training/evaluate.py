@@ -39,11 +39,11 @@ from jspartan.data import windows as W
 from jspartan.data.labels import label_stride
 from jspartan.errors import UserError
 from jspartan.models.phase_filter import PhaseFilter
+from jspartan.models.prior import PhasePrior
 from jspartan.options import add_overwrite
 from sims import vocab
 from training import checkpoint as ckpt
 from training import pipeline as PL
-from training.baselines import PhasePrior
 from training.train_state import init_state
 
 N_ARMS = 2

@@ -149,7 +149,7 @@ class FrameCache:
     def ensure(self, cfg, data: str, episodes, batch: int = 64, log=None) -> FrameCache:
         """Renders every missing (episode, draw) of ``episodes``; returns self."""
         os.makedirs(self.root, exist_ok=True)
-        D.atomic_write_bytes(
+        files.atomic_write_bytes(
             os.path.join(self.root, KEY_FILE),
             json.dumps(self.record, indent=1, sort_keys=True).encode(),
         )

@@ -23,9 +23,6 @@ from training.baselines import FrameOnlyNet
 ROWS = ("spartan", "frame_only", "prior")
 
 
-Frame = sim_render.Frame  # the renderer's input type, re-exported under its old name
-
-
 def compute_dtype(name: str) -> str:
     """``auto`` -> bfloat16 on GPU/TPU (tensor cores), float32 on CPU
     (:func:`jspartan.platforms.compute_dtype`)."""
@@ -75,7 +72,7 @@ _SPLAT_RGB = (
 _SPLAT_RADIUS = (0.012,) * 4 + (0.006,) * 2  # metres
 
 
-def splat(frame: Frame, params, height: int, width: int, fovy: float) -> jax.Array:
+def splat(frame: sim_render.Frame, params, height: int, width: int, fovy: float) -> jax.Array:
     """A cheap stand-in renderer: one Gaussian disc per ring and tip, pinhole-projected.
 
     Same camera model and colour jitter inputs as :func:`sims.render.render`
@@ -120,7 +117,7 @@ def render_frames(
 ) -> jax.Array:
     """Renders frames under one set of params. states: (N, ...) per field, keys (N,) ->
     (N, H, W, 3) float32 in [0, 1]; frame i gets noise key ``keys[i]``."""
-    frames = Frame(**{k: states[k] for k in ("ring_pos", "ring_quat", "tip", "grip")})
+    frames = sim_render.Frame(**{k: states[k] for k in ("ring_pos", "ring_quat", "tip", "grip")})
     if renderer == "splat":
         fovy = float(sim_render.render_scene("spartan").cam_fovy)
         return jax.vmap(lambda f: splat(f, params, height, width, fovy))(frames)

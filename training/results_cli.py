@@ -202,7 +202,7 @@ def _claim(out: str, scale: str) -> None:
         raise UserError(
             f"'{out}' exists and is not a `jspartan results` directory: choose a new or empty --out"
         )
-    from jspartan.data.dataset import atomic_write_bytes
+    from jspartan.files import atomic_write_bytes
 
     atomic_write_bytes(path, json.dumps({"scale": scale}, indent=1).encode())
 
@@ -371,7 +371,7 @@ def _stage_weights(sp_cfg, sa_cfg, out, spartan_wd, edsk_wd, ship=False, data=No
     from jspartan import weights as JW
     from training import checkpoint as ckpt
     from training import pipeline as PL
-    from training import spartan as T
+    from training.train_state import init_state
 
     dest = os.path.join(out, "weights")
     written = {}
@@ -379,7 +379,7 @@ def _stage_weights(sp_cfg, sa_cfg, out, spartan_wd, edsk_wd, ship=False, data=No
         cfg = _spartan_cfg(sp_cfg, "spartan", 0)
         model = PL.build_model(cfg)
         tx = optax.adamw(lambda step: 1e-4, weight_decay=cfg.train.weight_decay)
-        template = T.init_state(model, cfg, jax.random.PRNGKey(0), tx)
+        template = init_state(model, cfg, jax.random.PRNGKey(0), tx)
         mgr = ckpt.manager(spartan_wd, cfg.train.checkpoint_every, cfg.train.keep_checkpoints)
         state = ckpt.restore(mgr, template)
         mgr.close()
@@ -588,7 +588,7 @@ def _report(out, runner, records, scale_name, tasks) -> dict:
     import time
 
     t0 = time.time()
-    from jspartan.data.dataset import atomic_write_bytes
+    from jspartan.files import atomic_write_bytes
     from training import results as TR
 
     results = {

@@ -63,13 +63,9 @@ from jspartan.streaming import SarasStreamer
 from training.saras_data import eval_table as _eval_table
 from training.saras_data import folds as _folds
 from training.saras_data import index_table as _index_table
-from training.saras_data import (  # noqa: F401  (re-exported: the data half of this module)
-    kinematics_of,
-    load_recordings,
-    shifted,
-)
+from training.saras_data import load_recordings, shifted
 from training.saras_data import stack_recordings as _stack
-from training.saras_plots import confusion  # noqa: F401
+from training.saras_plots import confusion
 from training.saras_plots import plots as _plots
 
 FRAME_VARIANTS = ("kClass", "ResNet", "sResNet", "skResNet")

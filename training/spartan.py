@@ -43,12 +43,13 @@ from jspartan.data import splits as S
 from jspartan.data import windows as W
 from jspartan.data.generate import generate
 from jspartan.errors import UserError
+from jspartan.files import atomic_write_bytes
 from training import checkpoint as ckpt
 from training import evaluate as E
 from training import frame_cache as FC
 from training import pipeline as PL
 from training.logs import MetricLogger
-from training.train_state import TrainState, init_state  # noqa: F401  (re-exported)
+from training.train_state import TrainState, init_state
 
 # Set to a step number to have the run SIGKILL itself right after that step (tests).
 KILL_ENV = "JSPARTAN_FAULT_KILL_AT_STEP"
@@ -279,7 +280,7 @@ def train_and_evaluate(cfg, workdir: str, data: str | None = None, progress: boo
         info = out["info"]
     result["train"] = info
     E.save_predictions(os.path.join(workdir, "predictions.npz"), result.pop("predictions"))
-    D.atomic_write_bytes(
+    atomic_write_bytes(
         os.path.join(workdir, "eval.json"), json.dumps(result, indent=1, sort_keys=True).encode()
     )
     return result

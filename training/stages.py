@@ -21,7 +21,7 @@ import os
 import time
 from collections.abc import Callable
 
-from jspartan.data.dataset import atomic_write_bytes
+from jspartan.files import atomic_write_bytes
 
 STAGES_DIR = "stages"
 

@@ -33,7 +33,7 @@ import mpc
 from jspartan import loop as LP
 from jspartan import supervisor as SV
 from sims import saras_layout as S
-from sims import saras_operators as O
+from sims import saras_operator_modes as SOM
 
 
 def objective(cl: LP.ClosedLoop, keys, params, w_safe=10.0, margin=0.008, scale=0.001,
@@ -45,7 +45,7 @@ def objective(cl: LP.ClosedLoop, keys, params, w_safe=10.0, margin=0.008, scale=
 
         def body(c, _):
             c2, out = cl.tick(c, task, params=params)
-            g = O.goals(task.spec, c.env)
+            g = SOM.goals(task.spec, c.env)
             t = c.env.tick.astype(jnp.float32) * cl.ctrl_dt
             goal = SV.goal_of(out.mode, g, c.env.tip[S.AS_ARM], t)
             e = c2.env.tip[S.AS_ARM, :3] - jax.lax.stop_gradient(goal[:3])

@@ -53,6 +53,7 @@ def bench(args) -> dict:
     from sims import layout as L
     from sims import render as sim_render
     from sims import saras_layout as S
+    from sims import saras_operator_modes as SOM
     from sims import saras_operators as O
     from sims import saras_scene
 
@@ -119,7 +120,7 @@ def bench(args) -> dict:
                              reps=args.reps).median  # fmt: skip
 
     def supervise(c, t):
-        g = O.goals(t.spec, c.env)
+        g = SOM.goals(t.spec, c.env)
         stage, true_action = LP.true_stage(c.stage, c.ms.mode, c.env, t.spec, g)
         sup = SV.step(cl.sup, c.sup, true_action, jnp.ones(()), true_action)
         return sup, stage, LP.delivered(c.env, t.spec, g)

@@ -30,6 +30,7 @@ from jspartan.metrics import anticipation_targets
 from training import pipeline as PL
 from training import spartan as T
 from training.synthetic import synthetic_episode
+from training.train_state import init_state
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -62,7 +63,7 @@ def bench(cfg, steps: int, episode_min: float) -> dict:
     shard = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("data"))
     sched, s1, _ = T.schedule(tc, 100)
     tx = optax.adamw(sched, weight_decay=tc.weight_decay)
-    state = jax.device_put(T.init_state(model, cfg, jax.random.PRNGKey(0), tx), repl)
+    state = jax.device_put(init_state(model, cfg, jax.random.PRNGKey(0), tx), repl)
     step = jax.jit(
         T.make_train_step(model, cfg, tx, sched, s1),
         in_shardings=(repl, shard, repl),

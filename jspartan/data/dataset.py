@@ -38,7 +38,6 @@ __all__ = [
     "EPISODE_FIELDS",
     "FORMAT_VERSION",
     "MANIFEST",
-    "atomic_write_bytes",
     "episode_name",
     "finished_episodes",
     "open_dataset",

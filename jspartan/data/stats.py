@@ -13,7 +13,8 @@ from jspartan.data import splits as SP
 from jspartan.data.kinematics import kinematics_of
 from jspartan.metrics.anticipation import anticipation_targets
 from jspartan.models.prior import clock_scores
-from sims import saras_layout, saras_operators, saras_task, vocab
+from sims import saras_layout, saras_task, vocab
+from sims import saras_operator_modes as SOM
 from sims.layout import WORKSPACE_HI, WORKSPACE_LO
 
 
@@ -107,7 +108,7 @@ def knn_probe(kins: list, labels: list, k: int = KNN_K) -> dict:
 def saras_stats(root: str, manifest: dict) -> dict:
     """What ``jspartan stats`` prints for a SARAS dataset."""
     fps_ = float(manifest["fps"])
-    durs, per_action = [], {a: [] for a in saras_operators.ACTIONS}
+    durs, per_action = [], {a: [] for a in SOM.ACTIONS}
     colours, orients, users = [0, 0, 0], [0] * saras_layout.N_ORIENT, set()
     in_order = phases_in_order = complete = 0
     kins, labels = [], []
@@ -118,9 +119,9 @@ def saras_stats(root: str, manifest: dict) -> dict:
         labels.append(act)
         durs.append(len(act) / fps_)
         labs, lens = saras_task.runs(act)
-        in_order += list(labs) == list(range(saras_operators.N_ACTIONS))
+        in_order += list(labs) == list(range(SOM.N_ACTIONS))
         for lab, n in zip(labs, lens):
-            per_action[saras_operators.ACTIONS[lab]].append(n / fps_)
+            per_action[SOM.ACTIONS[lab]].append(n / fps_)
         phases_in_order += list(saras_task.runs(ep["phase"])[0]) == [0, 1, 2]
         colours[int(saras_task.scalar(ep["colour"]))] += 1
         orients[int(saras_task.scalar(ep["orient"]))] += 1

@@ -40,6 +40,7 @@ from jspartan import loop as loop_lib
 from jspartan.envs.base import Env, State
 from mpc import geometry
 from sims import layout, saras_layout, saras_task
+from sims import saras_operator_modes as SOM
 from sims import saras_operators as operators
 from sims.kinematic_env import KinematicEnv
 from sims.users import sample_user
@@ -101,7 +102,7 @@ class SarasHandover(Env):
         )
 
     def _obs(self, scene, spec, true_action) -> jax.Array:
-        g = operators.goals(spec, scene)
+        g = SOM.goals(spec, scene)
         holds = (scene.held[AS] == spec.ring).astype(jnp.float32)
         return jnp.concatenate(
             [
@@ -114,7 +115,7 @@ class SarasHandover(Env):
                 g.ring,
                 g.grasp,
                 g.target_tip,
-                jax.nn.one_hot(true_action, operators.N_ACTIONS),
+                jax.nn.one_hot(true_action, SOM.N_ACTIONS),
                 (scene.tick / self.n_ticks)[None],
             ]
         ).astype(jnp.float32)
@@ -139,11 +140,11 @@ class SarasHandover(Env):
         rng, k_task, k_user, k_adv = jax.random.split(rng, 4)
         spec, ring_pos, ring_yaw, _ = saras_task.sample_task(k_task, 0, False, False)
         adv = jax.random.uniform(k_adv) < self.adversarial
-        spec = operators.make_spec(spec.colour, spec.orient, adv, self.dawdle_s, spec.show_s)
+        spec = SOM.make_spec(spec.colour, spec.orient, adv, self.dawdle_s, spec.show_s)
         scene = self.physics.reset(ring_pos, ring_yaw)
         ms = operators.init_surgeon()
         stage, true_action = loop_lib.true_stage(
-            jnp.zeros((), jnp.int32), ms.mode, scene, spec, operators.goals(spec, scene)
+            jnp.zeros((), jnp.int32), ms.mode, scene, spec, SOM.goals(spec, scene)
         )
         zero = jnp.zeros((), jnp.float32)
         info = {
@@ -172,7 +173,7 @@ class SarasHandover(Env):
             info["surgeon"], info["ms"], scene, spec, k_ms, self.ctrl_dt
         )
         scene = self.physics.step(scene, jnp.stack([a_ms, self._command(action)]))
-        g = operators.goals(spec, scene)
+        g = SOM.goals(spec, scene)
         stage, true_action = loop_lib.true_stage(info["stage"], ms.mode, scene, spec, g)
         delivered = loop_lib.delivered(scene, spec, g)
         distance = self._distance(scene)

@@ -17,7 +17,7 @@ Variants:
 
 import ml_collections
 
-from jspartan.errors import UserError
+from common.errors import UserError
 from jspartan.models import saras_default_config, saras_tiny_config
 from sims.render import default_render_config
 

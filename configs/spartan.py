@@ -13,7 +13,7 @@ episodes and small images for a CPU demo), ``tiny`` (tests).
 
 import ml_collections
 
-from jspartan.errors import UserError
+from common.errors import UserError
 from jspartan.models import spartan as spartan_model
 from sims import scene, users
 

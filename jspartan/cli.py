@@ -13,7 +13,7 @@ import importlib
 import os
 import sys
 
-from jspartan.errors import UserError
+from common.errors import UserError
 
 
 def _default_gl() -> None:

@@ -18,7 +18,7 @@ command writes or computes anything:
   set of values (:data:`CHOICES`) must take one of them.
 
 Unknown keys are refused with the closest existing keys as a hint, so a typo never
-silently does nothing. Every problem is a :class:`~jspartan.errors.UserError`.
+silently does nothing. Every problem is a :class:`~common.errors.UserError`.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from collections.abc import Iterator, Sequence
 
 import ml_collections
 
-from jspartan.errors import UserError
+from common.errors import UserError
 
 PACKAGED = ("spartan", "saras")
 

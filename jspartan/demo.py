@@ -29,9 +29,9 @@ import time
 import jax
 import numpy as np
 
+from common.errors import UserError
 from jspartan import files
 from jspartan.config import load_config
-from jspartan.errors import UserError
 
 # Each stage imports the heavy modules it runs (training, the closed loop, the video
 # export: seconds to import) itself, so `--help` and a run of some stages do not pay for all.

@@ -14,7 +14,7 @@ import os
 import tempfile
 from collections.abc import Iterator
 
-from jspartan.errors import UserError
+from common.errors import UserError
 
 TMP_PREFIX = ".tmp-"
 FILE_MODE = 0o644

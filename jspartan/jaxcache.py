@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import os
 
-from jspartan.errors import UserError
+from common.errors import UserError
 
 
 def enable(path: str | None = None) -> str | None:

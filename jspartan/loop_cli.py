@@ -52,8 +52,9 @@ import time
 
 import numpy as np
 
-from jspartan import files, platforms, weights
-from jspartan.errors import UserError
+from common import platforms
+from common.errors import UserError
+from jspartan import files, weights
 from jspartan.options import add_overwrite, float_in, int_at_least, nonneg_int, positive_float
 
 # A command module: `jspartan` imports it to build the parser, so jax and the computing

@@ -17,8 +17,8 @@ import os
 
 import numpy as np
 
+from common.errors import UserError
 from jspartan import files
-from jspartan.errors import UserError
 
 CHUNK = 32  # frames per jitted render call (fixed: one compile)
 

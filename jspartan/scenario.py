@@ -21,9 +21,9 @@ import json
 
 import numpy as np
 
+from common.errors import UserError
 from jspartan import files
 from jspartan import perturb as PT
-from jspartan.errors import UserError
 
 __all__ = ["FORMAT", "EXPECTED_KEYS", "MODEL_KEYS", "make", "write", "read", "summary_values"]
 

@@ -46,7 +46,7 @@ import flax.struct as struct
 import jax
 import jax.numpy as jnp
 
-from jspartan.errors import UserError
+from common.errors import UserError
 from jspartan.models import inputs, mhi
 from jspartan.models.fold import fold_batchnorm
 from jspartan.models.saras import EdSkResNet

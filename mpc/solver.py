@@ -58,7 +58,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jspartan.shapes import check_shape
+from common.shapes import check_shape
 from mpc.geometry import safe_norm, segment_distance
 from mpc.problem import project_velocity
 from mpc.qp import halfspace_violation, objective, solve_halfspaces

@@ -37,9 +37,9 @@ import numpy as np
 from flax import struct
 from mujoco import mjx
 
-from jspartan import platforms
-from jspartan.errors import UserError
-from jspartan.shapes import check_finite, check_shape
+from common import platforms
+from common.errors import UserError
+from common.shapes import check_finite, check_shape
 from sims import layout as L
 from sims import rotations as R
 from sims import scene
@@ -71,7 +71,7 @@ SOLVER_MODES = platforms.SOLVER_MODES
 def solver_mode(mode: str, what: str = "sim.solver") -> str:
     """The solver mode that config ``sim.solver`` names on this process's platform:
     ``loops`` (MJX's own), ``unrolled`` or ``scanned`` (fixed-length masked loops,
-    :mod:`sims.solver_unroll`), or ``auto`` (:func:`jspartan.platforms.solver`: unrolled
+    :mod:`sims.solver_unroll`), or ``auto`` (:func:`common.platforms.solver`: unrolled
     on an accelerator, loops on CPU). ``what`` names the setting in the error for a bad
     ``mode``."""
     return platforms.solver(mode, platforms.current_platform(), what)

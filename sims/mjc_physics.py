@@ -32,8 +32,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from jspartan import platforms
-from jspartan.errors import UserError
+from common import platforms
+from common.errors import UserError
 from sims import layout as L
 from sims import mjc_worker as W
 from sims import rotations as R
@@ -49,7 +49,7 @@ _LIN_BOUND = MAX_LIN / 3.0**0.5
 def physics_mode(mode: str, what: str = "sim.physics", scenes: int | None = None) -> str:
     """``mjx`` or ``mujoco`` (C) on this process's platform; ``auto``: MuJoCo C on a CPU and,
     on an accelerator, for a batch of ``scenes`` small for the host's cores
-    (:func:`jspartan.platforms.physics`)."""
+    (:func:`common.platforms.physics`)."""
     return platforms.physics(mode, platforms.current_platform(), scenes, what=what)
 
 

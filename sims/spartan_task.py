@@ -18,8 +18,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from jspartan import platforms
-from jspartan.errors import UserError
+from common import platforms
+from common.errors import UserError
 from sims import vocab
 from sims.env import PegRingEnv, solver_mode
 from sims.mjc_physics import MjcScenes, home_tip, host_state, physics_mode, ring_qpos0

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import pytest
 
 import mpc
-from jspartan.errors import UserError
+from common.errors import UserError
 from sims.env import PegRingEnv
 
 

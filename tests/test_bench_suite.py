@@ -9,9 +9,9 @@ import os
 
 import pytest
 
+from common.errors import UserError
 from jspartan import cli
 from jspartan.bench import suite
-from jspartan.errors import UserError
 
 
 def _fake(calls, fail=()):

@@ -10,7 +10,7 @@ import os
 import numpy as np
 import pytest
 
-from jspartan.errors import UserError
+from common.errors import UserError
 from training import checkpoint as ckpt
 
 

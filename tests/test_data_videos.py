@@ -14,8 +14,8 @@ import imageio.v2 as imageio
 import numpy as np
 import pytest
 
+from common.errors import UserError
 from jspartan.data import videos
-from jspartan.errors import UserError
 from sims import vocab
 
 

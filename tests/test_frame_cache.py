@@ -16,10 +16,10 @@ import jax
 import numpy as np
 import pytest
 
+from common.errors import UserError
 from jspartan.config import load_config
 from jspartan.data import dataset as D
 from jspartan.data import windows as W
-from jspartan.errors import UserError
 from training import frame_cache as FC
 from training import pipeline as PL
 from training.synthetic import write_synthetic_dataset

@@ -1,4 +1,4 @@
-"""No import cycle among the modules of jspartan, sims, training and mpc.
+"""No import cycle among the modules of jspartan, sims, training, mpc and common.
 
 Every module is parsed with ``ast`` (nothing is imported). An edge A -> B is any import of B
 in A: at the top level, inside a function or class, and through a module ``__getattr__``
@@ -9,15 +9,15 @@ printed module by module.
 
 This is stricter than the ``acyclic_siblings`` contract of lint-imports (modules of one
 package, top-level imports only): ``sims.scene -> sims.saras_layout -> sims.saras_scene ->
-sims._render_scene -> sims.scene``, closed through ``sims.saras_layout.__getattr__``, passed
-that contract and fails this test.
+sims._render_scene -> sims.scene``, closed through a ``sims.saras_layout.__getattr__`` (since
+removed), passed that contract and failed this test.
 """
 
 import ast
 import os
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-PACKAGES = ("jspartan", "sims", "training", "mpc")
+PACKAGES = ("jspartan", "sims", "training", "mpc", "common")
 
 
 def _modules() -> dict[str, str]:

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from safetensors.numpy import save_file
 
-from jspartan.errors import UserError
+from common.errors import UserError
 from jspartan.models import ResNet18, ResNet34, SpartanNet, spartan_tiny_config
 from jspartan.models.convert import load_state_dict, load_torchvision_weights, torchvision_to_flax
 

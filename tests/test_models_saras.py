@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jspartan.errors import UserError
+from common.errors import UserError
 from jspartan.models import (
     SARAS_VARIANTS,
     EdSkResNet,

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jspartan.errors import UserError
+from common.errors import UserError
 from jspartan.models import SpartanNet, causal_window, spartan_default_config, spartan_tiny_config
 from jspartan.models.testing import random_variables
 

@@ -18,8 +18,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCRIPT = r"""
 import importlib, json, os, pkgutil, sys
 data, work = sys.argv[1], sys.argv[2]
-import jspartan, mpc, sims, training, configs
-for pkg in (jspartan, sims, mpc, training, configs):
+import common, jspartan, mpc, sims, training, configs
+for pkg in (common, jspartan, sims, mpc, training, configs):
     for m in pkgutil.walk_packages(pkg.__path__, pkg.__name__ + "."):
         importlib.import_module(m.name)
 from jspartan import cli

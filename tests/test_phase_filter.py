@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jspartan.errors import UserError
+from common.errors import UserError
 from jspartan.models.phase_filter import PhaseFilter, hysteresis, moving_average
 
 

@@ -1,6 +1,6 @@
 """The settings every config reads on an accelerator, resolved on a CPU.
 
-``jspartan.platforms`` decides what a platform reads; these tests resolve the ``gpu``
+``common.platforms`` decides what a platform reads; these tests resolve the ``gpu``
 branch (and the ``cpu`` one) of every task and variant of the packaged configs, through
 the rules and through the callers that read them (dataset chunking, the solver mode, the
 networks' dtypes), so a key that only an accelerator reads cannot be missing. Compared
@@ -10,9 +10,9 @@ chunk on an accelerator, unrolled solver loops, bfloat16 networks, the MuJoCo C 
 
 import pytest
 
-from jspartan import platforms as P
+from common import platforms as P
+from common.errors import UserError
 from jspartan.config import load_config
-from jspartan.errors import UserError
 from jspartan.models import DTYPES
 
 VARIANTS = {

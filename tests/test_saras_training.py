@@ -17,10 +17,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from common.errors import UserError
 from jspartan.config import load_config
 from jspartan.data import dataset as D
 from jspartan.data.kinematics import kinematics_of
-from jspartan.errors import UserError
 from jspartan.models import EdSkResNet
 from jspartan.models.inputs import causal_window
 from sims import saras_layout as S

@@ -14,12 +14,12 @@ import jax
 import numpy as np
 import pytest
 
+from common.errors import UserError
 from jspartan.config import load_config
 from jspartan.data import dataset as D
 from jspartan.data import labels as LB
 from jspartan.data.generate import chunk_size, generate
 from jspartan.data.stats import dataset_stats
-from jspartan.errors import UserError
 from jspartan.files import atomic_write_bytes
 from sims import board_state as B
 from sims import vocab

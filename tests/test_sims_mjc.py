@@ -42,7 +42,7 @@ def test_the_mujoco_c_path_follows_mjx_tick_by_tick():
 def test_auto_physics_is_mujoco_c_on_cpu_and_a_bad_name_is_refused():
     import jax
 
-    from jspartan.errors import UserError
+    from common.errors import UserError
 
     want = "mujoco" if jax.devices()[0].platform == "cpu" else "mjx"
     assert physics_mode("auto") == want

@@ -2,8 +2,8 @@
 
 import pytest
 
+from common.errors import UserError
 from jspartan.data import splits as S
-from jspartan.errors import UserError
 
 
 def test_paper_split_is_41_5_and_partitions():

@@ -15,9 +15,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from common.errors import UserError
 from jspartan import weights as JW
 from jspartan.config import load_config
-from jspartan.errors import UserError
 from jspartan.models import EdSkResNet
 from training import pipeline as PL
 

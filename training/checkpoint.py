@@ -2,7 +2,7 @@
 
 A workdir belongs to one config: ``config.json`` is written on first use and a
 later ``train`` with another config (or another dataset) is refused with a
-:class:`~jspartan.errors.UserError` instead of mixing two runs. Checkpoints
+:class:`~common.errors.UserError` instead of mixing two runs. Checkpoints
 are Orbax's: each is written to a temporary directory and renamed when
 complete, so a run killed at any moment leaves only whole checkpoints, and
 ``train`` on the same workdir resumes from the latest. A checkpoint that cannot
@@ -22,9 +22,9 @@ import jax
 import ml_collections
 import orbax.checkpoint as ocp
 
+from common.errors import UserError
 from jspartan import files
 from jspartan.config import config_fingerprint
-from jspartan.errors import UserError
 from jspartan.files import atomic_write_bytes
 
 CONFIG = "config.json"

@@ -12,8 +12,8 @@ import importlib
 import json
 import os
 
+from common.errors import UserError
 from jspartan.config import load_config
-from jspartan.errors import UserError
 
 # A command module: `jspartan` imports it to build the parser, so jax and the computing
 # modules (heavy: seconds to import) are imported inside the functions that run the

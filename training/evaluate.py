@@ -31,13 +31,13 @@ import ml_collections
 import numpy as np
 import optax
 
+from common.errors import UserError
 from jspartan import files, weights
 from jspartan import metrics as M
 from jspartan.data import dataset as D
 from jspartan.data import splits as S
 from jspartan.data import windows as W
 from jspartan.data.labels import label_stride
-from jspartan.errors import UserError
 from jspartan.models.phase_filter import PhaseFilter
 from jspartan.models.prior import PhasePrior
 from jspartan.options import add_overwrite

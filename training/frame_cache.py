@@ -35,11 +35,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from common.errors import UserError
 from jspartan import files
 from jspartan.data import dataset as D
 from jspartan.data import windows as W
 from jspartan.data.labels import label_stride
-from jspartan.errors import UserError
 from training import pipeline as PL
 from training.checkpoint import dataset_fingerprint
 

@@ -14,8 +14,8 @@ import jax
 import jax.numpy as jnp
 import ml_collections
 
-from jspartan import platforms
-from jspartan.errors import UserError
+from common import platforms
+from common.errors import UserError
 from jspartan.models import DTYPES, SpartanNet
 from sims import render as sim_render
 from training.baselines import FrameOnlyNet
@@ -25,7 +25,7 @@ ROWS = ("spartan", "frame_only", "prior")
 
 def compute_dtype(name: str) -> str:
     """``auto`` -> bfloat16 on GPU/TPU (tensor cores), float32 on CPU
-    (:func:`jspartan.platforms.compute_dtype`)."""
+    (:func:`common.platforms.compute_dtype`)."""
     return platforms.compute_dtype(name, platforms.current_platform())
 
 

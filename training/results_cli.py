@@ -50,8 +50,8 @@ import shutil
 import subprocess
 from dataclasses import dataclass, field
 
-from jspartan import platforms
-from jspartan.errors import UserError
+from common import platforms
+from common.errors import UserError
 
 # A command module: `jspartan` imports it to build the parser, so jax and the computing
 # modules (heavy: seconds to import) are imported inside the functions that run the

@@ -56,8 +56,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from common.errors import UserError
 from jspartan import metrics
-from jspartan.errors import UserError
 from jspartan.models import EdSkResNet
 from jspartan.streaming import SarasStreamer
 from training.saras_data import eval_table as _eval_table

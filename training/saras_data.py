@@ -16,10 +16,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from common.errors import UserError
 from jspartan.data import dataset as D
 from jspartan.data.generate import generate
 from jspartan.data.kinematics import kinematics_of
-from jspartan.errors import UserError
 from jspartan.models.mhi import grayscale, motion_history
 from sims import saras_task as T
 

@@ -86,9 +86,9 @@ def _row(sel, folds, truths, data, seconds):
 
 
 def main(argv=None) -> int:
+    from common.errors import UserError
     from jspartan.config import load_config
     from jspartan.data import dataset as D
-    from jspartan.errors import UserError
     from training import saras as TS
     from training.saras_data import folds as make_folds
     from training.saras_data import load_recordings, stack_recordings
@@ -162,7 +162,7 @@ def main(argv=None) -> int:
 if __name__ == "__main__":
     import sys
 
-    from jspartan.errors import UserError
+    from common.errors import UserError
 
     try:
         sys.exit(main())

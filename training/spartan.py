@@ -38,11 +38,11 @@ from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 from tqdm import tqdm
 
+from common.errors import UserError
 from jspartan.data import dataset as D
 from jspartan.data import splits as S
 from jspartan.data import windows as W
 from jspartan.data.generate import generate
-from jspartan.errors import UserError
 from jspartan.files import atomic_write_bytes
 from training import checkpoint as ckpt
 from training import evaluate as E

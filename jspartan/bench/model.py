@@ -31,8 +31,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from common.errors import UserError
 from jspartan.bench.timing import timed
-from jspartan.errors import UserError
 from jspartan.models.testing import random_variables
 
 

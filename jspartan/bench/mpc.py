@@ -157,7 +157,7 @@ def bench(args) -> dict:
     from mpc.types import MPCConfig
 
     if min(args.batch, args.horizon, args.iterations, args.unroll) < 1:
-        from jspartan.errors import UserError
+        from common.errors import UserError
 
         raise UserError("--batch, --horizon, --iterations and --unroll must be >= 1")
     repeats = args.repeats or (3 if args.quick else 10)

@@ -27,8 +27,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from common.errors import UserError
 from jspartan.bench.timing import timed
-from jspartan.errors import UserError
 from sims import layout as L
 from sims import render as RD
 from sims.env import PegRingEnv, solver_mode

@@ -26,8 +26,8 @@ import sys
 import time
 from collections.abc import Callable
 
+from common.errors import UserError
 from jspartan import files
-from jspartan.errors import UserError
 
 __all__ = ["BENCHMARKS", "QUICK_ARGS", "add_arguments", "run", "run_suite", "markdown_table"]
 

@@ -31,7 +31,7 @@ from importlib import metadata
 
 import numpy as np
 
-from jspartan.errors import UserError
+from common.errors import UserError
 from jspartan.files import atomic_write_bytes
 
 __all__ = [

@@ -26,11 +26,11 @@ import zlib
 
 import numpy as np
 
+from common.errors import UserError
 from jspartan import files
 from jspartan.data import dataset as D
 from jspartan.data.labels import label_stride
 from jspartan.data.windows import LABEL_FIELDS, STATE_FIELDS, label_frames
-from jspartan.errors import UserError
 
 FORMAT = "jspartan-evalset/1"
 

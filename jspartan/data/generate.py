@@ -24,10 +24,11 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
-from jspartan import files, platforms
+from common import platforms
+from common.errors import UserError
+from jspartan import files
 from jspartan.config import load_config
 from jspartan.data import dataset as D
-from jspartan.errors import UserError
 from jspartan.options import nonneg_int, positive_int
 from sims import saras_task, scene, spartan_task
 
@@ -75,7 +76,7 @@ def _task_module(task):
 
 def chunk_size(cfg, platform: str, n_devices: int) -> int:
     """Episodes per vmapped call: a function of the config and the machine only
-    (:func:`jspartan.platforms.dataset_chunk`; a 4-episode CPU run does not pad to 16
+    (:func:`common.platforms.dataset_chunk`; a 4-episode CPU run does not pad to 16
     scenes, and it does not depend on how many episodes are left)."""
     return platforms.dataset_chunk(cfg, platform, n_devices)
 

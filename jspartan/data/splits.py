@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from jspartan.errors import UserError
+from common.errors import UserError
 
 KINDS = ("paper", "users")
 PAPER_TEST_FRACTION = 5 / 46

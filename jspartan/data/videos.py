@@ -31,9 +31,9 @@ import os
 
 import numpy as np
 
+from common.errors import UserError
 from jspartan import files
 from jspartan.data import dataset as D
-from jspartan.errors import UserError
 from jspartan.options import add_overwrite, int_at_least, nonneg_int
 from sims import vocab
 

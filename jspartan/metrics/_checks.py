@@ -1,7 +1,7 @@
 """Input validation shared by the metrics.
 
 Every metric checks its inputs up front and raises a ``ValueError`` (the
-:class:`jspartan.errors.UserError` subclass, so the CLI prints it cleanly)
+:class:`common.errors.UserError` subclass, so the CLI prints it cleanly)
 that names the offending argument; a metric never returns a NaN because an
 input was malformed.
 """
@@ -12,7 +12,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from jspartan.errors import UserError
+from common.errors import UserError
 
 
 def fail(name: str, problem: str) -> None:

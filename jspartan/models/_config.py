@@ -7,8 +7,8 @@ import dataclasses
 import jax.numpy as jnp
 import ml_collections
 
-from jspartan import platforms
-from jspartan.errors import UserError
+from common import platforms
+from common.errors import UserError
 
 DTYPES = {"float32": jnp.float32, "bfloat16": jnp.bfloat16, "float16": jnp.float16}
 
@@ -27,7 +27,7 @@ def module_kwargs(cls, cfg: ml_collections.ConfigDict, overrides: dict) -> dict:
             f"unknown {cls.__name__} config keys {unknown}: remove them or fix the typo"
         )
     for k in ("dtype", "param_dtype"):
-        if kw.get(k) == "auto":  # the platform's: jspartan.platforms.compute_dtype
+        if kw.get(k) == "auto":  # the platform's: common.platforms.compute_dtype
             kw[k] = platforms.compute_dtype("auto", platforms.current_platform())
         if isinstance(kw.get(k), str):
             if kw[k] not in DTYPES:

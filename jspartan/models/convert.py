@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 from flax import traverse_util
 
-from jspartan.errors import UserError
+from common.errors import UserError
 
 
 def load_state_dict(path: str) -> dict[str, np.ndarray]:

@@ -1,7 +1,7 @@
 """Input checks at the model boundary, image normalisation, and the padding rule.
 
 Checks run on static shapes while tracing, so a wrong input raises a
-:class:`~jspartan.errors.UserError` naming the argument, never an XLA shape error.
+:class:`~common.errors.UserError` naming the argument, never an XLA shape error.
 Float frames must lie in [0, 1]: an eager call with NaN or 0-255 float frames is
 refused the same way; under ``jit`` values are unknown and are not checked.
 
@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jspartan.errors import UserError
+from common.errors import UserError
 
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)

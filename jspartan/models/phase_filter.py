@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from jspartan.errors import UserError
+from common.errors import UserError
 
 __all__ = ["PhaseFilter", "hysteresis", "moving_average"]
 

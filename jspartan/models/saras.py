@@ -46,7 +46,7 @@ import jax
 import jax.numpy as jnp
 import ml_collections
 
-from jspartan.errors import UserError
+from common.errors import UserError
 from jspartan.models import inputs, mhi
 from jspartan.models._config import module_kwargs
 from jspartan.models.layers import CausalConv1D, DilatedTCN

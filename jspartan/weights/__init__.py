@@ -28,8 +28,8 @@ from typing import Any
 import ml_collections
 import numpy as np
 
+from common.errors import UserError
 from jspartan import files
-from jspartan.errors import UserError
 
 FORMAT = "jspartan-weights/1"
 KINDS = ("spartan", "edskresnet")

@@ -16,7 +16,7 @@ from __future__ import annotations
 import dataclasses
 import os
 
-from jspartan.errors import UserError
+from common.errors import UserError
 
 SOLVER_MODES = ("loops", "unrolled", "scanned", "auto")
 PHYSICS_MODES = ("mjx", "mujoco", "auto")

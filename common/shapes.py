@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from jspartan.errors import UserError
+from common.errors import UserError
 
 
 def shape_of(x) -> tuple:

@@ -37,19 +37,14 @@ import numpy as np
 from flax import struct
 from mujoco import mjx
 
-from jspartan import platforms
-from jspartan.errors import UserError
-from jspartan.shapes import check_finite, check_shape
+from common import platforms
+from common.errors import UserError
+from common.shapes import check_finite, check_shape
 from sims import layout as L
 from sims import rotations as R
 from sims import scene
 from sims.solver_unroll import masked_solver
-from sims.tool_geometry import (  # noqa: F401  (GRASP_* re-exported)
-    GRASP_CLOSE,
-    GRASP_OPEN,
-    ring_axis_distance,
-    tool_poses,
-)
+from sims.tool_geometry import GRASP_CLOSE, GRASP_OPEN, ring_axis_distance, tool_poses
 
 # ``reset`` called eagerly (outside jit) would run ``mjx.forward`` op by op: ~45 s on CPU.
 # Jitted here it compiles once per model shape; inside an outer jit it is simply inlined.
@@ -76,7 +71,7 @@ SOLVER_MODES = platforms.SOLVER_MODES
 def solver_mode(mode: str, what: str = "sim.solver") -> str:
     """The solver mode that config ``sim.solver`` names on this process's platform:
     ``loops`` (MJX's own), ``unrolled`` or ``scanned`` (fixed-length masked loops,
-    :mod:`sims.solver_unroll`), or ``auto`` (:func:`jspartan.platforms.solver`: unrolled
+    :mod:`sims.solver_unroll`), or ``auto`` (:func:`common.platforms.solver`: unrolled
     on an accelerator, loops on CPU). ``what`` names the setting in the error for a bad
     ``mode``."""
     return platforms.solver(mode, platforms.current_platform(), what)

@@ -35,11 +35,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from common.errors import UserError
 from jspartan import files
 from jspartan.data import dataset as D
 from jspartan.data import windows as W
 from jspartan.data.labels import label_stride
-from jspartan.errors import UserError
 from training import pipeline as PL
 from training.checkpoint import dataset_fingerprint
 
@@ -149,7 +149,7 @@ class FrameCache:
     def ensure(self, cfg, data: str, episodes, batch: int = 64, log=None) -> FrameCache:
         """Renders every missing (episode, draw) of ``episodes``; returns self."""
         os.makedirs(self.root, exist_ok=True)
-        D.atomic_write_bytes(
+        files.atomic_write_bytes(
             os.path.join(self.root, KEY_FILE),
             json.dumps(self.record, indent=1, sort_keys=True).encode(),
         )

@@ -31,14 +31,13 @@ from importlib import metadata
 
 import numpy as np
 
-from jspartan.errors import UserError
+from common.errors import UserError
 from jspartan.files import atomic_write_bytes
 
 __all__ = [
     "EPISODE_FIELDS",
     "FORMAT_VERSION",
     "MANIFEST",
-    "atomic_write_bytes",
     "episode_name",
     "finished_episodes",
     "open_dataset",

@@ -12,10 +12,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jspartan import loop as LP
 from jspartan import loop_cli as LC
 from sims import render as sim_render
 from sims import saras_scene
+from sims.kinematic_env import KinematicEnv
 
 
 def test_video_ticks_keep_the_rate_at_most_25_fps():
@@ -28,7 +28,7 @@ def test_video_ticks_keep_the_rate_at_most_25_fps():
 
 
 def test_chunked_raycast_frames_equal_one_call_per_frame():
-    env = LP.KinematicEnv().reset(jnp.zeros((4, 3)).at[:, 2].set(0.002), jnp.zeros(4))
+    env = KinematicEnv().reset(jnp.zeros((4, 3)).at[:, 2].set(0.002), jnp.zeros(4))
     n = 5
     steps = jnp.arange(n, dtype=jnp.float32)[:, None]
     tips = env.tip[None] + steps[..., None] * jnp.array([0.004, 0.002, 0.0, 0.0])

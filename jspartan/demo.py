@@ -238,10 +238,12 @@ def stage_closed_loop(args, out, report, **_):
          "handovers completed (ring dropped on its square)"),
         ("min_distance (mm)", None if dmin is None else 1e3 * dmin, f">= d_s = {1e3 * d_s:g}",
          "smallest instrument-to-instrument distance over all episodes"),
-        ("distance_violations", summary.get("distance_violations"), "0",
-         "ticks ending below d_s whose MPC problem was feasible at their start"),
+        ("below_d_s_ticks", summary.get("below_d_s_ticks"), "0",
+         "control ticks (50 Hz) on which the distance, checked at 8 points along the "
+         "tick's path, fell below d_s; none is excused"),
         ("velocity_violations", summary.get("velocity_violations"), "0",
-         "ticks faster than the confidence-bounded speed alpha * u_max"),
+         "commands faster than the bound their state states (alpha * u_max, or the "
+         "evasion bound)"),
         ("completion_s_median", summary.get("completion_s_median"), "-",
          "median time to complete a handover, s"),
         ("user_input_events", summary.get("user_input_events"), "-",

@@ -39,6 +39,7 @@ def test_demo_quick(tmp_path):
         assert k in shipped, k
     loop = report[pos[1] : pos[2]]
     assert "| min_distance (mm) |" in loop and "Safety distance:" in loop
+    assert "| below_d_s_ticks |" in loop and "| distance_violations |" not in loop
     assert "| phase_accuracy |" in report[pos[2] :]
     for name in ("contact_sheet.png", "episode0.mp4", "closed-loop/fig8.png"):
         assert (out / name).stat().st_size > 1000, name

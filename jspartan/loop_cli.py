@@ -377,7 +377,7 @@ def raycast_frames(
     frames, orient: int, ticks, height: int = 240, width: int = 320, chunk: int = VIDEO_CHUNK
 ) -> np.ndarray:
     """(len(ticks), H, W, 3) uint8 images of the recorded ``frames`` at ``ticks``, rendered
-    ``chunk`` at a time by one compiled program (the last chunk padded)."""  # fmt: skip
+    ``chunk`` at a time by one compiled program (the last chunk padded)."""
     import jax
 
     from sims import render as R
@@ -388,11 +388,12 @@ def raycast_frames(
     fn = jax.jit(jax.vmap(lambda f, p: R.render(f, p, height, width, scene=scene),
                           in_axes=(0, None)))  # fmt: skip
     ticks = np.asarray(ticks)
+    frames = jax.tree_util.tree_map(np.asarray, frames)  # to the host once, sliced per chunk
     out = []
     for s in range(0, len(ticks), chunk):
         idx = ticks[s : s + chunk]
         pad = np.concatenate([idx, np.repeat(idx[-1:], chunk - len(idx))])
-        sub = jax.tree_util.tree_map(lambda a, p=pad: np.asarray(a)[p], frames)
+        sub = jax.tree_util.tree_map(lambda a, p=pad: a[p], frames)
         img = np.asarray(fn(sub, params))[: len(idx)]
         out.append((np.clip(img, 0.0, 1.0) * 255.0).astype(np.uint8))
     return np.concatenate(out)
